@@ -1,0 +1,23 @@
+"""wetdem's engine: a verified 2D disk DEM (numba) for oedometer wetting studies.
+
+Public scripting API (SI units throughout; see README "Scripting the engine"):
+Material, Scene, Servo, advance, contacts, wall_contacts, wall_forces, energy,
+safe_dt, sigma_v, settle, unbalanced_force_ratio, dense_packing, load_csv, save_csv,
+spatial_sort.
+"""
+
+from .dynamics import (advance, contacts, critical_dt, energy, masses, safe_dt, sigma_v,
+                       wall_contacts, wall_forces)
+from .equilibrium import Settled, settle, unbalanced_force_ratio
+from .material import Material, Servo
+from .scene import Scene
+from .specimen import counts_from_fractions, dense_packing, load_csv, save_csv, spatial_sort
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Material", "Scene", "Servo", "Settled", "advance", "contacts", "counts_from_fractions",
+    "critical_dt", "dense_packing", "energy", "load_csv", "masses", "safe_dt", "save_csv",
+    "settle", "sigma_v", "spatial_sort", "unbalanced_force_ratio", "wall_contacts",
+    "wall_forces",
+]

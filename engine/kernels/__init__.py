@@ -1,0 +1,1 @@
+"""Numba kernels over the structure-of-arrays state. Python never loops over particles."""

@@ -1,0 +1,30 @@
+"""numba compiles once: a second process loads every kernel from the on-disk cache."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SCRIPT = """
+import json, engine
+from engine.kernels import stepper
+mat = engine.Material(3e8, 1e8, 0.5, 2.7e6, 5.0)
+s = engine.Scene([0.01, 0.0205], [0.01, 0.01], [0.005, 0.005], box=(0, 0.04, 0, 0.04))
+engine.advance(s, mat, 10, servo=engine.Servo(1e5))
+d = stepper.run_steps
+print(json.dumps({"hits": sum(d.stats.cache_hits.values()),
+                  "misses": sum(d.stats.cache_misses.values())}))
+"""
+
+
+def test_second_process_loads_kernels_from_cache(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PYTHONPATH=str(ROOT))
+    runs = [json.loads(subprocess.run([sys.executable, "-c", SCRIPT], env=env, check=True,
+                                      capture_output=True, text=True).stdout)
+            for _ in range(2)]
+    assert runs[0]["misses"] >= 1       # the first process compiled
+    assert runs[1] == {"hits": 1, "misses": 0}  # the second did not
+    assert any(tmp_path.rglob("*.nbi"))
