@@ -59,3 +59,45 @@ def test_wall_candidates_hold_every_disk_near_a_wall(packing_400):
     expected = {(int(p_), int(m)) for p_, m in zip(*np.nonzero(gaps < s.r[:, None]))}
     assert set(zip(w["p"].tolist(), w["wall"].tolist())) == expected
     assert len(expected) > 20
+
+
+def test_buffer_overflow_grows_and_changes_nothing(packing_400):
+    # Given a contact table far too small for the packing
+    p, mat = packing_400
+    runs = []
+    for tiny in (False, True):
+        s = engine.Scene(p.x, p.y, p.r, box=p.box)
+        s.vx[:] = 0.2 * np.sin(s.y * 400.0)
+        engine.advance(s, mat, 0)
+        if tiny:
+            from engine.scene import ContactState
+            st = ContactState(s.n, s._contacts.skin)
+            st.pair_i, st.pair_j, st.pair_ft = (a[:8] for a in (st.pair_i, st.pair_j,
+                                                                  st.pair_ft))
+            st._alloc_tmp(8)
+            st.wc_p, st.wc_w = st.wc_p[:2], st.wc_w[:2]
+            s._contacts = st
+        engine.advance(s, mat, 2000)
+        runs.append(s)
+    # Then the buffers grew and the run is bitwise the same as with room to spare
+    assert runs[1]._contacts.pair_j.shape[0] > 400
+    np.testing.assert_array_equal(runs[0].x, runs[1].x)
+    np.testing.assert_array_equal(runs[0].fx, runs[1].fx)
+
+
+def test_walls_moved_between_calls_push_the_disks(packing_400):
+    p, mat = packing_400
+    s = engine.Scene(p.x, p.y, p.r, box=p.box)
+    engine.advance(s, mat, 100)
+    left0 = engine.wall_forces(s, mat)[0]
+    xmin, xmax, ymin, ymax = s.box
+    # When the left wall is moved 0.5 mm inwards (more than the Verlet skin)
+    s.box = (xmin + 5e-4, xmax, ymin, ymax)
+    left1 = engine.wall_forces(s, mat)[0]
+    # Then its contacts are found at once and it is pushed back harder
+    w = engine.wall_contacts(s, mat)
+    gaps = s.x - s.box[0]
+    assert set(w["p"][w["wall"] == 0].tolist()) == set(np.flatnonzero(gaps < s.r).tolist())
+    assert left1 > left0 + 5 * 5e-4 * mat.kn  # at least five disks squeezed by 0.5 mm
+    engine.advance(s, mat, 2000)
+    assert np.all(s.x > s.box[0])
