@@ -13,16 +13,19 @@ $(BIN)/.installed: pyproject.toml
 
 setup: $(BIN)/.installed
 
-# the main job on the embedded defaults
+# the main job: the paper's two experiments, results and figures in wetdem-data/
 run: setup
-	$(BIN)/wetdem pack --count 400 --width-mm 150 --friction 1.482 \
-	    --sigma-v-mpa 0.4 -o wetdem-data/specimen.csv
+	$(BIN)/wetdem run examples/paper_lubrication.toml -o wetdem-data/paper_lubrication.h5
+	$(BIN)/wetdem plot wetdem-data/paper_lubrication.h5 --out wetdem-data/paper_lubrication
+	$(BIN)/wetdem run examples/paper_breakage.toml -o wetdem-data/paper_breakage.h5
+	$(BIN)/wetdem plot wetdem-data/paper_breakage.h5 --out wetdem-data/paper_breakage
 
 test: setup
 	$(BIN)/python -m pytest -q
 
 bench: setup
 	$(BIN)/python bench/engine_throughput.py
+	$(BIN)/python bench/paper.py
 
 clean:
 	rm -rf $(VENV) wetdem-data

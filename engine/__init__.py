@@ -21,3 +21,8 @@ __all__ = [
     "settle", "sigma_v", "spatial_sort", "unbalanced_force_ratio", "wall_contacts",
     "wall_forces",
 ]
+
+from .run import run  # noqa: E402  (the protocol entry point, after the core API)
+from . import results  # noqa: E402
+
+__all__ += ["results", "run"]

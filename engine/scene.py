@@ -174,25 +174,36 @@ class ContactState:
         self.wc_w = np.zeros(cap, np.uint32)
 
     def permute(self, order):
-        """Re-index after particles were reordered: new particle k = old particle order[k].
+        """Re-index after the disks were reordered: new disk k = old disk order[k]."""
+        new_of_old = np.empty_like(order)
+        new_of_old[order] = np.arange(order.shape[0])
+        return self.reindex(new_of_old, order.shape[0])
 
-        Pair history is re-keyed to the new indices; the list must then be rebuilt."""
-        inv = np.empty_like(order)
-        inv[order] = np.arange(order.shape[0])
+    def reindex(self, new_of_old, n_new):
+        """A contact state for a new set of disks: old disk k becomes new_of_old[k], or
+        is gone where that is −1. Shear history follows surviving pairs; pairs with a
+        removed disk are dropped. The list must then be rebuilt (built = False)."""
         npairs = int(self.counters[0])
-        a = inv[self.pair_i[:npairs].astype(np.int64)]
-        b = inv[self.pair_j[:npairs].astype(np.int64)]
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        keep = self.pair_ft[:npairs] != 0.0
-        lo, hi, ft = lo[keep], hi[keep], self.pair_ft[:npairs][keep]
-        # a pair swapped i↔j flips n and t, so ft (along t, force on j) keeps its sign:
-        # the force on the new j is minus the force on the old j, and t flipped too.
+        a = new_of_old[self.pair_i[:npairs].astype(np.int64)]
+        b = new_of_old[self.pair_j[:npairs].astype(np.int64)]
+        keep = (a >= 0) & (b >= 0) & (self.pair_ft[:npairs] != 0.0)
+        # a pair swapped i↔j flips n and t: the force on the new j is minus the force on
+        # the old j, and t flipped too, so ft (along t, force on j) keeps its sign
+        lo, hi = np.minimum(a, b)[keep], np.maximum(a, b)[keep]
+        ft = self.pair_ft[:npairs][keep]
         srt = np.lexsort((hi, lo))
-        lo, hi, ft = lo[srt], hi[srt], ft[srt]
-        self.row_start[:] = np.searchsorted(lo, np.arange(self.n + 1))
-        self.pair_i[: lo.shape[0]] = lo
-        self.pair_j[: lo.shape[0]] = hi
-        self.pair_ft[: lo.shape[0]] = ft
-        self.counters[0] = lo.shape[0]
-        self.wall_ft = self.wall_ft[order].copy()
-        self.built = False
+        out = ContactState(n_new, self.skin)
+        m = lo.shape[0]
+        if m > out.pair_j.shape[0]:
+            out.grow_pairs(m)
+        out.row_start[:] = np.searchsorted(lo[srt], np.arange(n_new + 1))
+        out.pair_i[:m] = lo[srt]
+        out.pair_j[:m] = hi[srt]
+        out.pair_ft[:m] = ft[srt]
+        out.counters[0] = m
+        out.counters[2] = self.counters[2]
+        alive = new_of_old >= 0
+        out.wall_ft[new_of_old[alive]] = self.wall_ft[alive]
+        out.energy[:] = self.energy
+        out.dt = self.dt
+        return out

@@ -151,7 +151,7 @@ def spatial_sort(scene):
     for name in ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque"):
         setattr(scene, name, np.ascontiguousarray(getattr(scene, name)[order]))
     if scene._contacts is not None:
-        scene._contacts.permute(order)
+        scene._contacts = scene._contacts.permute(order)
     return order
 
 

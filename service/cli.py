@@ -79,6 +79,92 @@ def pack(
             typer.echo(f"{k:>14}  {v:.6g}" if isinstance(v, float) else f"{k:>14}  {v}")
 
 
+def _progress_printer():
+    """A progress callback that writes one line per update to stderr."""
+    t0 = time.perf_counter()
+
+    def progress(fraction, phase, message):
+        typer.echo(f"[{time.perf_counter() - t0:7.1f} s {100 * fraction:5.1f} %] {phase}: "
+                   f"{message}", err=True)
+
+    return progress
+
+
+def _print_summary(summary):
+    typer.echo(f"spec {summary['spec_hash'][:12]}  steps {summary['timing']['steps']}  "
+               f"wall {summary['timing']['wall_seconds']:.1f} s")
+    header = (f"{'sigma_v':>8} {'kind':>11} {'e_before':>9} {'e_after':>9} {'delta_e':>9} "
+              f"{'K0_before':>9} {'K0_after':>9} {'n_before':>8} {'n_after':>8} "
+              f"{'B':>6} {'K0_eq10':>8}")
+    typer.echo(header)
+    for w in summary["wetting"]:
+        b = w["fractal_after"]["B"]
+        k10 = w["k0_eq10_after"]
+        typer.echo(f"{w['sigma_v_mpa']:>8.3f} {w['kind']:>11} {w['e_before']:>9.4f} "
+                   f"{w['e_after']:>9.4f} {w['delta_e']:>9.4f} {w['k0_before']:>9.3f} "
+                   f"{w['k0_after']:>9.3f} {w['n_particles_before']:>8} "
+                   f"{w['n_particles_after']:>8} "
+                   f"{'-' if b is None else format(b, '.3f'):>6} "
+                   f"{'-' if k10 is None else format(k10, '.3f'):>8}")
+    for warning in summary["warnings"]:
+        typer.echo(f"warning: {warning}", err=True)
+
+
+@app.command()
+def run(
+    spec: Annotated[Path, typer.Argument(help="experiment spec, TOML or JSON")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="HDF5 results file")],
+    checkpoint: Annotated[Path | None, typer.Option(
+        help="checkpoint file: resume from it if present (default: OUT.ckpt)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+):
+    """Run one experiment locally: compression, wetting, analysis; write OUT (HDF5)."""
+    import engine
+    from engine.spec import SpecError, load_spec
+
+    try:
+        experiment = load_spec(spec)
+    except SpecError as exc:
+        typer.echo(f"error: bad spec {spec}:", err=True)
+        for path, msg in exc.errors:
+            typer.echo(f"  {path or '(spec)'}: {msg}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ckpt = checkpoint if checkpoint is not None else out.with_name(out.name + ".ckpt")
+    try:
+        summary = engine.run(experiment, out, progress=_progress_printer(), checkpoint=ckpt)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted; resume with the same command (checkpoint {ckpt})", err=True)
+        raise typer.Exit(EXIT_FAILED)
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+
+
+@app.command()
+def plot(
+    results_file: Annotated[Path, typer.Argument(help="HDF5 results file of wetdem run")],
+    out: Annotated[Path, typer.Option("--out", help="directory for the PNG files")],
+):
+    """Draw the paper's kinds of figures from a results file into a directory."""
+    from engine import plots, results
+
+    if not results_file.is_file():
+        typer.echo(f"error: no such results file: {results_file}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    try:
+        res = results.load(results_file)
+    except (OSError, KeyError) as exc:
+        typer.echo(f"error: {results_file} is not a wetdem results file ({exc})", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    for path in plots.write_all(res, out):
+        typer.echo(str(path))
+
+
 @app.command()
 def version():
     """Print the wetdem version."""

@@ -1,0 +1,42 @@
+"""engine.run: one experiment from spec to results file, resumable from a checkpoint."""
+
+import os
+
+from . import results
+from .protocol import Context, run_stages
+from .spec import Experiment, canonical_json, load_spec, spec_hash
+from .state_io import load as load_checkpoint
+
+
+def run(experiment, out_path, progress=None, checkpoint=None):
+    """Run `experiment` (an Experiment, a dict, JSON/TOML text or a spec file path) and
+    write its HDF5 results to out_path atomically; return the summary (a JSON-ready
+    dict).
+
+    progress(fraction, phase, message) is called at stage boundaries and about twice a
+    second; raising protocol.Interrupted from it stops the run. checkpoint: a file path;
+    the run saves its whole state there at stage boundaries and every
+    numerics.checkpoint_every_s wall seconds, resumes from it if it exists, and deletes
+    it once the results are written. A resumed run gives bitwise the same numbers.
+    """
+    spec = experiment if isinstance(experiment, Experiment) else load_spec(experiment)
+    canon = canonical_json(spec)
+    digest = spec_hash(spec)
+    ctx = Context(spec, progress, checkpoint)
+    if checkpoint is not None and os.path.exists(checkpoint):
+        tree = load_checkpoint(checkpoint)
+        if tree["spec"] != canon:
+            raise ValueError(f"checkpoint {checkpoint} belongs to another spec")
+        ctx.restore(tree)
+    run_stages(ctx)
+    analyses = {label: results.analyze_state(st) for label, st in ctx.states.items()}
+    timing = {"wall_seconds": ctx.elapsed(), "steps": int(ctx.records["steps"])}
+    summary = results.build_summary(digest, ctx.records, analyses, timing,
+                                    spec.protocol.reference_curve)
+    results.write(out_path, canon, summary, results.provenance(spec, digest, timing),
+                  ctx.records, ctx.states, analyses)
+    if checkpoint is not None and os.path.exists(checkpoint):
+        os.remove(checkpoint)
+    if progress is not None:
+        progress(1.0, "done", f"results in {out_path}")
+    return summary

@@ -1,0 +1,92 @@
+"""Exact saving and loading of run state: scenes with their contact state, nested records.
+
+Arrays go to HDF5 datasets bit for bit; everything else (numbers, strings, lists, dicts
+of those) to JSON, whose float repr round-trips exactly. Files are written to
+`<path>.tmp` and renamed, so a reader never sees half a file.
+"""
+
+import json
+import os
+
+import h5py
+import numpy as np
+
+from .scene import ContactState, Scene
+
+_SCENE_ARRAYS = ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque")
+_CONTACT_ARRAYS = ("row_start", "pair_i", "pair_j", "pair_ft", "wc_p", "wc_w", "wall_ft",
+                   "x_build", "y_build", "r_build", "box_build", "wall_fn", "wall_nc",
+                   "counters", "energy")
+
+
+def scene_to_dict(scene):
+    """Everything needed to continue a scene bitwise (arrays copied)."""
+    d = {name: getattr(scene, name).copy() for name in _SCENE_ARRAYS}
+    d["meta"] = {"box": scene.box, "t": scene.t, "steps": scene.steps, "skin": scene.skin}
+    st = scene._contacts
+    if st is not None:
+        d["contacts"] = {name: getattr(st, name).copy() for name in _CONTACT_ARRAYS}
+        d["contacts"]["meta"] = {"n": st.n, "skin": st.skin, "built": st.built, "dt": st.dt}
+    return d
+
+
+def scene_from_dict(d):
+    meta = d["meta"]
+    s = Scene(d["x"], d["y"], d["r"], d["vx"], d["vy"], d["omega"], box=meta["box"])
+    s.fx[:] = d["fx"]
+    s.fy[:] = d["fy"]
+    s.torque[:] = d["torque"]
+    s.t = meta["t"]
+    s.steps = meta["steps"]
+    s.skin = meta["skin"]
+    if "contacts" in d:
+        c = d["contacts"]
+        cm = c["meta"]
+        st = ContactState(cm["n"], cm["skin"])
+        for name in _CONTACT_ARRAYS:
+            setattr(st, name, np.array(c[name], copy=True))
+        st._alloc_tmp(st.pair_j.shape[0])
+        st.built = cm["built"]
+        st.dt = cm["dt"]
+        s._contacts = st
+    return s
+
+
+def write_tree(group, tree):
+    """Write a nested dict: arrays as datasets, the rest as JSON in attrs."""
+    plain = {}
+    for key, value in tree.items():
+        if isinstance(value, np.ndarray):
+            group.create_dataset(key, data=value)
+        elif isinstance(value, dict) and _has_arrays(value):
+            write_tree(group.create_group(key), value)
+        else:
+            plain[key] = value
+    if plain:
+        group.attrs["json"] = json.dumps(plain, allow_nan=True)
+
+
+def _has_arrays(tree):
+    return any(isinstance(v, np.ndarray) or (isinstance(v, dict) and _has_arrays(v))
+               for v in tree.values())
+
+
+def read_tree(group):
+    tree = json.loads(group.attrs["json"]) if "json" in group.attrs else {}
+    for key, item in group.items():
+        tree[key] = read_tree(item) if isinstance(item, h5py.Group) else item[()]
+    return tree
+
+
+def save_atomic(path, tree):
+    """Write `tree` to an HDF5 file at path via path.tmp and a rename."""
+    path = os.fspath(path)
+    tmp = path + ".tmp"
+    with h5py.File(tmp, "w") as f:
+        write_tree(f, tree)
+    os.replace(tmp, path)
+
+
+def load(path):
+    with h5py.File(os.fspath(path), "r") as f:
+        return read_tree(f)

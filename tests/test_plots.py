@@ -1,0 +1,147 @@
+"""engine.plots: names, PNG rendering and write_all on small real results files."""
+
+import io
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+import engine
+from engine import plots
+from engine.results import load
+
+BREAKAGE_SPEC = {
+    "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 40,
+                 "width_mm": 35.0, "seed": 1},
+    "material": {"friction": 0.5, "breakage": {"ref_strength_mpa": 10.0}},
+    "protocol": {"wet_at_mpa": [0.3], "ramp_increment_mpa": 0.15, "reference_curve": True,
+                 "wetting": {"kind": "breakage", "ref_strength_mpa": 1.0},
+                 "equilibrium": {"tolerance": 1e-2}},
+}
+
+LUBRICATION_SPEC = {
+    "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 40,
+                 "width_mm": 35.0, "seed": 2},
+    "material": {"friction": 1.0},
+    "protocol": {"wet_at_mpa": [0.2], "ramp_increment_mpa": 0.1, "reference_curve": False,
+                 "wetting": {"kind": "lubrication", "friction": 0.3},
+                 "equilibrium": {"tolerance": 1e-2}},
+}
+
+
+@pytest.fixture(scope="module")
+def brk(tmp_path_factory):
+    path = tmp_path_factory.mktemp("plots") / "brk.h5"
+    engine.run(BREAKAGE_SPEC, path)
+    return load(path)
+
+
+@pytest.fixture(scope="module")
+def lub(tmp_path_factory):
+    path = tmp_path_factory.mktemp("plots") / "lub.h5"
+    engine.run(LUBRICATION_SPEC, path)
+    return load(path)
+
+
+def _decode(png):
+    assert isinstance(png, bytes)
+    assert png.startswith(b"\x89PNG\r\n\x1a\n")
+    return mpimg.imread(io.BytesIO(png), format="png")
+
+
+def _check_image(results, name, png):
+    img = _decode(png)
+    w, h = plots.size_px(results, name)
+    assert img.shape[:2] == (h, w), name
+    # something was drawn: not a blank canvas
+    assert float(np.std(img[..., :3])) > 0.02, name
+
+
+def test_fixture_breaks_grains(brk):
+    w = brk.summary["wetting"][0]
+    assert w["n_particles_after"] > w["n_particles_before"]
+    assert "reference_compression" in brk.curves
+
+
+def test_breakage_plot_names(brk):
+    names = plots.plot_names(brk)
+    assert names == [
+        "compression", "stress_path", "fabric_0.300MPa", "forces_0.300MPa", "gsd",
+        "fractal", "specimen_initial", "specimen_0.300MPa_before",
+        "specimen_0.300MPa_after", "forcechains_initial", "forcechains_0.300MPa_before",
+        "forcechains_0.300MPa_after"]
+    assert plots.plot_names(brk) == names  # stable
+
+
+def test_every_breakage_plot_renders(brk):
+    for name in plots.plot_names(brk):
+        _check_image(brk, name, plots.render(brk, name))
+
+
+def test_fixed_sizes(brk):
+    # 6 × 4.5 in at 110 dpi
+    img = _decode(plots.render(brk, "compression"))
+    assert img.shape[:2] == (495, 660)
+    img = _decode(plots.render(brk, "gsd"))
+    assert img.shape[:2] == (495, 660)
+    # a map is 6 in wide, its height follows the box
+    img = _decode(plots.render(brk, "specimen_initial"))
+    assert img.shape[1] == 660
+    xmin, xmax, ymin, ymax = brk.states["initial"]["box"]
+    h_in = img.shape[0] / plots.DPI
+    assert 3.5 <= h_in <= 7.0
+    assert h_in > 0.5 * 6.0 * (ymax - ymin) / (xmax - xmin)
+
+
+def test_maps_follow_box_aspect(brk):
+    # the after-breakage box is lower (compaction), so its map is not taller
+    before = _decode(plots.render(brk, "specimen_0.300MPa_before"))
+    after = _decode(plots.render(brk, "specimen_0.300MPa_after"))
+    assert after.shape[0] <= before.shape[0]
+
+
+def test_unknown_name_raises_key_error(brk):
+    with pytest.raises(KeyError, match="no_such_plot"):
+        plots.render(brk, "no_such_plot")
+    with pytest.raises(KeyError, match="available"):
+        plots.render(brk, "fabric_9.999MPa")
+
+
+def test_write_all(brk, tmp_path):
+    out = tmp_path / "figs" / "nested"
+    paths = plots.write_all(brk, out)
+    names = plots.plot_names(brk)
+    assert [p.name for p in paths] == [f"{n}.png" for n in names]
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{n}.png" for n in names)
+    for p, n in zip(paths, names):
+        _check_image(brk, n, p.read_bytes())
+
+
+def test_lubrication_has_no_gsd_or_fractal(lub):
+    names = plots.plot_names(lub)
+    assert "gsd" not in names and "fractal" not in names
+    for n in ("compression", "stress_path", "fabric_0.200MPa", "forces_0.200MPa",
+              "specimen_initial", "specimen_0.200MPa_after", "forcechains_0.200MPa_after"):
+        assert n in names
+    with pytest.raises(KeyError):
+        plots.render(lub, "gsd")
+    for name in names:
+        _check_image(lub, name, plots.render(lub, name))
+
+
+def test_jumps_drawn_on_compression(brk):
+    """The compression plot changes when the wetting jumps are removed from the summary
+    (they are drawn), and the reference curve is drawn when present."""
+    full = _decode(plots.render(brk, "compression"))
+
+    class Stripped:
+        pass
+
+    s = Stripped()
+    s.spec, s.curves, s.states, s.analysis = brk.spec, brk.curves, brk.states, brk.analysis
+    s.summary = {**brk.summary, "wetting": []}
+    no_jumps = _decode(plots.render(s, "compression"))
+    assert full.shape == no_jumps.shape
+    assert np.abs(full - no_jumps).max() > 0.1
+    # without wetting there are no per-wetting plots
+    assert not any(n.startswith(("fabric_", "forces_")) for n in plots.plot_names(s))
