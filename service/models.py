@@ -1,0 +1,94 @@
+"""The system of record: SQLAlchemy 2 models. Times are UTC epoch seconds (floats), which
+compare the same way in SQLite and PostgreSQL."""
+
+import enum
+
+from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer,
+                        String, Text)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+
+class JobState(str, enum.Enum):
+    """One enum for job states: the same strings in the database, the API and the CLI."""
+
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    cancelled = "cancelled"
+
+
+FINISHED = (JobState.succeeded.value, JobState.failed.value, JobState.cancelled.value)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Experiment(Base):
+    """A validated spec, stored once per canonical JSON."""
+
+    __tablename__ = "experiments"
+    spec_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    spec_json: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[float] = mapped_column(Float)
+
+
+class Sweep(Base):
+    __tablename__ = "sweeps"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    body_json: Mapped[str] = mapped_column(Text)        # base, grid, zip, overrides
+    varied: Mapped[list] = mapped_column(JSON)           # dotted paths that vary
+    n_jobs: Mapped[int] = mapped_column(Integer)
+    cancelled: Mapped[bool] = mapped_column(Boolean, default=False)
+    schedule_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    created_at: Mapped[float] = mapped_column(Float)
+
+
+class Job(Base):
+    __tablename__ = "jobs"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    sweep_id: Mapped[str | None] = mapped_column(ForeignKey("sweeps.id"), nullable=True)
+    spec_hash: Mapped[str] = mapped_column(ForeignKey("experiments.spec_hash"))
+    engine_version: Mapped[str] = mapped_column(String(32))
+    state: Mapped[str] = mapped_column(String(16), default=JobState.queued.value)
+    priority: Mapped[int] = mapped_column(Integer, default=0)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    max_attempts: Mapped[int] = mapped_column(Integer, default=3)
+    lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_token: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    lease_expires_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    heartbeat_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    phase: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    message: Mapped[str | None] = mapped_column(Text, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    params: Mapped[dict] = mapped_column(JSON, default=dict)  # varied parameters
+    seq: Mapped[int] = mapped_column(BigInteger, default=0)   # order within a sweep
+    created_at: Mapped[float] = mapped_column(Float)
+    started_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    finished_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    result_path: Mapped[str | None] = mapped_column(Text, nullable=True)
+    result_checksum: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    reused_from: Mapped[str | None] = mapped_column(String(32), nullable=True)
+
+    __table_args__ = (
+        Index("ix_jobs_claim", "state", "priority", "created_at"),
+        Index("ix_jobs_sweep", "sweep_id"),
+        Index("ix_jobs_reuse", "spec_hash", "engine_version", "state"),
+    )
+
+
+class JobEvent(Base):
+    """Append-only: who did what to which job when."""
+
+    __tablename__ = "job_events"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"),
+                                        index=True)
+    at: Mapped[float] = mapped_column(Float)
+    actor: Mapped[str] = mapped_column(String(200))
+    event: Mapped[str] = mapped_column(String(32))
+    detail: Mapped[str | None] = mapped_column(Text, nullable=True)

@@ -1,0 +1,348 @@
+"""The job queue: every statement about jobs' states lives here (design.md "The queue").
+
+Each operation is one transaction: the state change (one UPDATE … RETURNING, or an
+INSERT) and its line in the append-only job_events log. A worker's writes about a job
+(heartbeat, finish, fail, release) carry its lease token in the WHERE clause, so a worker
+that lost its lease — expired, or the job was cancelled — changes nothing.
+
+Claims are one atomic statement: on SQLite `UPDATE … WHERE id = (SELECT … LIMIT 1)
+RETURNING …` inside BEGIN IMMEDIATE; on PostgreSQL the same through a CTE with
+`FOR UPDATE SKIP LOCKED`. A claim also takes running jobs whose lease expired.
+"""
+
+import json
+import secrets
+import time
+
+from sqlalchemy import text
+
+from engine import __version__ as ENGINE_VERSION
+
+from .models import FINISHED, JobState
+
+QUEUED, RUNNING = JobState.queued.value, JobState.running.value
+SUCCEEDED, FAILED, CANCELLED = (JobState.succeeded.value, JobState.failed.value,
+                                JobState.cancelled.value)
+
+JOB_COLUMNS = ("id, sweep_id, spec_hash, engine_version, state, priority, attempts, "
+               "max_attempts, lease_owner, lease_expires_at, heartbeat_at, progress, phase, "
+               "message, error, params, seq, created_at, started_at, finished_at, "
+               "result_path, result_checksum, summary_json, reused_from")
+
+
+def new_id(kind):
+    """IDs carry their kind: j… jobs, s… sweeps, c… schedules."""
+    return kind + secrets.token_hex(8)
+
+
+def _event(conn, job_id, actor, event, detail=None, at=None):
+    conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
+                      "VALUES (:j, :at, :actor, :event, :detail)"),
+                 {"j": job_id, "at": at or time.time(), "actor": actor, "event": event,
+                  "detail": None if detail is None else json.dumps(detail)})
+
+
+def _row(r):
+    if r is None:
+        return None
+    d = dict(r._mapping)
+    if isinstance(d.get("params"), str):
+        d["params"] = json.loads(d["params"])
+    return d
+
+
+# ------------------------------------------------------------------ submitting
+
+
+def store_experiments(conn, specs):
+    """Insert (spec_hash, canonical JSON) pairs that are not stored yet."""
+    now = time.time()
+    rows = [{"h": h, "s": s, "t": now} for h, s in specs]
+    if not rows:
+        return
+    if conn.dialect.name == "sqlite":
+        sql = ("INSERT OR IGNORE INTO experiments (spec_hash, spec_json, created_at) "
+               "VALUES (:h, :s, :t)")
+    else:
+        sql = ("INSERT INTO experiments (spec_hash, spec_json, created_at) "
+               "VALUES (:h, :s, :t) ON CONFLICT (spec_hash) DO NOTHING")
+    conn.execute(text(sql), rows)
+
+
+def reusable_results(conn, hashes):
+    """spec_hash → the oldest succeeded job of this engine version with its result."""
+    if not hashes:
+        return {}
+    out = {}
+    hashes = list(set(hashes))
+    for k in range(0, len(hashes), 500):
+        chunk = hashes[k:k + 500]
+        params = {f"h{i}": h for i, h in enumerate(chunk)}
+        marks = ", ".join(f":h{i}" for i in range(len(chunk)))
+        rows = conn.execute(text(
+            f"SELECT id, spec_hash, result_path, result_checksum, summary_json FROM jobs "
+            f"WHERE state = 'succeeded' AND engine_version = :v AND spec_hash IN ({marks}) "
+            f"AND reused_from IS NULL ORDER BY finished_at, id"),
+            {"v": ENGINE_VERSION, **params}).fetchall()
+        for r in rows:
+            out.setdefault(r.spec_hash, r)
+    return out
+
+
+def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
+    """Insert jobs: dicts with spec_hash, spec_json, priority, params. A job whose
+    (spec hash, engine version) already succeeded is created succeeded, sharing that
+    result (`reused_from`), unless force. Returns the new job rows."""
+    store_experiments(conn, [(j["spec_hash"], j["spec_json"]) for j in jobs])
+    reuse = {} if force else reusable_results(conn, [j["spec_hash"] for j in jobs])
+    now = time.time()
+    rows, events = [], []
+    for seq, j in enumerate(jobs):
+        jid = new_id("j")
+        prev = reuse.get(j["spec_hash"])
+        row = {"id": jid, "sweep_id": sweep_id, "spec_hash": j["spec_hash"],
+               "engine_version": ENGINE_VERSION, "priority": int(j.get("priority", 0)),
+               "max_attempts": max_attempts, "params": json.dumps(j.get("params", {})),
+               "seq": seq, "created_at": now, "state": QUEUED, "progress": 0.0,
+               "finished_at": None, "result_path": None, "result_checksum": None,
+               "summary_json": None, "reused_from": None, "phase": None}
+        if prev is not None:
+            row.update(state=SUCCEEDED, progress=1.0, finished_at=now,
+                       result_path=prev.result_path, result_checksum=prev.result_checksum,
+                       summary_json=prev.summary_json, reused_from=prev.id, phase="reused")
+        rows.append(row)
+        events.append({"j": jid, "at": now, "actor": actor,
+                       "event": "reused" if prev is not None else "queued",
+                       "detail": json.dumps({"from": prev.id} if prev is not None else
+                                            {"force": bool(force)})})
+    conn.execute(text(
+        "INSERT INTO jobs (id, sweep_id, spec_hash, engine_version, state, priority, "
+        "attempts, max_attempts, progress, phase, params, seq, created_at, finished_at, "
+        "result_path, result_checksum, summary_json, reused_from) VALUES (:id, :sweep_id, "
+        ":spec_hash, :engine_version, :state, :priority, 0, :max_attempts, :progress, "
+        ":phase, :params, :seq, :created_at, :finished_at, :result_path, "
+        ":result_checksum, :summary_json, :reused_from)"), rows)
+    conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
+                      "VALUES (:j, :at, :actor, :event, :detail)"), events)
+    return rows
+
+
+# ------------------------------------------------------------------ workers
+
+
+def claim(conn, worker, lease_seconds, now=None):
+    """Take the most urgent queued job, or a running one whose lease expired.
+    Returns the job (with its new lease_token and spec_json) or None."""
+    now = time.time() if now is None else now
+    token = secrets.token_hex(16)
+    args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds}
+    pick = ("SELECT id FROM jobs WHERE (state = 'queued' OR (state = 'running' "
+            "AND lease_expires_at < :now)) AND attempts < max_attempts "
+            "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
+    sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
+            "lease_expires_at = :exp, heartbeat_at = :now, attempts = attempts + 1, "
+            "started_at = COALESCE(started_at, :now), error = NULL")
+    if conn.dialect.name == "postgresql":
+        sql = (f"WITH c AS ({pick} FOR UPDATE SKIP LOCKED) UPDATE jobs SET {sets} "
+               f"FROM c WHERE jobs.id = c.id RETURNING jobs.id, jobs.attempts, "
+               f"jobs.spec_hash")
+    else:
+        sql = f"UPDATE jobs SET {sets} WHERE id = ({pick}) RETURNING id, attempts, spec_hash"
+    r = conn.execute(text(sql), args).fetchone()
+    if r is None:
+        return None
+    spec = conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
+                        {"h": r.spec_hash}).scalar_one()
+    _event(conn, r.id, worker, "claimed", {"attempt": r.attempts}, at=now)
+    return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
+            "spec_json": spec, "lease_token": token}
+
+
+def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, message=None):
+    """Renew the lease and report progress. False: the lease is lost (expired and taken,
+    or cancelled) — stop working on the job."""
+    now = time.time()
+    r = conn.execute(text(
+        "UPDATE jobs SET lease_expires_at = :exp, heartbeat_at = :now, "
+        "progress = COALESCE(:p, progress), phase = COALESCE(:ph, phase), "
+        "message = COALESCE(:m, message) "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"exp": now + lease_seconds, "now": now, "p": progress, "ph": phase, "m": message,
+         "id": job_id, "tok": token}).fetchone()
+    return r is not None
+
+
+def finish(conn, job_id, token, worker, result_path, checksum, summary_json):
+    now = time.time()
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'succeeded', progress = 1.0, phase = 'done', "
+        "finished_at = :now, result_path = :path, result_checksum = :sum, "
+        "summary_json = :summary, message = NULL, lease_token = NULL, lease_expires_at = NULL "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"now": now, "path": result_path, "sum": checksum, "summary": summary_json,
+         "id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "succeeded", {"checksum": checksum}, at=now)
+    return r is not None
+
+
+def fail(conn, job_id, token, worker, error):
+    """The engine raised: the job fails with that error (a deterministic failure is not
+    retried; use retry after fixing the cause)."""
+    now = time.time()
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'failed', error = :err, finished_at = :now, "
+        "lease_token = NULL, lease_expires_at = NULL "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"err": error, "now": now, "id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "failed", {"error": error[-2000:]}, at=now)
+    return r is not None
+
+
+def release(conn, job_id, token, worker, reason="worker stopping"):
+    """Give a running job back to the queue (SIGTERM): another worker resumes it from
+    its checkpoint; the attempt does not count."""
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
+        "lease_expires_at = NULL, attempts = attempts - 1 "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "released", {"reason": reason})
+    return r is not None
+
+
+def requeue_expired(conn, actor="service", now=None):
+    """Running jobs whose lease expired: back to the queue, or failed past the attempt
+    limit with their last error. Returns (requeued ids, failed ids)."""
+    now = time.time() if now is None else now
+    requeued = conn.execute(text(
+        "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
+        "lease_expires_at = NULL "
+        "WHERE state = 'running' AND lease_expires_at < :now AND attempts < max_attempts "
+        "RETURNING id"), {"now": now}).scalars().all()
+    failed = conn.execute(text(
+        "UPDATE jobs SET state = 'failed', finished_at = :now, lease_token = NULL, "
+        "lease_expires_at = NULL, error = COALESCE(error, "
+        "'lease expired: the worker stopped heartbeating') "
+        "WHERE state = 'running' AND lease_expires_at < :now AND attempts >= max_attempts "
+        "RETURNING id"), {"now": now}).scalars().all()
+    for jid in requeued:
+        _event(conn, jid, actor, "requeued", {"reason": "lease expired"}, at=now)
+    for jid in failed:
+        _event(conn, jid, actor, "failed", {"reason": "lease expired, attempts used up"},
+               at=now)
+    return list(requeued), list(failed)
+
+
+# ------------------------------------------------------------------ users
+
+
+def cancel(conn, job_id, actor):
+    """Queued or running → cancelled (a running job's lease is revoked: its worker sees
+    that at its next heartbeat and ends the child). Returns (changed, state); state is
+    None if there is no such job."""
+    now = time.time()
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'cancelled', finished_at = :now, lease_token = NULL, "
+        "lease_expires_at = NULL WHERE id = :id AND state IN ('queued', 'running') "
+        "RETURNING id"), {"id": job_id, "now": now}).fetchone()
+    if r is not None:
+        _event(conn, job_id, actor, "cancelled", at=now)
+        return True, CANCELLED
+    return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
+                               {"id": job_id}).scalar()
+
+
+def retry(conn, job_id, actor):
+    """Failed or cancelled → queued with fresh attempts. Returns (changed, state); state
+    is None if there is no such job."""
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'queued', attempts = 0, error = NULL, finished_at = NULL, "
+        "progress = 0.0, phase = NULL, message = NULL "
+        "WHERE id = :id AND state IN ('failed', 'cancelled') RETURNING id"),
+        {"id": job_id}).fetchone()
+    if r is not None:
+        _event(conn, job_id, actor, "retried")
+        return True, QUEUED
+    return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
+                               {"id": job_id}).scalar()
+
+
+def cancel_sweep(conn, sweep_id, actor):
+    now = time.time()
+    ids = conn.execute(text(
+        "UPDATE jobs SET state = 'cancelled', finished_at = :now, lease_token = NULL, "
+        "lease_expires_at = NULL WHERE sweep_id = :s AND state IN ('queued', 'running') "
+        "RETURNING id"), {"s": sweep_id, "now": now}).scalars().all()
+    conn.execute(text("UPDATE sweeps SET cancelled = :t WHERE id = :s"),
+                 {"s": sweep_id, "t": True})
+    for jid in ids:
+        _event(conn, jid, actor, "cancelled", {"sweep": sweep_id}, at=now)
+    return list(ids)
+
+
+def delete_sweep(conn, sweep_id):
+    """Remove a finished or cancelled sweep and its jobs. Returns the result paths no
+    remaining job uses (for the caller to delete), or None if jobs are still active."""
+    active = conn.execute(text(
+        "SELECT COUNT(*) FROM jobs WHERE sweep_id = :s AND state IN ('queued', 'running')"),
+        {"s": sweep_id}).scalar()
+    if active:
+        return None
+    paths = set(conn.execute(text(
+        "SELECT DISTINCT result_path FROM jobs WHERE sweep_id = :s "
+        "AND result_path IS NOT NULL"), {"s": sweep_id}).scalars().all())
+    conn.execute(text("DELETE FROM job_events WHERE job_id IN "
+                      "(SELECT id FROM jobs WHERE sweep_id = :s)"), {"s": sweep_id})
+    conn.execute(text("DELETE FROM jobs WHERE sweep_id = :s"), {"s": sweep_id})
+    conn.execute(text("DELETE FROM sweeps WHERE id = :s"), {"s": sweep_id})
+    still = set(conn.execute(text(
+        "SELECT DISTINCT result_path FROM jobs WHERE result_path IS NOT NULL")).scalars())
+    return sorted(paths - still)
+
+
+# ------------------------------------------------------------------ reading
+
+
+def get_job(conn, job_id):
+    return _row(conn.execute(text(f"SELECT {JOB_COLUMNS} FROM jobs WHERE id = :id"),
+                             {"id": job_id}).fetchone())
+
+
+def list_jobs(conn, state=None, sweep=None, limit=1000):
+    where, args = [], {"lim": limit}
+    if state:
+        where.append("state = :state")
+        args["state"] = state
+    if sweep:
+        where.append("sweep_id = :sweep")
+        args["sweep"] = sweep
+    cond = ("WHERE " + " AND ".join(where)) if where else ""
+    rows = conn.execute(text(f"SELECT {JOB_COLUMNS} FROM jobs {cond} "
+                             f"ORDER BY created_at DESC, seq DESC LIMIT :lim"), args)
+    return [_row(r) for r in rows]
+
+
+def job_events(conn, job_id):
+    rows = conn.execute(text("SELECT at, actor, event, detail FROM job_events "
+                             "WHERE job_id = :id ORDER BY id"), {"id": job_id})
+    return [{"at": r.at, "actor": r.actor, "event": r.event,
+             "detail": json.loads(r.detail) if r.detail else None} for r in rows]
+
+
+def spec_of(conn, spec_hash):
+    return conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
+                        {"h": spec_hash}).scalar()
+
+
+def sweep_counts(conn, sweep_id):
+    rows = conn.execute(text("SELECT state, COUNT(*) AS n, SUM(progress) AS p FROM jobs "
+                             "WHERE sweep_id = :s GROUP BY state"), {"s": sweep_id})
+    counts = {s.value: 0 for s in JobState}
+    progress = 0.0
+    for r in rows:
+        counts[r.state] = r.n
+        progress += float(r.p or 0.0) if r.state not in FINISHED else float(r.n)
+    return counts, progress

@@ -1,0 +1,68 @@
+"""Server side of the command line: `serve`, `worker` and `up` (service + workers).
+
+The service never imports `worker` (design.md): workers are started as processes,
+`python -m worker …`, with the same WETDEM_* environment, so they find the same queue.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+
+from .settings import Settings
+
+
+def settings_env(settings: Settings) -> dict:
+    """The environment that gives a child process the same settings."""
+    env = dict(os.environ)
+    env["WETDEM_DATA_DIR"] = str(settings.data_dir.resolve())
+    if settings.database_url:
+        env["WETDEM_DATABASE_URL"] = settings.database_url
+    for name in ("lease_seconds", "heartbeat_seconds", "max_attempts"):
+        env[f"WETDEM_{name.upper()}"] = str(getattr(settings, name))
+    return env
+
+
+def serve(settings: Settings, host: str, port: int, log_level: str = "info"):
+    """Run the API in this process until interrupted."""
+    import uvicorn
+
+    from .app import create_app
+
+    settings.ensure_dirs()
+    uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)
+
+
+def start_workers(settings: Settings, concurrency: int, burst: bool = False):
+    """Start one worker supervisor process with `concurrency` job slots."""
+    cmd = [sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
+    if burst:
+        cmd.append("--burst")
+    return subprocess.Popen(cmd, env=settings_env(settings))
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0):
+    """SIGTERM (the worker releases its jobs), then SIGKILL if it lingers."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def up(settings: Settings, host: str, port: int, workers: int):
+    """The service and its workers together, on the embedded defaults (SQLite in the
+    data directory). Ctrl-C or SIGTERM stops both; running jobs are released."""
+    settings.ensure_dirs()
+    from .db import Database
+
+    db = Database(settings.sqlalchemy_url)
+    db.upgrade()  # before the worker and the service race to create the schema
+    db.dispose()
+    proc = start_workers(settings, workers)
+    try:
+        serve(settings, host, port)  # uvicorn returns on SIGINT/SIGTERM
+    finally:
+        stop(proc)

@@ -1,0 +1,54 @@
+"""Settings from WETDEM_* environment variables (pydantic-settings).
+
+`serve`, `worker` and `up` read the same settings, so a worker started with the same
+environment finds the service's queue and results.
+"""
+
+from functools import cached_property
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="WETDEM_", extra="ignore")
+
+    data_dir: Path = Field(Path("./wetdem-data"),
+                           description="holds the SQLite database, results and checkpoints")
+    database_url: str | None = Field(None, description="any SQLAlchemy URL; default SQLite "
+                                                        "in the data directory")
+    host: str = "127.0.0.1"
+    port: int = 8000
+    lease_seconds: float = Field(20.0, gt=0, description="a worker's claim lasts this long "
+                                                         "without a heartbeat")
+    heartbeat_seconds: float = Field(1.0, gt=0)
+    max_attempts: int = Field(3, ge=1, description="claims of one job before it fails")
+    sweeper_seconds: float = Field(2.0, gt=0, description="how often expired leases are "
+                                                          "requeued by the service")
+    max_sweep_jobs: int = Field(10_000, ge=1)
+    max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
+    max_particles: int = Field(200_000, ge=1)
+    url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
+
+    @cached_property
+    def sqlalchemy_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'wetdem.db').resolve()}"
+
+    @property
+    def results_dir(self) -> Path:
+        return self.data_dir / "results"
+
+    @property
+    def checkpoints_dir(self) -> Path:
+        return self.data_dir / "checkpoints"
+
+    @property
+    def plots_dir(self) -> Path:
+        return self.data_dir / "plots"
+
+    def ensure_dirs(self):
+        for d in (self.data_dir, self.results_dir, self.checkpoints_dir, self.plots_dir):
+            d.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,138 @@
+"""Sweep expansion: a base spec plus axes, validated whole before anything is stored.
+
+jobs = every combination override × grid point × zip tuple; each spec = base
+deep-merged with the override, then the grid point's values, then the zip tuple's, set
+at their dotted paths (design.md "Sweeps").
+"""
+
+import copy
+import itertools
+import json
+
+from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+
+
+class SweepError(ValueError):
+    """(loc, message) pairs; loc is a list of path parts, as FastAPI reports them."""
+
+    def __init__(self, errors):
+        self.errors = errors
+        super().__init__("; ".join(f"{'.'.join(map(str, loc))}: {m}" for loc, m in errors))
+
+
+def deep_merge(base, override):
+    out = copy.deepcopy(base)
+    for k, v in override.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def set_path(tree, path, value):
+    node = tree
+    keys = path.split(".")
+    for k in keys[:-1]:
+        nxt = node.get(k)
+        if nxt is None:
+            nxt = node[k] = {}
+        elif not isinstance(nxt, dict):
+            raise SweepError([(["body", path], f"{k} is not a table, cannot set {path}")])
+        node = nxt
+    node[keys[-1]] = copy.deepcopy(value)
+
+
+def _check_axes(grid, zip_):
+    errors = []
+    for name, axes in (("grid", grid), ("zip", zip_)):
+        for path, values in axes.items():
+            if not isinstance(values, list) or not values:
+                errors.append((["body", name, path], "must be a non-empty list of values"))
+    both = sorted(set(grid) & set(zip_))
+    for path in both:
+        errors.append((["body", "zip", path], "this path is in grid too; give it once"))
+    if zip_:
+        lengths = {p: len(v) for p, v in zip_.items() if isinstance(v, list)}
+        if len(set(lengths.values())) > 1:
+            errors.append((["body", "zip"],
+                           f"zip lists must have equal lengths, got {lengths}"))
+    if errors:
+        raise SweepError(errors)
+
+
+def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_particles=None):
+    """Every job of a sweep as (params, Experiment, canonical JSON, hash), or SweepError
+    naming every bad field (with the job index) before anything is stored."""
+    grid = grid or {}
+    zip_ = zip_ or {}
+    overrides = overrides if overrides is not None else []
+    if not isinstance(base, dict):
+        raise SweepError([(["body", "base"], "must be a spec (a table)")])
+    _check_axes(grid, zip_)
+    n_over = max(len(overrides), 1)
+    n_grid = 1
+    for v in grid.values():
+        n_grid *= len(v)
+    n_zip = len(next(iter(zip_.values()))) if zip_ else 1
+    total = n_over * n_grid * n_zip
+    if total > max_jobs:
+        raise SweepError([(["body"], f"the sweep expands to {total} jobs, more than the "
+                                     f"limit of {max_jobs}")])
+    grid_paths = list(grid)
+    zip_paths = list(zip_)
+    out, errors = [], []
+    k = 0
+    for oi, over in enumerate(overrides or [{}]):
+        if not isinstance(over, dict):
+            raise SweepError([(["body", "overrides", oi], "must be a partial spec (a table)")])
+        merged = deep_merge(base, over)
+        for point in itertools.product(*(grid[p] for p in grid_paths)):
+            for zi in range(n_zip):
+                spec = copy.deepcopy(merged)
+                params = {}
+                if overrides:
+                    params["override"] = oi
+                for p, v in zip(grid_paths, point):
+                    set_path(spec, p, v)
+                    params[p] = v
+                for p in zip_paths:
+                    set_path(spec, p, zip_[p][zi])
+                    params[p] = zip_[p][zi]
+                try:
+                    exp = load_spec(spec)
+                    if max_particles is not None:
+                        _check_size(exp, max_particles)
+                except SpecError as exc:
+                    for path, msg in exc.errors:
+                        errors.append((["body", "jobs", k] + (path.split(".") if path else []),
+                                       msg))
+                else:
+                    out.append((params, exp, canonical_json(exp), spec_hash(exp)))
+                k += 1
+                if len(errors) > 50:
+                    raise SweepError(errors)
+    if errors:
+        raise SweepError(errors)
+    return out
+
+
+def _check_size(exp, max_particles):
+    count = exp.specimen.count
+    if count is None:
+        count = max(len(exp.specimen.particles_csv.splitlines()) - 1, 0)
+    if count > max_particles:
+        raise SpecError([("specimen.count", f"{count} particles, more than the limit of "
+                                            f"{max_particles}")])
+
+
+def varied_paths(grid=None, zip_=None, overrides=None):
+    paths = list(grid or {}) + list(zip_ or {})
+    if overrides:
+        paths = ["override"] + paths
+    return paths
+
+
+def body_json(base, grid, zip_, overrides):
+    return json.dumps({"base": base, "grid": grid or {}, "zip": zip_ or {},
+                       "overrides": overrides or []}, sort_keys=True)

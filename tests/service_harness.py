@@ -1,0 +1,142 @@
+"""Real components for the integration tests: a uvicorn server on 127.0.0.1 with a
+temporary data directory, and real worker processes, each a subprocess."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def tiny_spec(seed, count=30, tolerance=0.01, **protocol):
+    return {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": count,
+                         "width_mm": 30.0, "seed": seed},
+            "protocol": {"wet_at_mpa": [0.1], "ramp_increment_mpa": 0.1,
+                         "equilibrium": {"tolerance": tolerance}, **protocol}}
+
+
+def medium_spec(seed, checkpoint_every_s=0.5):
+    """A lubrication run of several seconds, checkpointing often."""
+    return {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 120,
+                         "width_mm": 50.0, "seed": seed},
+            "protocol": {"wet_at_mpa": [0.2, 0.4], "ramp_increment_mpa": 0.05,
+                         "wetting": {"kind": "lubrication", "friction": 0.286}},
+            "numerics": {"checkpoint_every_s": checkpoint_every_s}}
+
+
+class Service:
+    def __init__(self, data_dir, env=None, database_url=None):
+        self.data_dir = Path(data_dir)
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = dict(os.environ, WETDEM_DATA_DIR=str(self.data_dir),
+                        PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                        WETDEM_LEASE_SECONDS="4", WETDEM_HEARTBEAT_SECONDS="0.5",
+                        WETDEM_SWEEPER_SECONDS="0.5", **(env or {}))
+        if database_url:
+            self.env["WETDEM_DATABASE_URL"] = database_url
+        self.server = None
+        self.workers = []
+        self.client = httpx.Client(base_url=self.url, timeout=30.0)
+
+    def start(self):
+        self.log = open(self.data_dir / f"server-{time.time():.0f}.log", "ab")
+        self.server = subprocess.Popen(
+            [sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app",
+             "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
+            cwd=ROOT, env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            try:
+                if self.client.get("/healthz").status_code == 200:
+                    return self
+            except httpx.TransportError:
+                pass
+            if self.server.poll() is not None:
+                raise RuntimeError("the service exited at start")
+            time.sleep(0.1)
+        raise RuntimeError("the service did not answer /healthz")
+
+    def stop_server(self, sig=signal.SIGTERM):
+        if self.server and self.server.poll() is None:
+            self.server.send_signal(sig)
+            try:
+                self.server.wait(15)
+            except subprocess.TimeoutExpired:
+                self.server.kill()
+                self.server.wait()
+        self.server = None
+
+    def start_worker(self, concurrency=1, burst=False):
+        cmd = [sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
+        if burst:
+            cmd.append("--burst")
+        log = open(self.data_dir / f"worker-{len(self.workers)}.log", "ab")
+        w = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log,
+                             stderr=subprocess.STDOUT)
+        self.workers.append(w)
+        return w
+
+    def stop(self):
+        for w in self.workers:
+            if w.poll() is None:
+                w.send_signal(signal.SIGTERM)
+        for w in self.workers:
+            try:
+                w.wait(15)
+            except subprocess.TimeoutExpired:
+                w.kill()
+                w.wait()
+        self.stop_server()
+        self.client.close()
+
+    # -- API helpers
+    def post(self, path, json=None, **kw):
+        return self.client.post(path, json=json, **kw)
+
+    def get(self, path, **kw):
+        return self.client.get(path, **kw)
+
+    def wait_job(self, job_id, timeout=120, states=("succeeded", "failed", "cancelled")):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            job = self.get(f"/v1/jobs/{job_id}").json()
+            if job["state"] in states:
+                return job
+            time.sleep(0.2)
+        raise TimeoutError(f"job {job_id} still {job['state']} after {timeout} s")
+
+    def wait_sweep(self, sweep_id, timeout=300):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            s = self.get(f"/v1/sweeps/{sweep_id}").json()
+            if s["state"] in ("succeeded", "failed", "cancelled"):
+                return s
+            time.sleep(0.3)
+        raise TimeoutError(f"sweep {sweep_id} still {s['state']} after {timeout} s")
+
+
+def children_of(pid):
+    """PIDs whose parent is pid (from /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
