@@ -9,7 +9,6 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine
-from sqlalchemy.pool import NullPool
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 
@@ -23,7 +22,7 @@ class Database:
         if self.is_sqlite:
             self.engine = create_engine(url, connect_args={"timeout": 60,
                                                            "check_same_thread": False},
-                                        poolclass=NullPool)
+                                        pool_size=8, max_overflow=16)
             _sqlite_setup(self.engine)
         else:
             self.engine = create_engine(url, pool_pre_ping=True, pool_size=10,

@@ -1,0 +1,169 @@
+"""The queue's statements, each on its own, on a real SQLite file; and racing claims."""
+
+import json
+import threading
+import time
+
+import pytest
+
+from service import queue
+from service.db import Database
+
+
+@pytest.fixture
+def db(tmp_path):
+    d = Database(f"sqlite:///{tmp_path / 'q.db'}")
+    d.upgrade()
+    yield d
+    d.dispose()
+
+
+def add(db, n=1, priority=0, spec="s"):
+    with db.write() as conn:
+        return [r["id"] for r in queue.enqueue(
+            conn, [{"spec_hash": f"{spec}{k}", "spec_json": "{}", "priority": priority,
+                    "params": {"k": k}} for k in range(n)], actor="test", max_attempts=2)]
+
+
+def state(db, jid):
+    with db.read() as conn:
+        return queue.get_job(conn, jid)
+
+
+def events(db, jid):
+    with db.read() as conn:
+        return [e["event"] for e in queue.job_events(conn, jid)]
+
+
+def test_claim_takes_the_most_urgent_job_and_fences_later_writes(db):
+    low = add(db, 1, priority=0, spec="low")[0]
+    high = add(db, 1, priority=5, spec="high")[0]
+    with db.write() as conn:
+        job = queue.claim(conn, "w1", lease_seconds=10)
+    assert job["id"] == high and job["attempts"] == 1 and job["spec_json"] == "{}"
+    with db.write() as conn:
+        assert not queue.heartbeat(conn, high, "wrong-token", 10, progress=0.5)
+        assert queue.heartbeat(conn, high, job["lease_token"], 10, progress=0.5, phase="p")
+        assert not queue.finish(conn, high, "wrong-token", "w1", "x.h5", "sum", "{}")
+        assert queue.finish(conn, high, job["lease_token"], "w1", "x.h5", "sum", "{}")
+        # once finished, the old token changes nothing
+        assert not queue.heartbeat(conn, high, job["lease_token"], 10)
+        assert not queue.fail(conn, high, job["lease_token"], "w1", "boom")
+    j = state(db, high)
+    assert j["state"] == "succeeded" and j["progress"] == 1.0 and j["result_checksum"] == "sum"
+    assert events(db, high) == ["queued", "claimed", "succeeded"]
+    assert state(db, low)["state"] == "queued"
+
+
+def test_expired_lease_is_requeued_then_failed_past_the_attempt_limit(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        first = queue.claim(conn, "w1", lease_seconds=10, now=1000.0)
+    with db.write() as conn:  # not yet expired
+        assert queue.requeue_expired(conn, now=1005.0) == ([], [])
+        assert queue.requeue_expired(conn, now=1011.0) == ([jid], [])
+    assert state(db, jid)["state"] == "queued"
+    with db.write() as conn:
+        second = queue.claim(conn, "w2", lease_seconds=10, now=1012.0)
+        assert second["attempts"] == 2
+        # the first worker's token is dead
+        assert not queue.finish(conn, jid, first["lease_token"], "w1", "a", "b", "{}")
+        assert queue.requeue_expired(conn, now=1030.0) == ([], [jid])  # max_attempts = 2
+    j = state(db, jid)
+    assert j["state"] == "failed" and "lease expired" in j["error"]
+    assert events(db, jid) == ["queued", "claimed", "requeued", "claimed", "failed"]
+    with db.write() as conn:
+        assert queue.claim(conn, "w3", 10, now=1031.0) is None
+
+
+def test_claim_takes_an_expired_running_job_directly(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        queue.claim(conn, "w1", lease_seconds=5, now=100.0)
+        assert queue.claim(conn, "w2", lease_seconds=5, now=104.0) is None
+        job = queue.claim(conn, "w2", lease_seconds=5, now=106.0)
+    assert job["id"] == jid and job["attempts"] == 2
+    assert state(db, jid)["lease_owner"] == "w2"
+
+
+def test_release_gives_the_job_back_without_using_an_attempt(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        job = queue.claim(conn, "w1", 10)
+        assert queue.release(conn, jid, job["lease_token"], "w1")
+        assert not queue.release(conn, jid, job["lease_token"], "w1")
+    j = state(db, jid)
+    assert j["state"] == "queued" and j["attempts"] == 0 and j["lease_owner"] is None
+
+
+def test_cancel_revokes_the_lease_and_retry_requeues(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        job = queue.claim(conn, "w1", 10)
+        assert queue.cancel(conn, jid, "user") == (True, "cancelled")
+        assert not queue.heartbeat(conn, jid, job["lease_token"], 10)  # the worker stops
+        assert queue.cancel(conn, jid, "user") == (False, "cancelled")
+        assert queue.retry(conn, jid, "user") == (True, "queued")
+        assert queue.retry(conn, jid, "user") == (False, "queued")
+        assert queue.cancel(conn, "jnope", "user") == (False, None)
+    j = state(db, jid)
+    assert j["state"] == "queued" and j["attempts"] == 0
+    assert events(db, jid) == ["queued", "claimed", "cancelled", "retried"]
+
+
+def test_a_failed_job_keeps_its_error(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        job = queue.claim(conn, "w1", 10)
+        assert queue.fail(conn, jid, job["lease_token"], "w1", "ValueError: bad")
+    assert state(db, jid)["error"] == "ValueError: bad" and state(db, jid)["state"] == "failed"
+
+
+def test_succeeded_results_are_reused_unless_forced(db):
+    with db.write() as conn:
+        (row,) = queue.enqueue(conn, [{"spec_hash": "h", "spec_json": "{}"}], actor="t")
+        job = queue.claim(conn, "w", 10)
+        queue.finish(conn, row["id"], job["lease_token"], "w", "r.h5", "c", '{"x": 1}')
+        (again,) = queue.enqueue(conn, [{"spec_hash": "h", "spec_json": "{}"}], actor="t")
+        (forced,) = queue.enqueue(conn, [{"spec_hash": "h", "spec_json": "{}"}], actor="t",
+                                  force=True)
+    a = state(db, again["id"])
+    assert a["state"] == "succeeded" and a["reused_from"] == row["id"]
+    assert a["result_path"] == "r.h5" and json.loads(a["summary_json"]) == {"x": 1}
+    assert state(db, forced["id"])["state"] == "queued"
+
+
+def test_racing_claims_take_each_job_exactly_once(tmp_path):
+    # Given 60 jobs and 6 threads, each with its own connection, claiming as fast as
+    # they can
+    url = f"sqlite:///{tmp_path / 'race.db'}"
+    setup = Database(url)
+    setup.upgrade()
+    ids = add(setup, 60)
+    setup.dispose()
+    taken, errors = [], []
+    lock = threading.Lock()
+
+    def claimer(name):
+        d = Database(url)
+        try:
+            while True:
+                with d.write() as conn:
+                    job = queue.claim(conn, name, 30)
+                if job is None:
+                    return
+                with lock:
+                    taken.append(job["id"])
+        except Exception as exc:  # a "database is locked" would land here
+            errors.append(repr(exc))
+        finally:
+            d.dispose()
+
+    threads = [threading.Thread(target=claimer, args=(f"w{k}",)) for k in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    # Then every job was claimed once, by exactly one thread, with no errors
+    assert errors == []
+    assert sorted(taken) == sorted(ids)
