@@ -13,12 +13,11 @@ $(BIN)/.installed: pyproject.toml
 
 setup: $(BIN)/.installed
 
-# the main job: the paper's two experiments, results and figures in wetdem-data/
+# the main job: the service and its workers on the embedded defaults run the paper's
+# sweep (lubrication + breakage); summary table and plots land in wetdem-data/
 run: setup
-	$(BIN)/wetdem run examples/paper_lubrication.toml -o wetdem-data/paper_lubrication.h5
-	$(BIN)/wetdem plot wetdem-data/paper_lubrication.h5 --out wetdem-data/paper_lubrication
-	$(BIN)/wetdem run examples/paper_breakage.toml -o wetdem-data/paper_breakage.h5
-	$(BIN)/wetdem plot wetdem-data/paper_breakage.h5 --out wetdem-data/paper_breakage
+	mkdir -p wetdem-data
+	BIN=$(BIN) bash scripts/quickstart.sh
 
 test: setup
 	$(BIN)/python -m pytest -q
@@ -26,6 +25,7 @@ test: setup
 bench: setup
 	$(BIN)/python bench/engine_throughput.py
 	$(BIN)/python bench/paper.py
+	$(BIN)/python bench/service_load.py
 
 clean:
 	rm -rf $(VENV) wetdem-data

@@ -262,6 +262,10 @@ def _sweeps_router(app, settings):
     def cancel_sweep(sweep_id: str):
         with _db(app).write() as conn:
             _get_sweep(conn, sweep_id)
+            counts, _ = queue.sweep_counts(conn, sweep_id)
+            if not counts["queued"] + counts["running"]:
+                raise HTTPException(409, f"sweep {sweep_id} has no queued or running jobs "
+                                         f"to cancel")
             queue.cancel_sweep(conn, sweep_id, ACTOR)
             return _sweep_out(conn, _get_sweep(conn, sweep_id))
 
@@ -317,7 +321,8 @@ def _results_router(app, settings):
         with _db(app).read() as conn:
             job = _get_job_or_404(conn, job_id)
         if job["state"] != JobState.succeeded.value or not job["result_path"]:
-            raise HTTPException(409, f"job {job_id} is {job['state']}: no results yet")
+            when = "yet" if job["state"] in ("queued", "running") else "(it did not succeed)"
+            raise HTTPException(409, f"job {job_id} is {job['state']}: no results {when}")
         return job
 
     def loaded(job_id):
@@ -420,7 +425,8 @@ def _results_router(app, settings):
         if not Path(job["result_path"]).exists():
             raise HTTPException(410, f"the results file of job {job_id} is gone")
         return FileResponse(job["result_path"], media_type="application/x-hdf5",
-                            filename=f"{job_id}.h5")
+                            filename=f"{job_id}.h5",
+                            headers={"ETag": f'"{job["result_checksum"]}"'})
 
     return r
 

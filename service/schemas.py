@@ -45,6 +45,7 @@ class JobOut(BaseModel):
     max_attempts: int
     error: str | None
     params: dict[str, Any]
+    seq: int
     reused_from: str | None
     result_checksum: str | None
     lease_owner: str | None
@@ -87,6 +88,7 @@ def job_out(row, now):
         priority=row["priority"], progress=row["progress"], phase=row["phase"],
         message=row["message"], eta_seconds=eta, attempts=row["attempts"],
         max_attempts=row["max_attempts"], error=row["error"], params=row["params"] or {},
+        seq=row["seq"],
         reused_from=row["reused_from"], result_checksum=row["result_checksum"],
         lease_owner=row["lease_owner"] if row["state"] == JobState.running.value else None,
         created_at=iso(row["created_at"]), started_at=iso(row["started_at"]),
@@ -94,14 +96,12 @@ def job_out(row, now):
 
 
 def sweep_state(counts):
-    active = counts.get("queued", 0) + counts.get("running", 0)
-    if active:
-        return "running" if counts.get("running", 0) or counts.get("succeeded", 0) \
-            or counts.get("failed", 0) else "queued"
-    if counts.get("failed", 0):
-        return "failed"
-    if counts.get("cancelled", 0) and not counts.get("succeeded", 0):
-        return "cancelled"
-    if counts.get("cancelled", 0):
-        return "cancelled"
+    """queued (nothing started), running, or when all jobs are finished: failed if any
+    failed, else cancelled if any was cancelled, else succeeded."""
+    if counts.get("queued", 0) + counts.get("running", 0):
+        started = sum(counts.values()) - counts.get("queued", 0)
+        return "running" if started else "queued"
+    for state in ("failed", "cancelled"):
+        if counts.get(state, 0):
+            return state
     return "succeeded"

@@ -62,7 +62,10 @@ def up(settings: Settings, host: str, port: int, workers: int):
     db.upgrade()  # before the worker and the service race to create the schema
     db.dispose()
     proc = start_workers(settings, workers)
+    # uvicorn handles SIGTERM, then re-raises it with this handler back in place: make
+    # that an exit through `finally`, so the workers are stopped (their jobs released)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
-        serve(settings, host, port)  # uvicorn returns on SIGINT/SIGTERM
+        serve(settings, host, port)
     finally:
         stop(proc)

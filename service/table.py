@@ -21,7 +21,7 @@ def t95(df):
 
 
 def job_row(job, summary, varied):
-    row = OrderedDict(job_id=job["id"], state=job["state"])
+    row = OrderedDict(job_id=job["id"], state=job["state"], error=job.get("error"))
     for p in varied:
         row[p] = job["params"].get(p)
     if summary:

@@ -1,0 +1,221 @@
+"""A small httpx client of the wetdem API (service/app.py), used by the command line.
+
+Every method returns the decoded answer or raises: `Unreachable` when no service answers
+at the URL, `BadURL` when the URL itself is unusable, `APIError` (with the status and the
+service's `detail`) for any 4xx/5xx answer or an answer that is not what a wetdem service
+sends.
+"""
+
+import hashlib
+import os
+from pathlib import Path
+from urllib.parse import quote
+
+import httpx
+
+TIMEOUT = httpx.Timeout(60.0, connect=5.0)  # plots are rendered on first request
+
+
+class ClientError(Exception):
+    pass
+
+
+class Unreachable(ClientError):
+    """Nothing (or nothing that answers HTTP) at the URL."""
+
+
+class BadURL(ClientError):
+    pass
+
+
+class APIError(ClientError):
+    """The service answered with an error. `detail` is FastAPI's: a string, or for 422 a
+    list of {loc, msg, type}."""
+
+    def __init__(self, status, detail):
+        self.status, self.detail = status, detail
+        super().__init__(f"HTTP {status}: {detail}")
+
+    @property
+    def errors(self):
+        """(dotted loc, msg) pairs of a validation error, else one ('', detail) pair."""
+        if isinstance(self.detail, list):
+            out = []
+            for e in self.detail:
+                if isinstance(e, dict):
+                    out.append((".".join(str(p) for p in e.get("loc", [])),
+                                str(e.get("msg", e))))
+                else:
+                    out.append(("", str(e)))
+            return out
+        return [("", str(self.detail))]
+
+
+def kind_of(id_):
+    """IDs carry their kind in the first letter: 'job', 'sweep' or None."""
+    return {"j": "job", "s": "sweep"}.get(id_[:1])
+
+
+class Client:
+    def __init__(self, url, timeout=TIMEOUT, transport=None):
+        self.url = url.rstrip("/")
+        try:
+            self.http = httpx.Client(base_url=self.url, timeout=timeout,
+                                     transport=transport,
+                                     headers={"user-agent": "wetdem-cli"})
+        except (httpx.InvalidURL, httpx.UnsupportedProtocol, TypeError) as exc:
+            raise BadURL(f"{url!r} is not a usable URL ({exc})") from None
+
+    def close(self):
+        self.http.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ------------------------------------------------------------ plumbing
+
+    def _send(self, method, path, **kw):
+        try:
+            resp = self.http.request(method, path, **kw)
+        except (httpx.UnsupportedProtocol, httpx.InvalidURL) as exc:
+            raise BadURL(f"{self.url!r} is not a usable URL ({exc})") from None
+        except httpx.TransportError as exc:
+            raise Unreachable(_reason(exc)) from None
+        _check(resp)
+        return resp
+
+    def _json(self, method, path, **kw):
+        resp = self._send(method, path, **kw)
+        try:
+            return resp.json()
+        except ValueError:
+            raise APIError(resp.status_code, f"the answer to {method} {path} is not JSON "
+                                             f"(is {self.url} a wetdem service?)") from None
+
+    # ------------------------------------------------------------ the API
+
+    def health(self):
+        return self._json("GET", "/healthz")
+
+    def submit_job(self, spec, priority=0, force=False):
+        return self._json("POST", "/v1/jobs",
+                          json={"spec": spec, "priority": priority, "force": force})
+
+    def submit_sweep(self, body):
+        return self._json("POST", "/v1/sweeps", json=body)
+
+    def jobs(self, state=None, sweep=None, limit=1000):
+        params = {"limit": limit}
+        if state:
+            params["state"] = state
+        if sweep:
+            params["sweep"] = sweep
+        return self._json("GET", "/v1/jobs", params=params)
+
+    def job(self, job_id):
+        return self._json("GET", f"/v1/jobs/{job_id}")
+
+    def sweeps(self, limit=200):
+        return self._json("GET", "/v1/sweeps", params={"limit": limit})
+
+    def sweep(self, sweep_id):
+        return self._json("GET", f"/v1/sweeps/{sweep_id}")
+
+    def get(self, id_):
+        """A job or a sweep, by the kind its ID carries."""
+        return self.sweep(id_) if kind_of(id_) == "sweep" else self.job(id_)
+
+    def cancel_job(self, job_id):
+        return self._json("POST", f"/v1/jobs/{job_id}/cancel")
+
+    def retry_job(self, job_id):
+        return self._json("POST", f"/v1/jobs/{job_id}/retry")
+
+    def cancel_sweep(self, sweep_id):
+        return self._json("POST", f"/v1/sweeps/{sweep_id}/cancel")
+
+    def results(self, job_id, kind="summary"):
+        path = f"/v1/jobs/{job_id}/results"
+        return self._json("GET", path if kind == "summary" else f"{path}/{kind}")
+
+    def sweep_summary(self, sweep_id, fmt="json", aggregate=None):
+        params = {"format": fmt}
+        if aggregate:
+            params["aggregate"] = aggregate
+        path = f"/v1/sweeps/{sweep_id}/summary"
+        if fmt == "csv":
+            return self._send("GET", path, params=params).text
+        return self._json("GET", path, params=params)
+
+    def plot_names(self, job_id):
+        return self._json("GET", f"/v1/jobs/{job_id}/plots")["plots"]
+
+    def plot(self, job_id, name):
+        """The PNG bytes of one plot."""
+        return self._send("GET", f"/v1/jobs/{job_id}/plots/{quote(name)}.png").content
+
+    def download(self, job_id, out, on_chunk=None, expect_sha256=None):
+        """Stream the job's HDF5 file to `out`: written as out.tmp, checked against
+        `expect_sha256` if given, then renamed. Returns (path, sha256 hex, bytes).
+        `on_chunk(n, total)` reports progress."""
+        out = Path(out)
+        tmp = out.with_name(out.name + ".tmp")
+        h = hashlib.sha256()
+        written = 0
+        try:
+            with self.http.stream("GET", f"/v1/jobs/{job_id}/hdf5") as resp:
+                if resp.status_code >= 400:
+                    resp.read()
+                    _check(resp)
+                total = int(resp.headers.get("content-length") or 0) or None
+                out.parent.mkdir(parents=True, exist_ok=True)
+                with open(tmp, "wb") as f:
+                    for block in resp.iter_bytes(1 << 20):
+                        f.write(block)
+                        h.update(block)
+                        written += len(block)
+                        if on_chunk:
+                            on_chunk(len(block), total)
+                    f.flush()
+                    os.fsync(f.fileno())
+            if total is not None and written != total:
+                raise APIError(resp.status_code, f"the download ended after {written} of "
+                                                 f"{total} bytes")
+            if expect_sha256 and h.hexdigest() != expect_sha256:
+                raise APIError(resp.status_code, f"the download's sha256 {h.hexdigest()} "
+                                                 f"is not the job's {expect_sha256}")
+            os.replace(tmp, out)
+        except (httpx.UnsupportedProtocol, httpx.InvalidURL) as exc:
+            tmp.unlink(missing_ok=True)
+            raise BadURL(f"{self.url!r} is not a usable URL ({exc})") from None
+        except httpx.TransportError as exc:
+            tmp.unlink(missing_ok=True)
+            raise Unreachable(_reason(exc)) from None
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return out, h.hexdigest(), written
+
+
+def _check(resp):
+    if resp.status_code < 400:
+        return
+    try:
+        detail = resp.json()["detail"]
+    except (ValueError, KeyError, TypeError):
+        base = f"{resp.request.url.scheme}://{resp.request.url.netloc.decode()}"
+        detail = (f"{resp.reason_phrase or 'error'} for {resp.request.url.path} (not an "
+                  f"answer of the wetdem API: is {base} a wetdem service?)")
+    raise APIError(resp.status_code, detail)
+
+
+def _reason(exc):
+    text = str(exc) or type(exc).__name__
+    if isinstance(exc, httpx.ConnectError):
+        return f"connection failed ({text})"
+    if isinstance(exc, httpx.TimeoutException):
+        return f"timed out ({type(exc).__name__})"
+    return text
