@@ -1,10 +1,12 @@
 """Service load: accepting a 1,000-job sweep, GET /v1/jobs/{id} under load while two
 workers run, and the delay from submission to claim.
 
-    python bench/service_load.py [--seconds 10] [--threads 4]
+    python bench/service_load.py [--seconds 10] [--threads 4] [--backends sqlite postgresql]
 
-Starts a real uvicorn server on 127.0.0.1 with a temporary data directory (SQLite) and
-two worker processes, all local; every request goes to loopback only.
+For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
+(SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
+default postgresql+psycopg://wetdem:wetdem@127.0.0.1:5432/wetdem) and two worker
+processes, all local; every request goes to loopback only.
 """
 
 import argparse
@@ -34,18 +36,29 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--threads", type=int, default=4)
-    ap.add_argument("--database-url", default=None, help="default: SQLite in a temp dir")
+    ap.add_argument("--backends", nargs="+", default=["sqlite", "postgresql"],
+                    choices=["sqlite", "postgresql"])
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        svc = Service(tmp, database_url=args.database_url).start()
-        try:
-            run(svc, args)
-        finally:
-            svc.stop()
+    for backend in args.backends:
+        with tempfile.TemporaryDirectory() as tmp:
+            if backend == "sqlite":
+                bench(tmp, None, "SQLite", args)
+            else:
+                from conftest import postgres_database
+
+                with postgres_database() as url:
+                    bench(tmp, url, "PostgreSQL", args)
 
 
-def run(svc, args):
-    backend = "PostgreSQL" if args.database_url else "SQLite"
+def bench(tmp, database_url, backend, args):
+    svc = Service(tmp, database_url=database_url).start()
+    try:
+        run(svc, args, backend)
+    finally:
+        svc.stop()
+
+
+def run(svc, args, backend):
     body = {"name": "load", "base": tiny_spec(1, count=20),
             "grid": {"specimen.seed": list(range(1, 1001))}}
     t0 = time.perf_counter()

@@ -13,15 +13,18 @@ from functools import lru_cache
 from pathlib import Path
 
 from fastapi import APIRouter, FastAPI, HTTPException, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from fastapi.responses import (FileResponse, JSONResponse, PlainTextResponse, RedirectResponse,
+                               Response)
 
 from engine.spec import SpecError, load_spec, canonical_json, spec_hash
 
-from . import queue, table
+from . import metrics, queue, schedules, security, table
 from .db import Database
 from .models import JobState
-from .schemas import (JobDetail, JobIn, JobOut, SweepCreated, SweepIn, SweepOut, iso,
-                      job_out, sweep_state)
+from pydantic import ValidationError
+
+from .schemas import (JobDetail, JobIn, JobOut, ScheduleIn, SchedulePatch, SweepCreated,
+                      SweepIn, SweepOut, iso, job_out, sweep_state)
 from .settings import Settings
 from .sweeps import SweepError, body_json, expand, varied_paths
 
@@ -66,14 +69,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.db = db
         sweeper = Sweeper(db, settings.sweeper_seconds)
         sweeper.start()
+        scheduler = schedules.Scheduler(db, settings, create_sweep_in,
+                                        every=settings.scheduler_seconds)
+        scheduler.start()
         yield
         sweeper.stop.set()
+        scheduler.stop.set()
         db.dispose()
 
     app = FastAPI(title="wetdem", version=_version(), lifespan=lifespan,
                   description="2D DEM of wetting-induced collapse in an oedometer: "
                               "experiments, sweeps and their results.")
     app.state.settings = settings
+
+    @app.middleware("http")
+    async def require_token(request: Request, call_next):
+        if not security.authorized(request, settings.api_token):
+            if request.method == "GET" and "text/html" in request.headers.get("accept", ""):
+                from urllib.parse import quote
+
+                target = request.url.path + (f"?{request.url.query}" if request.url.query
+                                             else "")
+                return RedirectResponse(f"/login?next={quote(target)}", status_code=303)
+            return JSONResponse(status_code=401, headers={"WWW-Authenticate": "Bearer"},
+                                content={"detail": "this service needs its API token: "
+                                                   "Authorization: Bearer <token>"})
+        return await call_next(request)
 
     @app.middleware("http")
     async def limit_body(request: Request, call_next):
@@ -90,9 +111,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             conn.exec_driver_sql("SELECT 1")
         return {"status": "ok", "version": _version()}
 
+    @app.get("/metrics", tags=["health"], include_in_schema=True)
+    def prometheus_metrics():
+        body, content_type = metrics.render(app.state.db)
+        return Response(body, media_type=content_type)
+
     app.include_router(_jobs_router(app, settings))
+    app.include_router(_schedules_router(app, settings))
     app.include_router(_sweeps_router(app, settings))
     app.include_router(_results_router(app, settings))
+    from . import web  # the HTML pages (/, /sweeps/…, /jobs/…, /login) and /static
+
+    web.install(app, settings)
     return app
 
 
@@ -205,32 +235,36 @@ def _get_sweep(conn, sweep_id):
     return s
 
 
+def create_sweep_in(conn, settings, body: SweepIn, jobs, schedule_id=None, actor=ACTOR):
+    """Store a sweep and its (already expanded and validated) jobs on `conn`."""
+    from sqlalchemy import text
+
+    sid = queue.new_id("s")
+    varied = varied_paths(body.grid, body.zip, body.overrides)
+    conn.execute(text(
+        "INSERT INTO sweeps (id, name, body_json, varied, n_jobs, cancelled, "
+        "schedule_id, created_at) VALUES (:id, :name, :body, :varied, :n, :c, :sch, "
+        ":t)"), {"id": sid, "name": body.name,
+                 "body": body_json(body.base, body.grid, body.zip, body.overrides),
+                 "varied": json.dumps(varied), "n": len(jobs), "c": False,
+                 "sch": schedule_id, "t": time.time()})
+    rows = queue.enqueue(conn, [{"spec_hash": h, "spec_json": js,
+                                 "priority": body.priority, "params": params}
+                                for params, _exp, js, h in jobs],
+                         actor=actor, sweep_id=sid, force=body.force,
+                         max_attempts=settings.max_attempts)
+    out = _sweep_out(conn, _get_sweep(conn, sid))
+    out["job_ids"] = [r["id"] for r in rows]
+    return out
+
+
 def create_sweep(db, settings, body: SweepIn, schedule_id=None, actor=ACTOR):
     """Validate the whole expansion, then store the sweep and its jobs in one
     transaction. Raises SweepError (nothing stored) on any bad combination."""
-    from sqlalchemy import text
-
     jobs = expand(body.base, body.grid, body.zip, body.overrides,
                   max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
-    sid = queue.new_id("s")
-    varied = varied_paths(body.grid, body.zip, body.overrides)
     with db.write() as conn:
-        conn.execute(text(
-            "INSERT INTO sweeps (id, name, body_json, varied, n_jobs, cancelled, "
-            "schedule_id, created_at) VALUES (:id, :name, :body, :varied, :n, :c, :sch, "
-            ":t)"), {"id": sid, "name": body.name,
-                     "body": body_json(body.base, body.grid, body.zip, body.overrides),
-                     "varied": json.dumps(varied), "n": len(jobs), "c": False,
-                     "sch": schedule_id, "t": time.time()})
-        rows = queue.enqueue(conn, [{"spec_hash": h, "spec_json": js,
-                                     "priority": body.priority, "params": params}
-                                    for params, _exp, js, h in jobs],
-                             actor=actor, sweep_id=sid, force=body.force,
-                             max_attempts=settings.max_attempts)
-        s = _get_sweep(conn, sid)
-        out = _sweep_out(conn, s)
-    out["job_ids"] = [r["id"] for r in rows]
-    return out
+        return create_sweep_in(conn, settings, body, jobs, schedule_id, actor)
 
 
 def _sweeps_router(app, settings):
@@ -434,3 +468,76 @@ def _results_router(app, settings):
 def _num(v):
     v = float(v)
     return v if v == v and abs(v) != float("inf") else None
+
+
+# ------------------------------------------------------------------ schedules
+
+
+def _schedule_out(conn, row):
+    fired = schedules.firings(conn, row["id"], limit=20)
+    return {**row, "next_fire_at": iso(row["next_fire_at"]),
+            "last_fire_at": iso(row["last_fire_at"]), "created_at": iso(row["created_at"]),
+            "updated_at": iso(row["updated_at"]),
+            "firings": [{"fire_time": iso(f["fire_time"]), "sweep_id": f["sweep_id"],
+                         "error": f["error"]} for f in fired]}
+
+
+def _check_schedule(settings, cron, timezone, sweep):
+    errors = [(["body", field], msg) for field, msg in schedules.check(cron, timezone)]
+    if sweep is not None:
+        try:
+            body = SweepIn(**sweep)
+            expand(body.base, body.grid, body.zip, body.overrides,
+                   max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
+        except SweepError as exc:
+            errors += [(["body", "sweep"] + list(loc)[1:], m) for loc, m in exc.errors]
+        except ValidationError as exc:
+            errors += [(["body", "sweep"] + list(e["loc"]), e["msg"]) for e in exc.errors()]
+    if errors:
+        raise unprocessable(errors)
+
+
+def _schedules_router(app, settings):
+    r = APIRouter(prefix="/v1/schedules", tags=["schedules"])
+
+    @r.post("", status_code=201)
+    def add_schedule(body: ScheduleIn):
+        _check_schedule(settings, body.cron, body.timezone, body.sweep)
+        with _db(app).write() as conn:
+            sid = schedules.create(conn, body.name, body.cron, body.timezone, body.sweep,
+                                   body.enabled)
+            return _schedule_out(conn, schedules.get(conn, sid))
+
+    @r.get("")
+    def list_schedules():
+        with _db(app).read() as conn:
+            return [_schedule_out(conn, row) for row in schedules.list_all(conn)]
+
+    @r.get("/{schedule_id}")
+    def show_schedule(schedule_id: str):
+        with _db(app).read() as conn:
+            row = schedules.get(conn, schedule_id)
+            if row is None:
+                raise HTTPException(404, f"no schedule {schedule_id}")
+            return _schedule_out(conn, row)
+
+    @r.patch("/{schedule_id}")
+    def edit_schedule(schedule_id: str, body: SchedulePatch):
+        with _db(app).read() as conn:
+            row = schedules.get(conn, schedule_id)
+        if row is None:
+            raise HTTPException(404, f"no schedule {schedule_id}")
+        _check_schedule(settings, body.cron or row["cron"], body.timezone or row["timezone"],
+                        body.sweep)
+        with _db(app).write() as conn:
+            row = schedules.update(conn, schedule_id, body.model_dump())
+            return _schedule_out(conn, row)
+
+    @r.delete("/{schedule_id}", status_code=204)
+    def remove_schedule(schedule_id: str):
+        with _db(app).write() as conn:
+            if not schedules.delete(conn, schedule_id):
+                raise HTTPException(404, f"no schedule {schedule_id}")
+        return Response(status_code=204)
+
+    return r

@@ -57,12 +57,16 @@ def kind_of(id_):
 
 
 class Client:
-    def __init__(self, url, timeout=TIMEOUT, transport=None):
+    def __init__(self, url, timeout=TIMEOUT, transport=None, token=None):
+        """token: the service's API token (default WETDEM_API_TOKEN), sent as a bearer."""
         self.url = url.rstrip("/")
+        token = token if token is not None else os.environ.get("WETDEM_API_TOKEN")
+        headers = {"user-agent": "wetdem-cli"}
+        if token:
+            headers["authorization"] = f"Bearer {token}"
         try:
             self.http = httpx.Client(base_url=self.url, timeout=timeout,
-                                     transport=transport,
-                                     headers={"user-agent": "wetdem-cli"})
+                                     transport=transport, headers=headers)
         except (httpx.InvalidURL, httpx.UnsupportedProtocol, TypeError) as exc:
             raise BadURL(f"{url!r} is not a usable URL ({exc})") from None
 
@@ -123,6 +127,18 @@ class Client:
 
     def sweep(self, sweep_id):
         return self._json("GET", f"/v1/sweeps/{sweep_id}")
+
+    def add_schedule(self, body):
+        return self._json("POST", "/v1/schedules", json=body)
+
+    def schedules(self):
+        return self._json("GET", "/v1/schedules")
+
+    def edit_schedule(self, schedule_id, changes):
+        return self._json("PATCH", f"/v1/schedules/{schedule_id}", json=changes)
+
+    def remove_schedule(self, schedule_id):
+        self._send("DELETE", f"/v1/schedules/{schedule_id}")
 
     def get(self, id_):
         """A job or a sweep, by the kind its ID carries."""

@@ -11,6 +11,7 @@ from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
+MIGRATION_LOCK = 7_246_001  # pg_advisory_lock key for schema upgrades
 
 
 class Database:
@@ -45,13 +46,29 @@ class Database:
                 yield conn
 
     def upgrade(self):
-        """Bring the schema to the newest migration (Alembic)."""
+        """Bring the schema to the newest migration (Alembic). Several processes may
+        start at once (service, workers): migrations are serialized by an advisory lock
+        on PostgreSQL and by BEGIN IMMEDIATE on SQLite, so the later ones find the
+        schema current."""
         cfg = Config()
         cfg.set_main_option("script_location", str(MIGRATIONS))
         cfg.set_main_option("sqlalchemy.url", self.url.replace("%", "%%"))
         with self.engine.connect() as conn:
-            cfg.attributes["connection"] = conn
-            command.upgrade(cfg, "head")
+            if self.is_sqlite:
+                conn.info["immediate"] = True
+            else:
+                conn.exec_driver_sql(f"SELECT pg_advisory_lock({MIGRATION_LOCK})")
+                conn.commit()
+            try:
+                cfg.attributes["connection"] = conn
+                command.upgrade(cfg, "head")
+            finally:
+                if self.is_sqlite:
+                    conn.info["immediate"] = False
+                else:
+                    conn.rollback()
+                    conn.exec_driver_sql(f"SELECT pg_advisory_unlock({MIGRATION_LOCK})")
+                    conn.commit()
 
     def dispose(self):
         self.engine.dispose()

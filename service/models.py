@@ -4,7 +4,7 @@ compare the same way in SQLite and PostgreSQL."""
 import enum
 
 from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer,
-                        String, Text)
+                        String, Text, UniqueConstraint)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 
@@ -92,3 +92,34 @@ class JobEvent(Base):
     actor: Mapped[str] = mapped_column(String(200))
     event: Mapped[str] = mapped_column(String(32))
     detail: Mapped[str | None] = mapped_column(Text, nullable=True)
+
+
+class Schedule(Base):
+    """A cron expression that submits a sweep template."""
+
+    __tablename__ = "schedules"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    cron: Mapped[str] = mapped_column(String(200))
+    timezone: Mapped[str] = mapped_column(String(64))
+    sweep_json: Mapped[str] = mapped_column(Text)
+    enabled: Mapped[bool] = mapped_column(Boolean)
+    next_fire_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    last_fire_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    updated_at: Mapped[float] = mapped_column(Float)
+    __table_args__ = (Index("ix_schedules_due", "enabled", "next_fire_at"),)
+
+
+class ScheduleFiring(Base):
+    """One firing per schedule and fire time (unique), however many services run."""
+
+    __tablename__ = "schedule_firings"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    schedule_id: Mapped[str] = mapped_column(ForeignKey("schedules.id", ondelete="CASCADE"))
+    fire_time: Mapped[float] = mapped_column(Float)
+    fired_at: Mapped[float] = mapped_column(Float)
+    sweep_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    __table_args__ = (UniqueConstraint("schedule_id", "fire_time",
+                                       name="uq_firing_once_per_tick"),)

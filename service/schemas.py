@@ -30,6 +30,24 @@ class SweepIn(BaseModel):
     force: bool = False
 
 
+class ScheduleIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(..., min_length=1, max_length=200)
+    cron: str = Field(..., max_length=200)
+    timezone: str = "UTC"
+    sweep: dict[str, Any]
+    enabled: bool = True
+
+
+class SchedulePatch(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str | None = Field(None, min_length=1, max_length=200)
+    cron: str | None = Field(None, max_length=200)
+    timezone: str | None = None
+    sweep: dict[str, Any] | None = None
+    enabled: bool | None = None
+
+
 class JobOut(BaseModel):
     id: str
     state: JobState

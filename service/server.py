@@ -18,6 +18,8 @@ def settings_env(settings: Settings) -> dict:
     env["WETDEM_DATA_DIR"] = str(settings.data_dir.resolve())
     if settings.database_url:
         env["WETDEM_DATABASE_URL"] = settings.database_url
+    if settings.api_token:
+        env["WETDEM_API_TOKEN"] = settings.api_token
     for name in ("lease_seconds", "heartbeat_seconds", "max_attempts"):
         env[f"WETDEM_{name.upper()}"] = str(getattr(settings, name))
     return env
@@ -28,7 +30,9 @@ def serve(settings: Settings, host: str, port: int, log_level: str = "info"):
     import uvicorn
 
     from .app import create_app
+    from .security import check_bind
 
+    check_bind(host, settings.api_token)
     settings.ensure_dirs()
     uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)
 
@@ -55,6 +59,9 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0):
 def up(settings: Settings, host: str, port: int, workers: int):
     """The service and its workers together, on the embedded defaults (SQLite in the
     data directory). Ctrl-C or SIGTERM stops both; running jobs are released."""
+    from .security import check_bind
+
+    check_bind(host, settings.api_token)
     settings.ensure_dirs()
     from .db import Database
 

@@ -26,10 +26,13 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1, description="claims of one job before it fails")
     sweeper_seconds: float = Field(2.0, gt=0, description="how often expired leases are "
                                                           "requeued by the service")
+    scheduler_seconds: float = Field(1.0, gt=0, description="how often due schedules fire")
     max_sweep_jobs: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
     max_particles: int = Field(200_000, ge=1)
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
+    api_token: str | None = Field(None, description="required on a non-loopback bind; "
+                                                    "then every request but /healthz needs it")
 
     @cached_property
     def sqlalchemy_url(self) -> str:

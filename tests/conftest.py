@@ -33,3 +33,59 @@ def packing_400():
     scene = engine.dense_packing([4e-3, 3e-3, 2e-3], [1, 1, 1], 400, 0.15, mat, seed=3,
                                  sigma_v=2e5, tolerance=1e-2)
     return scene, mat
+
+
+# ---------------------------------------------------------------- database backends
+# The integration suite runs on SQLite and on a real PostgreSQL server: .ci/run installs
+# and starts one and sets WETDEM_REQUIRE_POSTGRES=1, so there it can never be skipped.
+
+import contextlib
+import os
+import secrets
+
+POSTGRES_ADMIN_URL = os.environ.get(
+    "WETDEM_TEST_POSTGRES_URL", "postgresql+psycopg://wetdem:wetdem@127.0.0.1:5432/wetdem")
+
+
+@contextlib.contextmanager
+def postgres_database():
+    """A fresh PostgreSQL database for one test (or module), dropped afterwards."""
+    import sqlalchemy as sa
+
+    try:
+        admin = sa.create_engine(POSTGRES_ADMIN_URL, isolation_level="AUTOCOMMIT")
+        with admin.connect() as conn:
+            conn.exec_driver_sql("SELECT 1")
+    except Exception as exc:  # no server here
+        if os.environ.get("WETDEM_REQUIRE_POSTGRES") == "1":
+            raise
+        pytest.skip(f"no PostgreSQL server at {POSTGRES_ADMIN_URL}: {exc.__class__.__name__}")
+    name = "wetdem_test_" + secrets.token_hex(4)
+    with admin.connect() as conn:
+        conn.exec_driver_sql(f"CREATE DATABASE {name}")
+    url = sa.engine.make_url(POSTGRES_ADMIN_URL).set(database=name)
+    try:
+        yield url.render_as_string(hide_password=False)
+    finally:
+        with admin.connect() as conn:
+            conn.exec_driver_sql(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+        admin.dispose()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request):
+    """None (SQLite in the data directory) or the URL of a fresh PostgreSQL database."""
+    if request.param == "sqlite":
+        yield None
+    else:
+        with postgres_database() as url:
+            yield url
+
+
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def module_database_url(request):
+    if request.param == "sqlite":
+        yield None
+    else:
+        with postgres_database() as url:
+            yield url

@@ -44,7 +44,8 @@ class Service:
         self.env = dict(os.environ, WETDEM_DATA_DIR=str(self.data_dir),
                         PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                         WETDEM_LEASE_SECONDS="4", WETDEM_HEARTBEAT_SECONDS="0.5",
-                        WETDEM_SWEEPER_SECONDS="0.5", **(env or {}))
+                        WETDEM_SWEEPER_SECONDS="0.5", WETDEM_SCHEDULER_SECONDS="0.2",
+                        **(env or {}))
         if database_url:
             self.env["WETDEM_DATABASE_URL"] = database_url
         self.server = None

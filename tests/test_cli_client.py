@@ -44,9 +44,11 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def _env(data_dir):
+def _env(data_dir, database_url=None):
     env = dict(os.environ)
     env["WETDEM_DATA_DIR"] = str(data_dir)
+    if database_url:
+        env["WETDEM_DATABASE_URL"] = database_url
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(ROOT / "tests"),
                                          env.get("PYTHONPATH", "")])
     env.pop("WETDEM_URL", None)
@@ -64,11 +66,11 @@ def _end(proc):
 
 
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    """A real uvicorn server and one worker on a fresh data directory."""
+def service(tmp_path_factory, module_database_url):
+    """A real uvicorn server and one worker on a fresh data directory (and database)."""
     data = tmp_path_factory.mktemp("wetdem-data")
     port = _free_port()
-    env = _env(data)
+    env = _env(data, module_database_url)
     logs = tmp_path_factory.mktemp("logs")
     procs = []
     try:

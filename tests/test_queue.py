@@ -11,8 +11,8 @@ from service.db import Database
 
 
 @pytest.fixture
-def db(tmp_path):
-    d = Database(f"sqlite:///{tmp_path / 'q.db'}")
+def db(tmp_path, database_url):
+    d = Database(database_url or f"sqlite:///{tmp_path / 'q.db'}")
     d.upgrade()
     yield d
     d.dispose()
@@ -133,10 +133,10 @@ def test_succeeded_results_are_reused_unless_forced(db):
     assert state(db, forced["id"])["state"] == "queued"
 
 
-def test_racing_claims_take_each_job_exactly_once(tmp_path):
+def test_racing_claims_take_each_job_exactly_once(tmp_path, database_url):
     # Given 60 jobs and 6 threads, each with its own connection, claiming as fast as
     # they can
-    url = f"sqlite:///{tmp_path / 'race.db'}"
+    url = database_url or f"sqlite:///{tmp_path / 'race.db'}"
     setup = Database(url)
     setup.upgrade()
     ids = add(setup, 60)

@@ -43,8 +43,9 @@ def alive(pid):
 
 
 @pytest.fixture
-def service(tmp_path):
-    svc = Service(tmp_path, env={"WETDEM_MAX_SWEEP_JOBS": "40"}).start()
+def service(tmp_path, database_url):
+    svc = Service(tmp_path, env={"WETDEM_MAX_SWEEP_JOBS": "40"},
+                  database_url=database_url).start()
     yield svc
     svc.stop()
 
@@ -270,7 +271,7 @@ def test_50_concurrent_submissions_are_all_stored(service):
     assert codes == [201] * 50
     assert len(service.get("/v1/jobs", params={"state": "queued"}).json()) == 50
     log = "".join(p.read_text(errors="replace") for p in service.data_dir.glob("*.log"))
-    assert "database is locked" not in log
+    assert "database is locked" not in log and "Traceback" not in log
 
 
 def test_restarting_the_service_mid_sweep_loses_nothing(service):
@@ -289,3 +290,11 @@ def test_restarting_the_service_mid_sweep_loses_nothing(service):
     assert done["state"] == "succeeded" and done["counts"]["succeeded"] == 8
     jobs = service.get("/v1/jobs", params={"sweep": sweep["id"]}).json()
     assert sorted(j["params"]["specimen.seed"] for j in jobs) == list(range(300, 308))
+
+
+def test_burst_worker_drains_the_queue_and_exits(service):
+    ids = [service.post("/v1/jobs", {"spec": tiny_spec(700 + k, count=20)}).json()["id"]
+           for k in range(3)]
+    w = service.start_worker(concurrency=2, burst=True)
+    assert w.wait(180) == 0
+    assert [service.get(f"/v1/jobs/{j}").json()["state"] for j in ids] == ["succeeded"] * 3

@@ -67,13 +67,16 @@ class Supervisor:
         self.db.upgrade()
         signal.signal(signal.SIGTERM, self._on_signal)
         signal.signal(signal.SIGINT, self._on_signal)
+        from sqlalchemy.engine import make_url
+
         log.info("worker %s: %d slots on %s", self.name, self.concurrency,
-                 self.settings.sqlalchemy_url)
+                 make_url(self.settings.sqlalchemy_url).render_as_string(hide_password=True))
         try:
             while not self.stopping:
-                claimed = self._fill_slots()
+                self._fill_slots()
                 self._tend()
-                if self.burst and not self.slots and not claimed:
+                # burst: done when nothing runs and a fresh claim finds nothing either
+                if self.burst and not self.slots and not self._fill_slots():
                     break
                 time.sleep(self.poll)
         finally:
@@ -161,6 +164,11 @@ class Supervisor:
             return  # cancelled or lease lost: another party owns the job now
         kind = slot.outcome[0] if slot.outcome else None
         with self.db.write() as conn:
+            if kind is None and self.stopping:
+                # the child died with us (a SIGTERM to the whole process group, as a
+                # batch system sends): give the job back rather than fail it
+                queue.release(conn, slot.job_id, slot.token, self.name, "worker stopping")
+                return
             if kind == "done":
                 checksum = sha256_file(slot.out_path)
                 queue.finish(conn, slot.job_id, slot.token, self.name, slot.out_path,

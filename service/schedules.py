@@ -1,0 +1,178 @@
+"""Schedules: cron expressions that submit a sweep template (design.md "Schedules").
+
+The service fires due schedules every second. A firing is recorded once — the table
+schedule_firings is unique per (schedule, fire time) — and the sweep is created in the
+same transaction as that record, so with two service processes the second one's insert
+fails and it creates nothing. A schedule missed while the service was down fires once on
+start, for its latest due tick, not once per missed tick.
+"""
+
+import datetime as dt
+import json
+import threading
+import time
+import zoneinfo
+
+from croniter import croniter
+from sqlalchemy import text
+from sqlalchemy.exc import IntegrityError
+
+from . import queue
+
+ACTOR = "scheduler"
+
+
+def check(cron, timezone):
+    """(field, message) pairs for a bad cron expression or time zone."""
+    errors = []
+    if not isinstance(cron, str) or not croniter.is_valid(cron):
+        errors.append(("cron", f"not a cron expression: {cron!r} (five fields, or six with "
+                               f"seconds last)"))
+    try:
+        zoneinfo.ZoneInfo(timezone)
+    except (zoneinfo.ZoneInfoNotFoundError, ValueError, TypeError):
+        errors.append(("timezone", f"unknown time zone {timezone!r} (an IANA name such as "
+                                   f"UTC or Europe/Paris)"))
+    return errors
+
+
+def _at(t, timezone):
+    return dt.datetime.fromtimestamp(t, zoneinfo.ZoneInfo(timezone))
+
+
+def next_after(cron, timezone, t):
+    """The first tick strictly after t [epoch s], in the schedule's time zone."""
+    return croniter(cron, _at(t, timezone)).get_next(dt.datetime).timestamp()
+
+
+def latest_due(cron, timezone, t):
+    """The last tick at or before t."""
+    nxt = next_after(cron, timezone, t - 1e-6)
+    if nxt <= t:
+        return nxt
+    return croniter(cron, _at(t, timezone)).get_prev(dt.datetime).timestamp()
+
+
+def create(conn, name, cron, timezone, sweep_body, enabled):
+    sid = queue.new_id("c")
+    now = time.time()
+    conn.execute(text(
+        "INSERT INTO schedules (id, name, cron, timezone, sweep_json, enabled, next_fire_at, "
+        "last_fire_at, created_at, updated_at) VALUES (:id, :name, :cron, :tz, :sweep, :en, "
+        ":next, NULL, :now, :now)"),
+        {"id": sid, "name": name, "cron": cron, "tz": timezone,
+         "sweep": json.dumps(sweep_body, sort_keys=True), "en": bool(enabled),
+         "next": next_after(cron, timezone, now), "now": now})
+    return sid
+
+
+def update(conn, sid, changes):
+    """Apply a PATCH (name, cron, timezone, sweep, enabled); recompute the next tick."""
+    row = get(conn, sid)
+    if row is None:
+        return None
+    merged = {**row, **{k: v for k, v in changes.items() if v is not None}}
+    now = time.time()
+    conn.execute(text(
+        "UPDATE schedules SET name = :name, cron = :cron, timezone = :tz, sweep_json = :sweep, "
+        "enabled = :en, next_fire_at = :next, updated_at = :now WHERE id = :id"),
+        {"id": sid, "name": merged["name"], "cron": merged["cron"], "tz": merged["timezone"],
+         "sweep": json.dumps(merged["sweep"], sort_keys=True), "en": bool(merged["enabled"]),
+         "next": next_after(merged["cron"], merged["timezone"], now), "now": now})
+    return get(conn, sid)
+
+
+def delete(conn, sid):
+    conn.execute(text("DELETE FROM schedule_firings WHERE schedule_id = :id"), {"id": sid})
+    return conn.execute(text("DELETE FROM schedules WHERE id = :id RETURNING id"),
+                        {"id": sid}).fetchone() is not None
+
+
+def _row(r):
+    d = dict(r._mapping)
+    d["sweep"] = json.loads(d.pop("sweep_json"))
+    d["enabled"] = bool(d["enabled"])
+    return d
+
+
+def get(conn, sid):
+    r = conn.execute(text("SELECT id, name, cron, timezone, sweep_json, enabled, next_fire_at, "
+                          "last_fire_at, created_at, updated_at FROM schedules WHERE id = :id"),
+                     {"id": sid}).fetchone()
+    return None if r is None else _row(r)
+
+
+def list_all(conn):
+    rows = conn.execute(text("SELECT id, name, cron, timezone, sweep_json, enabled, "
+                             "next_fire_at, last_fire_at, created_at, updated_at "
+                             "FROM schedules ORDER BY created_at DESC, id"))
+    return [_row(r) for r in rows]
+
+
+def firings(conn, sid, limit=100):
+    rows = conn.execute(text("SELECT fire_time, fired_at, sweep_id, error FROM "
+                             "schedule_firings WHERE schedule_id = :id "
+                             "ORDER BY fire_time DESC LIMIT :lim"), {"id": sid, "lim": limit})
+    return [dict(r._mapping) for r in rows]
+
+
+def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
+    """Fire every enabled schedule whose next tick has come. Returns the firings made
+    here as (schedule id, fire time, sweep id or None)."""
+    from .schemas import SweepIn
+    from .sweeps import SweepError, expand
+
+    now = time.time() if now is None else now
+    with db.read() as conn:
+        due = conn.execute(text(
+            "SELECT id, name, cron, timezone, sweep_json FROM schedules "
+            "WHERE enabled = :t AND next_fire_at <= :now"), {"t": True, "now": now}).fetchall()
+    made = []
+    for s in due:
+        tick = latest_due(s.cron, s.timezone, now)
+        following = next_after(s.cron, s.timezone, now)
+        body = SweepIn(**json.loads(s.sweep_json))
+        error, jobs = None, None
+        try:
+            jobs = expand(body.base, body.grid, body.zip, body.overrides,
+                          max_jobs=settings.max_sweep_jobs,
+                          max_particles=settings.max_particles)
+        except SweepError as exc:  # the engine changed under a stored template
+            error = str(exc)
+        try:
+            with db.write() as conn:
+                conn.execute(text(
+                    "INSERT INTO schedule_firings (schedule_id, fire_time, fired_at, error) "
+                    "VALUES (:id, :tick, :now, :err)"),
+                    {"id": s.id, "tick": tick, "now": time.time(), "err": error})
+                sweep_id = None
+                if jobs is not None:
+                    sweep_id = create_sweep_in(conn, settings, body, jobs, schedule_id=s.id,
+                                               actor=f"{actor} {s.id}")["id"]
+                    conn.execute(text("UPDATE schedule_firings SET sweep_id = :sw "
+                                      "WHERE schedule_id = :id AND fire_time = :tick"),
+                                 {"sw": sweep_id, "id": s.id, "tick": tick})
+                conn.execute(text("UPDATE schedules SET last_fire_at = :tick, "
+                                  "next_fire_at = :next WHERE id = :id"),
+                             {"tick": tick, "next": following, "id": s.id})
+            made.append((s.id, tick, sweep_id))
+        except IntegrityError:
+            pass  # another service process fired this tick first
+    return made
+
+
+class Scheduler(threading.Thread):
+    """Fires due schedules about every second."""
+
+    def __init__(self, db, settings, create_sweep_in, every=1.0):
+        super().__init__(name="wetdem-scheduler", daemon=True)
+        self.db, self.settings, self.create = db, settings, create_sweep_in
+        self.every = every
+        self.stop = threading.Event()
+
+    def run(self):
+        while not self.stop.wait(self.every):
+            try:
+                fire_due(self.db, self.settings, self.create)
+            except Exception:  # keep firing later; a transient database error
+                pass
