@@ -187,29 +187,26 @@ def _jobs_router(app, settings):
             e["at"] = iso(e["at"])
         return {**job_out(job, time.time()), "spec": spec, "events": events}
 
-    @r.post("/{job_id}/cancel", response_model=JobOut)
-    def cancel_job(job_id: str):
+    def transition(job_id, change, allowed, verb):
+        """Apply queue.cancel or queue.retry; 404 without the job, 409 if its state
+        does not allow the change."""
         with _db(app).write() as conn:
-            changed, state = queue.cancel(conn, job_id, ACTOR)
+            changed, state = change(conn, job_id, ACTOR)
             if state is None:
                 raise HTTPException(404, f"no job {job_id}")
             job = queue.get_job(conn, job_id)
         if not changed:
-            raise HTTPException(409, f"job {job_id} is {state}; only queued or running "
-                                     f"jobs can be cancelled")
+            raise HTTPException(409, f"job {job_id} is {state}; only {allowed} jobs can be "
+                                     f"{verb}")
         return job_out(job, time.time())
+
+    @r.post("/{job_id}/cancel", response_model=JobOut)
+    def cancel_job(job_id: str):
+        return transition(job_id, queue.cancel, "queued or running", "cancelled")
 
     @r.post("/{job_id}/retry", response_model=JobOut)
     def retry_job(job_id: str):
-        with _db(app).write() as conn:
-            changed, state = queue.retry(conn, job_id, ACTOR)
-            if state is None:
-                raise HTTPException(404, f"no job {job_id}")
-            job = queue.get_job(conn, job_id)
-        if not changed:
-            raise HTTPException(409, f"job {job_id} is {state}; only failed or cancelled "
-                                     f"jobs can be retried")
-        return job_out(job, time.time())
+        return transition(job_id, queue.retry, "failed or cancelled", "retried")
 
     return r
 
