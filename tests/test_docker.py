@@ -174,6 +174,8 @@ def _check(cfg, **expected):
 def test_compose_config(tmp_path):
     argv, why = _compose_client()
     if argv is None:
+        if os.environ.get("WETDEM_REQUIRE_COMPOSE") == "1":
+            pytest.fail(f"no compose client ({why}), and WETDEM_REQUIRE_COMPOSE=1")
         pytest.skip(f"no compose client ({why}); on Debian: apt-get install docker-compose")
 
     cfg, r = _config(argv, tmp_path, WETDEM_API_TOKEN=TOKEN)

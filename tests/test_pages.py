@@ -18,7 +18,13 @@ from service_harness import Service, tiny_spec
 
 pytestmark = pytest.mark.integration
 
-sync_api = pytest.importorskip("playwright.sync_api")
+# .ci/run installs Chromium and sets WETDEM_REQUIRE_BROWSER=1: there these tests may not
+# skip; elsewhere they skip without Playwright or Chromium
+REQUIRED = os.environ.get("WETDEM_REQUIRE_BROWSER") == "1"
+if REQUIRED:
+    import playwright.sync_api as sync_api
+else:
+    sync_api = pytest.importorskip("playwright.sync_api")
 
 CHROMIUM = os.environ.get("WETDEM_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -34,6 +40,8 @@ ALL_IMAGES_LOADED = "Array.from(document.images).every(i => i.complete)"
 @pytest.fixture(scope="module")
 def browser():
     if not Path(CHROMIUM).exists():
+        if REQUIRED:
+            pytest.fail(f"no Chromium at {CHROMIUM}, and WETDEM_REQUIRE_BROWSER=1")
         pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
