@@ -223,10 +223,7 @@ def _sweep_out(conn, s):
 
 
 def _get_sweep(conn, sweep_id):
-    from sqlalchemy import text
-
-    s = conn.execute(text("SELECT id, name, n_jobs, varied, cancelled, created_at "
-                          "FROM sweeps WHERE id = :id"), {"id": sweep_id}).fetchone()
+    s = queue.get_sweep(conn, sweep_id)
     if s is None:
         raise HTTPException(404, f"no sweep {sweep_id}")
     return s
@@ -276,13 +273,8 @@ def _sweeps_router(app, settings):
 
     @r.get("", response_model=list[SweepOut])
     def list_sweeps(limit: int = Query(200, ge=1, le=10_000)):
-        from sqlalchemy import text
-
         with _db(app).read() as conn:
-            rows = conn.execute(text("SELECT id, name, n_jobs, varied, cancelled, created_at "
-                                     "FROM sweeps ORDER BY created_at DESC, id DESC "
-                                     "LIMIT :lim"), {"lim": limit}).fetchall()
-            return [_sweep_out(conn, s) for s in rows]
+            return [_sweep_out(conn, s) for s in queue.list_sweeps(conn, limit)]
 
     @r.get("/{sweep_id}", response_model=SweepOut)
     def show_sweep(sweep_id: str):
@@ -317,11 +309,9 @@ def _sweeps_router(app, settings):
                       aggregate: str | None = None):
         with _db(app).read() as conn:
             s = _get_sweep(conn, sweep_id)
-            jobs = sorted(queue.list_jobs(conn, sweep=sweep_id, limit=10**9),
-                          key=lambda j: j["seq"])
+            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
         varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
-        rows = [table.job_row(j, json.loads(j["summary_json"]) if j["summary_json"] else
-                              None, varied) for j in jobs]
+        rows = table.sweep_rows(jobs, varied)
         if aggregate:
             if aggregate not in varied:
                 raise unprocessable([(["query", "aggregate"],
@@ -366,37 +356,33 @@ def _results_router(app, settings):
     def summary(job_id: str):
         return JSONResponse(json.loads(finished(job_id)["summary_json"]))
 
-    @r.get("/results/void-ratio")
-    def void_ratio(job_id: str):
+    def curves(job_id, curve_keys, wetting_keys):
+        """The named columns of the compression (and reference) curves and of every
+        wetting entry of a job's summary."""
         s = json.loads(finished(job_id)["summary_json"])
-        out = {"compression": {"sigma_v_mpa": s["compression"]["sigma_v_mpa"],
-                               "e": s["compression"]["e"]},
-               "wetting": [{k: w[k] for k in ("sigma_v_mpa", "kind", "e_before", "e_after",
-                                              "delta_e", "vertical_strain")}
-                           for w in s["wetting"]]}
+        out = {"compression": {k: s["compression"][k] for k in curve_keys},
+               "wetting": [{k: w.get(k) for k in wetting_keys} for w in s["wetting"]]}
         if "reference_compression" in s:
             out["reference_compression"] = {k: s["reference_compression"][k]
-                                            for k in ("sigma_v_mpa", "e")}
+                                            for k in curve_keys}
         return out
+
+    @r.get("/results/void-ratio")
+    def void_ratio(job_id: str):
+        return curves(job_id, ("sigma_v_mpa", "e"),
+                      ("sigma_v_mpa", "kind", "e_before", "e_after", "delta_e",
+                       "vertical_strain"))
 
     @r.get("/results/stress-path")
     def stress_path(job_id: str):
-        s = json.loads(finished(job_id)["summary_json"])
-        out = {"compression": {k: s["compression"][k] for k in ("sigma_v_mpa", "sigma_h_mpa")},
-               "wetting": [{k: w[k] for k in ("sigma_v_mpa", "sigma_h_before_mpa",
-                                              "sigma_h_after_mpa")} for w in s["wetting"]]}
-        if "reference_compression" in s:
-            out["reference_compression"] = {k: s["reference_compression"][k]
-                                            for k in ("sigma_v_mpa", "sigma_h_mpa")}
-        return out
+        return curves(job_id, ("sigma_v_mpa", "sigma_h_mpa"),
+                      ("sigma_v_mpa", "sigma_h_before_mpa", "sigma_h_after_mpa"))
 
     @r.get("/results/k0")
     def k0(job_id: str):
-        s = json.loads(finished(job_id)["summary_json"])
-        return {"compression": {k: s["compression"][k] for k in ("sigma_v_mpa", "k0")},
-                "wetting": [{k: w.get(k) for k in ("sigma_v_mpa", "k0_before", "k0_after",
-                                                   "k0_eq10_before", "k0_eq10_after")}
-                            for w in s["wetting"]]}
+        return curves(job_id, ("sigma_v_mpa", "k0"),
+                      ("sigma_v_mpa", "k0_before", "k0_after", "k0_eq10_before",
+                       "k0_eq10_after"))
 
     @r.get("/results/gsd")
     def gsd(job_id: str):

@@ -337,6 +337,20 @@ def spec_of(conn, spec_hash):
                         {"h": spec_hash}).scalar()
 
 
+SWEEP_COLUMNS = "id, name, n_jobs, varied, cancelled, created_at"
+
+
+def get_sweep(conn, sweep_id):
+    return conn.execute(text(f"SELECT {SWEEP_COLUMNS} FROM sweeps WHERE id = :id"),
+                        {"id": sweep_id}).fetchone()
+
+
+def list_sweeps(conn, limit=200):
+    return conn.execute(text(f"SELECT {SWEEP_COLUMNS} FROM sweeps "
+                             f"ORDER BY created_at DESC, id DESC LIMIT :lim"),
+                        {"lim": limit}).fetchall()
+
+
 def sweep_counts(conn, sweep_id):
     rows = conn.execute(text("SELECT state, COUNT(*) AS n, SUM(progress) AS p FROM jobs "
                              "WHERE sweep_id = :s GROUP BY state"), {"s": sweep_id})

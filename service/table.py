@@ -3,6 +3,7 @@ every wetting stress; and the aggregate over replicate seeds (mean, std, n, 95 %
 
 import csv
 import io
+import json
 import math
 from collections import OrderedDict
 
@@ -34,6 +35,12 @@ def job_row(job, summary, varied):
             for k in ("a_kn", "b_kn", "c_kn"):
                 row[f"{k}@{tag}"] = fit.get(k)
     return row
+
+
+def sweep_rows(jobs, varied):
+    """One row per job, in the sweep's own order (seq)."""
+    return [job_row(j, json.loads(j["summary_json"]) if j["summary_json"] else None, varied)
+            for j in sorted(jobs, key=lambda j: j["seq"])]
 
 
 def aggregate(rows, over, varied):

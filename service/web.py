@@ -236,13 +236,8 @@ def router(app, settings) -> APIRouter:
 
     @r.get("/", response_class=HTMLResponse)
     def index():
-        from sqlalchemy import text
-
         with db().read() as conn:
-            rows = conn.execute(text("SELECT id, name, n_jobs, varied, cancelled, created_at "
-                                     "FROM sweeps ORDER BY created_at DESC, id DESC "
-                                     "LIMIT 200")).fetchall()
-            sweeps = [_sweep_out(conn, s) for s in rows]
+            sweeps = [_sweep_out(conn, s) for s in queue.list_sweeps(conn, 200)]
             jobs = queue.list_jobs(conn, limit=50)
         names = {s["id"]: s["name"] for s in sweeps}
         blank_sweep = {"id": "", "name": "", "state": "queued", "progress": 0.0,
@@ -285,11 +280,9 @@ def router(app, settings) -> APIRouter:
             except HTTPException:
                 return not_found("sweep", sweep_id)
             sw = _sweep_out(conn, s)
-            jobs = sorted(queue.list_jobs(conn, sweep=sweep_id, limit=10**9),
-                          key=lambda j: j["seq"])
+            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
         varied = sw["varied"]
-        rows = [table.job_row(j, json.loads(j["summary_json"]) if j["summary_json"] else
-                              None, varied) for j in jobs]
+        rows = table.sweep_rows(jobs, varied)
         notice = ""
         if aggregate and aggregate not in varied:
             notice = (f'<p class="error">Cannot aggregate over <code>{esc(aggregate)}</code>: '
