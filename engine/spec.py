@@ -8,7 +8,6 @@ defaults filled in).
 
 import hashlib
 import json
-import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal

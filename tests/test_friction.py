@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import engine
-from conftest import paper_material
 
 
 def test_disk_sliding_on_frictional_floor_ends_rolling_at_two_thirds():

@@ -4,7 +4,7 @@ import numpy as np
 
 import engine
 from engine.kernels.neighbors import brute_force_pairs
-from conftest import paper_material, random_disks
+from conftest import paper_material
 
 
 def _listed_pairs(s):

@@ -2,16 +2,13 @@
 SQLite file in a temporary data directory."""
 
 import concurrent.futures
-import copy
 import hashlib
 import json
 import math
-import os
 import signal
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 

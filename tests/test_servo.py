@@ -1,6 +1,5 @@
 """The servo platen (physics.md §2) reaches and holds its target stress."""
 
-import numpy as np
 import pytest
 
 import engine
