@@ -102,15 +102,47 @@ def _forces(scene, material, st, dt_slip, clear=True):
                    st.counters, st.energy, clear)
 
 
+# what the forces stored in a scene were computed from (and the forces themselves)
+STAMPED = ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque")
+
+
+def _stamp(scene, material, st):
+    """Remember the state the stored forces belong to (copies, so that in-place edits
+    of the scene's arrays are seen)."""
+    st.stamp = (material, scene.skin, scene.box_array().copy(),
+                tuple(getattr(scene, name).copy() for name in STAMPED))
+
+
+def _unchanged(scene, material, st):
+    """True if nothing the forces depend on changed since they were computed."""
+    if st is None or st.stamp is None:
+        return False
+    mat, skin, box, arrays = st.stamp
+    if mat != material or skin != scene.skin or not np.array_equal(box, scene.box_array()):
+        return False
+    for name, old in zip(STAMPED, arrays):
+        a = getattr(scene, name)
+        if not isinstance(a, np.ndarray) or not np.array_equal(a, old):
+            return False
+    return True
+
+
 def _prepare(scene, material):
     """Make the contact state match the scene; forces from positions and stored history.
 
-    Idempotent: on an unchanged scene it reproduces the stored forces bitwise."""
+    Idempotent: on an unchanged scene it reproduces the stored forces bitwise, so when
+    nothing changed since the last force evaluation it does nothing (the readers —
+    contacts, wall_forces, energy, … — are called many times per equilibrium check)."""
+    if not isinstance(scene, Scene) or not isinstance(material, Material):
+        _check_inputs(scene, material)  # raises TypeError naming the argument
+    if _unchanged(scene, material, scene._contacts):
+        return scene._contacts
     _check_inputs(scene, material)
     st = _state(scene)
     if _needs_rebuild(scene, st):
         _rebuild(scene, st)
     _forces(scene, material, st, 0.0)
+    _stamp(scene, material, st)
     return st
 
 
@@ -160,6 +192,7 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     scene.t += steps * dt
     scene.steps += steps
     st.dt = dt
+    _stamp(scene, material, st)
     return scene
 
 

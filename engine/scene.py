@@ -152,6 +152,7 @@ class ContactState:
         self.counters = np.zeros(3, np.int64)   # n_pairs, n_wall, n_rebuilds
         self.energy = np.zeros(3)                 # damping, friction, wall work [J]
         self.dt = 0.0                             # the last step used [s]
+        self.stamp = None                         # what the stored forces belong to
 
     def _alloc_tmp(self, cap):
         self.row_tmp = np.zeros(self.n + 1, np.uint32)
