@@ -22,7 +22,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from . import queue, security, table
+from . import queue, reads, security, table
 from .schemas import job_out
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -127,9 +127,7 @@ def _mpa(tag) -> str:
 
 
 def _version():
-    from .app import _version as v
-
-    return v()
+    return reads.version()
 
 
 def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumbs=()):
@@ -225,8 +223,6 @@ def _split_result_columns(rows):
 
 
 def router(app, settings) -> APIRouter:
-    from .app import _get_sweep, _load_results, _sweep_out
-
     r = APIRouter(include_in_schema=False)
 
     def db():
@@ -237,7 +233,7 @@ def router(app, settings) -> APIRouter:
     @r.get("/", response_class=HTMLResponse)
     def index():
         with db().read() as conn:
-            sweeps = [_sweep_out(conn, s) for s in queue.list_sweeps(conn, 200)]
+            sweeps = [reads.sweep_out(conn, s) for s in queue.list_sweeps(conn, 200)]
             jobs = queue.list_jobs(conn, limit=50)
         names = {s["id"]: s["name"] for s in sweeps}
         blank_sweep = {"id": "", "name": "", "state": "queued", "progress": 0.0,
@@ -276,10 +272,10 @@ def router(app, settings) -> APIRouter:
     def sweep_page(sweep_id: str, aggregate: str | None = None):
         with db().read() as conn:
             try:
-                s = _get_sweep(conn, sweep_id)
+                s = reads.get_sweep_or_404(conn, sweep_id)
             except HTTPException:
                 return not_found("sweep", sweep_id)
-            sw = _sweep_out(conn, s)
+            sw = reads.sweep_out(conn, s)
             jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
         varied = sw["varied"]
         rows = table.sweep_rows(jobs, varied)
@@ -339,7 +335,7 @@ def router(app, settings) -> APIRouter:
             sweep_name = None
             if job["sweep_id"]:
                 try:
-                    sweep_name = _get_sweep(conn, job["sweep_id"]).name
+                    sweep_name = reads.get_sweep_or_404(conn, job["sweep_id"]).name
                 except HTTPException:
                     pass
         out = job_out(job, time.time())
@@ -360,7 +356,7 @@ def router(app, settings) -> APIRouter:
         if succeeded:
             if Path(job["result_path"]).exists():
                 try:
-                    res = _load_results(job["result_path"], job["result_checksum"])
+                    res = reads.load_results(job["result_path"], job["result_checksum"])
                     figures = _job_figures(job_id, res)
                 except Exception as exc:  # a damaged file: say so, keep the page
                     results_note = (f'<p class="error">The results file cannot be read: '

@@ -99,7 +99,7 @@ def test_two_service_processes_fire_each_tick_exactly_once(tmp_path, database_ur
 
 def test_a_schedule_missed_while_down_fires_once_on_start(tmp_path, database_url):
     # Given a schedule due every 10 s whose service was down for a minute
-    from service.app import create_sweep_in
+    from service.routes.sweeps import create_sweep_in
     from service.db import Database
     from service.settings import Settings
 

@@ -1,0 +1,79 @@
+"""/v1/jobs: submit, list, show, cancel, retry."""
+
+import json
+import time
+
+from fastapi import APIRouter, HTTPException, Query
+
+from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+
+from .. import queue
+from ..models import JobState
+from ..reads import get_job_or_404
+from ..schemas import JobDetail, JobIn, JobOut, iso, job_out
+from .common import ACTOR, db_of, spec_errors, unprocessable
+
+
+def router(app, settings):
+    r = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+    @r.post("", status_code=201, response_model=JobOut)
+    def submit_job(body: JobIn):
+        try:
+            exp = load_spec(body.spec)
+        except SpecError as exc:
+            raise unprocessable(spec_errors(exc, ["body", "spec"]))
+        count = exp.specimen.count or len(exp.specimen.particles_csv.splitlines()) - 1
+        if count > settings.max_particles:
+            raise unprocessable([(["body", "spec", "specimen", "count"],
+                                  f"{count} particles, more than the limit of "
+                                  f"{settings.max_particles}")])
+        with db_of(app).write() as conn:
+            (row,) = queue.enqueue(conn, [{"spec_hash": spec_hash(exp),
+                                           "spec_json": canonical_json(exp),
+                                           "priority": body.priority, "params": {}}],
+                                   actor=ACTOR, force=body.force,
+                                   max_attempts=settings.max_attempts)
+            job = queue.get_job(conn, row["id"])
+        return job_out(job, time.time())
+
+    @r.get("", response_model=list[JobOut])
+    def list_jobs(state: JobState | None = None, sweep: str | None = None,
+                  limit: int = Query(1000, ge=1, le=100_000)):
+        with db_of(app).read() as conn:
+            rows = queue.list_jobs(conn, state.value if state else None, sweep, limit)
+        now = time.time()
+        return [job_out(j, now) for j in rows]
+
+    @r.get("/{job_id}", response_model=JobDetail)
+    def show_job(job_id: str):
+        with db_of(app).read() as conn:
+            job = get_job_or_404(conn, job_id)
+            spec = json.loads(queue.spec_of(conn, job["spec_hash"]))
+            events = queue.job_events(conn, job_id)
+        for e in events:
+            e["at"] = iso(e["at"])
+        return {**job_out(job, time.time()), "spec": spec, "events": events}
+
+    def transition(job_id, change, allowed, verb):
+        """Apply queue.cancel or queue.retry; 404 without the job, 409 if its state
+        does not allow the change."""
+        with db_of(app).write() as conn:
+            changed, state = change(conn, job_id, ACTOR)
+            if state is None:
+                raise HTTPException(404, f"no job {job_id}")
+            job = queue.get_job(conn, job_id)
+        if not changed:
+            raise HTTPException(409, f"job {job_id} is {state}; only {allowed} jobs can be "
+                                     f"{verb}")
+        return job_out(job, time.time())
+
+    @r.post("/{job_id}/cancel", response_model=JobOut)
+    def cancel_job(job_id: str):
+        return transition(job_id, queue.cancel, "queued or running", "cancelled")
+
+    @r.post("/{job_id}/retry", response_model=JobOut)
+    def retry_job(job_id: str):
+        return transition(job_id, queue.retry, "failed or cancelled", "retried")
+
+    return r

@@ -1,0 +1,124 @@
+"""/v1/jobs/{id}/results…, plots and the HDF5 file of a finished job."""
+
+import json
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import FileResponse, JSONResponse
+
+from ..models import JobState
+from ..reads import get_job_or_404, load_results, num
+from .common import db_of
+
+
+def router(app, settings):
+    r = APIRouter(prefix="/v1/jobs/{job_id}", tags=["results"])
+
+    def finished(job_id):
+        with db_of(app).read() as conn:
+            job = get_job_or_404(conn, job_id)
+        if job["state"] != JobState.succeeded.value or not job["result_path"]:
+            when = "yet" if job["state"] in ("queued", "running") else "(it did not succeed)"
+            raise HTTPException(409, f"job {job_id} is {job['state']}: no results {when}")
+        return job
+
+    def loaded(job_id):
+        job = finished(job_id)
+        if not Path(job["result_path"]).exists():
+            raise HTTPException(410, f"the results file of job {job_id} is gone")
+        return job, load_results(job["result_path"], job["result_checksum"])
+
+    @r.get("/results")
+    def summary(job_id: str):
+        return JSONResponse(json.loads(finished(job_id)["summary_json"]))
+
+    def curves(job_id, curve_keys, wetting_keys):
+        """The named columns of the compression (and reference) curves and of every
+        wetting entry of a job's summary."""
+        s = json.loads(finished(job_id)["summary_json"])
+        out = {"compression": {k: s["compression"][k] for k in curve_keys},
+               "wetting": [{k: w.get(k) for k in wetting_keys} for w in s["wetting"]]}
+        if "reference_compression" in s:
+            out["reference_compression"] = {k: s["reference_compression"][k]
+                                            for k in curve_keys}
+        return out
+
+    @r.get("/results/void-ratio")
+    def void_ratio(job_id: str):
+        return curves(job_id, ("sigma_v_mpa", "e"),
+                      ("sigma_v_mpa", "kind", "e_before", "e_after", "delta_e",
+                       "vertical_strain"))
+
+    @r.get("/results/stress-path")
+    def stress_path(job_id: str):
+        return curves(job_id, ("sigma_v_mpa", "sigma_h_mpa"),
+                      ("sigma_v_mpa", "sigma_h_before_mpa", "sigma_h_after_mpa"))
+
+    @r.get("/results/k0")
+    def k0(job_id: str):
+        return curves(job_id, ("sigma_v_mpa", "k0"),
+                      ("sigma_v_mpa", "k0_before", "k0_after", "k0_eq10_before",
+                       "k0_eq10_after"))
+
+    @r.get("/results/gsd")
+    def gsd(job_id: str):
+        _, res = loaded(job_id)
+        return {label: {k: res.analysis[label]["gsd"][k].tolist() for k in
+                        ("diameter_mm", "count", "percent_finer_by_mass",
+                         "percent_finer_by_number")} for label in res.analysis}
+
+    @r.get("/results/fractal")
+    def fractal(job_id: str):
+        _, res = loaded(job_id)
+        out = {}
+        for label, an in res.analysis.items():
+            f = an["fractal"]
+            out[label] = {"A": num(f["A"]), "B": num(f["B"]), "r2": num(f["r2"]),
+                          "cutoff_mm": num(f["cutoff_mm"]),
+                          "points": f["points"].tolist()}
+        return out
+
+    @r.get("/results/fabric")
+    def fabric(job_id: str):
+        _, res = loaded(job_id)
+        out = {}
+        for label, an in res.analysis.items():
+            fab = an["fabric"]
+            out[label] = {**{k: [num(v) for v in fab[k].tolist()] for k in
+                             ("theta_deg", "count", "density", "mean_fn", "mean_ft")},
+                          "a_kn": num(an["a"] / 1e3), "b_kn": num(an["b"] / 1e3),
+                          "c_kn": num(an["c"] / 1e3), "k0_eq10": num(an["k0_eq10"])}
+        return out
+
+    @r.get("/plots")
+    def plot_names(job_id: str):
+        from engine import plots
+
+        _, res = loaded(job_id)
+        return {"plots": plots.plot_names(res)}
+
+    @r.get("/plots/{name}.png")
+    def plot(job_id: str, name: str):
+        from engine import plots
+
+        job, res = loaded(job_id)
+        if name not in plots.plot_names(res):
+            raise HTTPException(404, f"no plot {name!r} for job {job_id}")
+        cache = settings.plots_dir / job["result_checksum"] / f"{name}.png"
+        if not cache.exists():
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(".tmp")
+            tmp.write_bytes(plots.render(res, name))
+            tmp.replace(cache)
+        return FileResponse(cache, media_type="image/png")
+
+    @r.get("/hdf5")
+    def hdf5(job_id: str):
+        job = finished(job_id)
+        if not Path(job["result_path"]).exists():
+            raise HTTPException(410, f"the results file of job {job_id} is gone")
+        return FileResponse(job["result_path"], media_type="application/x-hdf5",
+                            filename=f"{job_id}.h5",
+                            headers={"ETag": f'"{job["result_checksum"]}"'})
+
+    return r

@@ -1,0 +1,111 @@
+"""/v1/sweeps: submit (expansion validated whole first), list, show, cancel, delete,
+the wide summary."""
+
+import json
+import time
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException, Query
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
+
+from .. import queue, table
+from ..reads import get_sweep_or_404, sweep_out
+from ..schemas import SweepCreated, SweepIn, SweepOut
+from ..sweeps import SweepError, body_json, expand, varied_paths
+from .common import ACTOR, db_of, unprocessable
+
+
+def create_sweep_in(conn, settings, body: SweepIn, jobs, schedule_id=None, actor=ACTOR):
+    """Store a sweep and its (already expanded and validated) jobs on `conn`."""
+    from sqlalchemy import text
+
+    sid = queue.new_id("s")
+    varied = varied_paths(body.grid, body.zip, body.overrides)
+    conn.execute(text(
+        "INSERT INTO sweeps (id, name, body_json, varied, n_jobs, cancelled, "
+        "schedule_id, created_at) VALUES (:id, :name, :body, :varied, :n, :c, :sch, "
+        ":t)"), {"id": sid, "name": body.name,
+                 "body": body_json(body.base, body.grid, body.zip, body.overrides),
+                 "varied": json.dumps(varied), "n": len(jobs), "c": False,
+                 "sch": schedule_id, "t": time.time()})
+    rows = queue.enqueue(conn, [{"spec_hash": h, "spec_json": js,
+                                 "priority": body.priority, "params": params}
+                                for params, _exp, js, h in jobs],
+                         actor=actor, sweep_id=sid, force=body.force,
+                         max_attempts=settings.max_attempts)
+    out = sweep_out(conn, get_sweep_or_404(conn, sid))
+    out["job_ids"] = [r["id"] for r in rows]
+    return out
+
+
+def create_sweep(db, settings, body: SweepIn, schedule_id=None, actor=ACTOR):
+    """Validate the whole expansion, then store the sweep and its jobs in one
+    transaction. Raises SweepError (nothing stored) on any bad combination."""
+    jobs = expand(body.base, body.grid, body.zip, body.overrides,
+                  max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
+    with db.write() as conn:
+        return create_sweep_in(conn, settings, body, jobs, schedule_id, actor)
+
+
+def router(app, settings):
+    r = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
+
+    @r.post("", status_code=201, response_model=SweepCreated)
+    def submit_sweep(body: SweepIn):
+        try:
+            return create_sweep(db_of(app), settings, body)
+        except SweepError as exc:
+            raise unprocessable(exc.errors)
+
+    @r.get("", response_model=list[SweepOut])
+    def list_sweeps(limit: int = Query(200, ge=1, le=10_000)):
+        with db_of(app).read() as conn:
+            return [sweep_out(conn, s) for s in queue.list_sweeps(conn, limit)]
+
+    @r.get("/{sweep_id}", response_model=SweepOut)
+    def show_sweep(sweep_id: str):
+        with db_of(app).read() as conn:
+            return sweep_out(conn, get_sweep_or_404(conn, sweep_id))
+
+    @r.post("/{sweep_id}/cancel", response_model=SweepOut)
+    def cancel_sweep(sweep_id: str):
+        with db_of(app).write() as conn:
+            get_sweep_or_404(conn, sweep_id)
+            counts, _ = queue.sweep_counts(conn, sweep_id)
+            if not counts["queued"] + counts["running"]:
+                raise HTTPException(409, f"sweep {sweep_id} has no queued or running jobs "
+                                         f"to cancel")
+            queue.cancel_sweep(conn, sweep_id, ACTOR)
+            return sweep_out(conn, get_sweep_or_404(conn, sweep_id))
+
+    @r.delete("/{sweep_id}", status_code=204)
+    def delete_sweep(sweep_id: str):
+        with db_of(app).write() as conn:
+            get_sweep_or_404(conn, sweep_id)
+            orphans = queue.delete_sweep(conn, sweep_id)
+        if orphans is None:
+            raise HTTPException(409, f"sweep {sweep_id} still has queued or running jobs; "
+                                     f"cancel it first")
+        for p in orphans:
+            Path(p).unlink(missing_ok=True)
+        return Response(status_code=204)
+
+    @r.get("/{sweep_id}/summary")
+    def sweep_summary(sweep_id: str, format: str = Query("json", pattern="^(json|csv)$"),
+                      aggregate: str | None = None):
+        with db_of(app).read() as conn:
+            s = get_sweep_or_404(conn, sweep_id)
+            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
+        varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
+        rows = table.sweep_rows(jobs, varied)
+        if aggregate:
+            if aggregate not in varied:
+                raise unprocessable([(["query", "aggregate"],
+                                      f"{aggregate} is not varied in this sweep "
+                                      f"(varied: {', '.join(varied) or 'nothing'})")])
+            rows = table.aggregate(rows, aggregate, varied)
+        if format == "csv":
+            return PlainTextResponse(table.to_csv(rows), media_type="text/csv")
+        return JSONResponse({"sweep_id": sweep_id, "varied": varied, "rows": rows})
+
+    return r
