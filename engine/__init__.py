@@ -24,5 +24,6 @@ __all__ = [
 
 from .run import run  # noqa: E402  (the protocol entry point, after the core API)
 from . import results  # noqa: E402
+from .identity import ENGINE_IDENTITY  # noqa: E402  (version + digest of the engine source)
 
-__all__ += ["results", "run"]
+__all__ += ["ENGINE_IDENTITY", "results", "run"]

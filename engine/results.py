@@ -156,13 +156,15 @@ def provenance(spec, spec_hash, timing):
     import numba
 
     from . import __version__
+    from .identity import ENGINE_IDENTITY
 
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
                              capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         rev = ""
-    return {"wetdem": __version__, "git_revision": rev or "unknown",
+    return {"wetdem": __version__, "engine_identity": ENGINE_IDENTITY,
+            "git_revision": rev or "unknown",
             "numba": numba.__version__, "numpy": np.__version__, "h5py": h5py.__version__,
             "python": platform.python_version(), "host": platform.node(),
             "seed": spec.specimen.seed if spec.specimen.seed is not None else -1,

@@ -51,7 +51,7 @@ class Job(Base):
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     sweep_id: Mapped[str | None] = mapped_column(ForeignKey("sweeps.id"), nullable=True)
     spec_hash: Mapped[str] = mapped_column(ForeignKey("experiments.spec_hash"))
-    engine_version: Mapped[str] = mapped_column(String(32))
+    engine_version: Mapped[str] = mapped_column(String(80))  # engine identity
     state: Mapped[str] = mapped_column(String(16), default=JobState.queued.value)
     priority: Mapped[int] = mapped_column(Integer, default=0)
     attempts: Mapped[int] = mapped_column(Integer, default=0)

@@ -16,7 +16,7 @@ import time
 
 from sqlalchemy import text
 
-from engine import __version__ as ENGINE_VERSION
+from engine.identity import ENGINE_IDENTITY as ENGINE_VERSION
 
 from .models import FINISHED, JobState
 
