@@ -1,0 +1,33 @@
+"""The `wetdem` command line, a package by role: local.py (engine commands: `pack`,
+`run`, `plot FILE`, `version`), server.py (`serve`, `worker`, `up`), client_cmds.py
+(httpx against --url, default WETDEM_URL or http://127.0.0.1:8000: `submit`, `ls`,
+`show`, `wait`, `results`, `plot ID`, `download`, `cancel`, `retry`), schedules.py
+(`schedule …`); tables.py and progress.py render, common.py holds the shared options,
+the service connection and the exit statuses.
+
+Progress and logs go to stderr, results to stdout (a table on a terminal, tab-separated
+lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
+`run watch`):
+  0 ok, 1 the job/sweep failed or was cancelled (or the service refused: 409),
+  2 bad input (a bad file or option, or the service answered 422), 3 cannot reach the
+  service, 4 not found, 5 the service failed (5xx or an unexpected answer),
+  124 `wait --timeout` ran out, 130 interrupted.
+"""
+
+import typer
+
+from . import client_cmds, local, schedules, server
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="wetdem: 2D DEM of wetting-induced collapse in an oedometer.",
+                  epilog="Exit status: 0 ok, 1 job/sweep failed or cancelled (or refused), "
+                         "2 bad input, 3 cannot reach the service, 4 not found, "
+                         "5 service error, 124 wait timed out.")
+app.add_typer(local.app)
+app.add_typer(server.app)
+app.add_typer(client_cmds.app)
+app.add_typer(schedules.app, name="schedule")
+
+
+def main():
+    app()

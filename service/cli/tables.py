@@ -1,0 +1,209 @@
+"""How results look: tables on a terminal (rich), tab-separated lines when piped; the
+number, time and progress formats; the one-line descriptions of jobs and sweeps."""
+
+import json
+import sys
+
+import typer
+
+WRAPPING = ("detail", "message", "params", "phase", "name")  # columns that may wrap
+HEADLINE = ("delta_e", "e_after", "k0_after", "fractal_B")  # sweep table columns
+
+
+def cell(v):
+    if v is None or v == "":
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)):
+        return ";".join(cell(x) for x in v)
+    if isinstance(v, dict):
+        return json.dumps(v, separators=(",", ":"))
+    return str(v)
+
+
+def table(columns, rows, title=None):
+    """A table on a terminal; tab-separated lines (header first) when piped."""
+    cells = [[cell(v) for v in r] for r in rows]
+    if not sys.stdout.isatty():
+        typer.echo("\t".join(columns))
+        for r in cells:
+            typer.echo("\t".join(c.replace("\t", " ").replace("\n", " ") for c in r))
+        return
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+    from rich.text import Text
+
+    t = Table(title=title, box=box.SIMPLE_HEAD, title_justify="left")
+    for i, col in enumerate(columns):
+        numeric = all(isinstance(r[i], (int, float)) and not isinstance(r[i], bool)
+                      for r in rows if r[i] is not None) and rows
+        t.add_column(col, justify="right" if numeric else "left",
+                     no_wrap=col not in WRAPPING, overflow="fold")
+    for r in cells:
+        t.add_row(*(Text(c) for c in r))  # Text: no markup in the service's strings
+    Console().print(t)
+
+
+def fields(pairs, title=None):
+    """Key-value lines of the fields that have a value: aligned on a terminal,
+    tab-separated when piped."""
+    pairs = [(k, cell(v)) for k, v in pairs if v is not None and v != ""]
+    if not sys.stdout.isatty():
+        for k, v in pairs:
+            typer.echo(f"{k}\t{v}")
+        return
+    from rich.console import Console
+    from rich.table import Table
+    from rich.text import Text
+
+    console = Console()
+    if title:
+        console.print(Text(title, style="bold"))
+    grid = Table.grid(padding=(0, 2))
+    grid.add_column(style="dim", no_wrap=True)
+    grid.add_column(overflow="fold")
+    for k, v in pairs:
+        grid.add_row(k, Text(v))
+    console.print(grid)
+
+
+def when(iso):
+    """ISO time as local time on a terminal, as is when piped."""
+    if not iso or not sys.stdout.isatty():
+        return iso
+    import datetime as dt
+
+    return dt.datetime.fromisoformat(iso).astimezone().strftime("%Y-%m-%d %H:%M:%S")
+
+
+def pct(fraction):
+    return f"{100 * (fraction or 0):.0f}%"
+
+
+def print_summary(summary):
+    """A run's summary: one line of totals, then a row per wetting stress."""
+    typer.echo(f"spec {summary['spec_hash'][:12]}  steps {summary['timing']['steps']}  "
+               f"wall {summary['timing']['wall_seconds']:.1f} s")
+    header = (f"{'sigma_v':>8} {'kind':>11} {'e_before':>9} {'e_after':>9} {'delta_e':>9} "
+              f"{'K0_before':>9} {'K0_after':>9} {'n_before':>8} {'n_after':>8} "
+              f"{'B':>6} {'K0_eq10':>8}")
+    typer.echo(header)
+    for w in summary["wetting"]:
+        b = w["fractal_after"]["B"]
+        k10 = w["k0_eq10_after"]
+        typer.echo(f"{w['sigma_v_mpa']:>8.3f} {w['kind']:>11} {w['e_before']:>9.4f} "
+                   f"{w['e_after']:>9.4f} {w['delta_e']:>9.4f} {w['k0_before']:>9.3f} "
+                   f"{w['k0_after']:>9.3f} {w['n_particles_before']:>8} "
+                   f"{w['n_particles_after']:>8} "
+                   f"{'-' if b is None else format(b, '.3f'):>6} "
+                   f"{'-' if k10 is None else format(k10, '.3f'):>8}")
+    for warning in summary["warnings"]:
+        typer.echo(f"warning: {warning}", err=True)
+
+
+def sweep_table(summary):
+    rows = summary["rows"]
+    cols = []
+    for r in rows:
+        for k in r:
+            if k not in cols:
+                cols.append(k)
+    plain = [k for k in cols if "@" not in k]
+    aggregated = any(k.endswith(":mean") for k in cols)
+    if aggregated:
+        means = [k for k in cols if k.endswith(":mean") and k.split("@")[0] in HEADLINE]
+        heads = [k.removesuffix(":mean") for k in means]
+
+        def mean_ci(r, k):
+            mean, lo, hi = r.get(k + ":mean"), r.get(k + ":ci95_low"), r.get(k + ":ci95_high")
+            if mean is None:
+                return None
+            return f"{mean:.4g}" if lo is None else f"{mean:.4g} ± {(hi - lo) / 2:.2g}"
+
+        table(plain + heads, [[r.get(k) for k in plain] + [mean_ci(r, k) for k in heads]
+                              for r in rows],
+              title=f"sweep {summary['sweep_id']}: mean ± 95 % CI")
+        return
+    heads = [k for k in cols if "@" in k and k.split("@")[0] in HEADLINE]
+    table(plain + heads, [[r.get(k) for k in plain + heads] for r in rows],
+          title=f"sweep {summary['sweep_id']}")
+
+
+def show_job(job, n_events=10):
+    eta = job.get("eta_seconds")
+    fields([
+        ("id", job["id"]), ("state", job["state"]), ("progress", pct(job["progress"])),
+        ("phase", job["phase"]), ("message", job["message"]),
+        ("eta", None if eta is None else f"{eta:.0f} s"),
+        ("attempts", f"{job['attempts']}/{job['max_attempts']}"),
+        ("priority", job["priority"]), ("sweep", job["sweep_id"]),
+        ("params", job["params"] or None), ("spec_hash", job["spec_hash"]),
+        ("engine_version", job["engine_version"]), ("reused_from", job["reused_from"]),
+        ("result_checksum", job["result_checksum"]), ("worker", job["lease_owner"]),
+        ("created", when(job["created_at"])), ("started", when(job["started_at"])),
+        ("finished", when(job["finished_at"])), ("heartbeat", when(job["heartbeat_at"])),
+    ], title=f"job {job['id']}")
+    events = job.get("events") or []
+    if events:
+        recent = events[-n_events:]
+        title = "events" if len(recent) == len(events) else \
+            f"events (last {len(recent)} of {len(events)})"
+        if sys.stdout.isatty():
+            typer.echo()
+        table(["at", "actor", "event", "detail"],
+              [(when(e["at"]), e["actor"], e["event"], e.get("detail")) for e in recent],
+              title=title)
+    if job.get("error"):
+        typer.echo("\nerror:")
+        typer.echo(job["error"].rstrip())
+
+
+def show_sweep(sweep, jobs):
+    counts = sweep["counts"]
+    fields([
+        ("id", sweep["id"]), ("name", sweep["name"]), ("state", sweep["state"]),
+        ("progress", pct(sweep["progress"])), ("jobs", sweep["n_jobs"]),
+        ("counts", ", ".join(f"{n} {s}" for s, n in counts.items() if n) or None),
+        ("varied", ", ".join(sweep["varied"]) or None), ("cancelled", sweep["cancelled"]),
+        ("created", when(sweep["created_at"])),
+    ], title=f"sweep {sweep['id']}")
+    if jobs:
+        if sys.stdout.isatty():
+            typer.echo()
+        varied = sweep["varied"]
+        table(["id", "state", "progress", *varied, "attempts"],
+              [(j["id"], j["state"], pct(j["progress"]),
+                *(j["params"].get(p) for p in varied), f"{j['attempts']}/{j['max_attempts']}")
+               for j in jobs], title="jobs")
+
+
+def sweep_done(s):
+    return s["counts"].get("queued", 0) + s["counts"].get("running", 0) == 0
+
+
+def sweep_ok(s):
+    return not s["counts"].get("failed", 0) and not s["counts"].get("cancelled", 0)
+
+
+def describe(kind, obj):
+    if kind == "sweep":
+        n = obj["counts"]
+        done = n.get("succeeded", 0) + n.get("failed", 0) + n.get("cancelled", 0)
+        text = f"sweep {obj['id']} {obj['state']}: {done}/{obj['n_jobs']} done"
+        extra = [f"{n[s]} {s}" for s in ("running", "failed", "cancelled") if n.get(s)]
+        return text + (f" ({', '.join(extra)})" if extra else "")
+    text = f"job {obj['id']} {obj['state']}"
+    if obj["state"] == "running" and obj.get("phase"):
+        text += f" · {obj['phase']}"
+    return text
+
+
+def phase_key(kind, obj):
+    """What must change for a new log line (when stderr is not a terminal)."""
+    if kind == "sweep":
+        return tuple(sorted(obj["counts"].items()))
+    return obj["state"], obj.get("phase")
