@@ -87,6 +87,24 @@ def save_atomic(path, tree):
     os.replace(tmp, path)
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read (empty, truncated, not HDF5, incomplete)."""
+
+
 def load(path):
-    with h5py.File(os.fspath(path), "r") as f:
-        return read_tree(f)
+    """Read a whole file written by save_atomic; CheckpointError if it cannot be read."""
+    try:
+        with h5py.File(os.fspath(path), "r") as f:
+            tree = read_tree(f)
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise CheckpointError(f"cannot read {os.fspath(path)}: "
+                              f"{type(exc).__name__}: {exc}") from exc
+    return tree
+
+
+def set_aside(path):
+    """Move an unreadable checkpoint to `<path>.corrupt` (replacing an older one, kept for
+    inspection); return the new path."""
+    aside = os.fspath(path) + ".corrupt"
+    os.replace(os.fspath(path), aside)
+    return aside
