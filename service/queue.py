@@ -8,6 +8,11 @@ that lost its lease — expired, or the job was cancelled — changes nothing.
 Claims are one atomic statement: on SQLite `UPDATE … WHERE id = (SELECT … LIMIT 1)
 RETURNING …` inside BEGIN IMMEDIATE; on PostgreSQL the same through a CTE with
 `FOR UPDATE SKIP LOCKED`. A claim also takes running jobs whose lease expired.
+
+A job taken from its worker by someone else (cancelled, or failed by the wall-time limit)
+keeps its lease token and expiry: retried, it stays queued but is not claimable until
+that worker confirms its child gone (`child_ended` clears the lease) or the lease
+expires — so a job never has two live children.
 """
 
 import json
@@ -131,12 +136,13 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
 
 
 def claim(conn, worker, lease_seconds, now=None):
-    """Take the most urgent queued job, or a running one whose lease expired.
-    Returns the job (with its new lease_token and spec_json) or None."""
+    """Take the most urgent queued job whose last lease is void (cleared or expired), or a
+    running one whose lease expired. Returns the job (with its new lease_token and spec_json) or None."""
     now = time.time() if now is None else now
     token = secrets.token_hex(16)
     args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds}
-    pick = ("SELECT id FROM jobs WHERE (state = 'queued' OR (state = 'running' "
+    pick = ("SELECT id FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
+            "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "
             "AND lease_expires_at < :now)) AND attempts < max_attempts "
             "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
     sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
@@ -213,10 +219,84 @@ def release(conn, job_id, token, worker, reason="worker stopping"):
     return r is not None
 
 
-def requeue_expired(conn, actor="service", now=None):
-    """Running jobs whose lease expired: back to the queue, or failed past the attempt
-    limit with their last error. Returns (requeued ids, failed ids)."""
+def child_ended(conn, job_id, token, worker, reason):
+    """The worker confirms that its child for a job taken from it (cancelled, failed by
+    the wall-time limit) has exited: the lease is void, a retried job claimable again."""
+    r = conn.execute(text(
+        "UPDATE jobs SET lease_token = NULL, lease_expires_at = NULL "
+        "WHERE id = :id AND lease_token = :tok AND state <> 'running' RETURNING id"),
+        {"id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "ended", {"reason": reason})
+    return r is not None
+
+
+def record_event(conn, job_id, token, worker, event, detail=None, at=None):
+    """A worker's note in a job's events (e.g. checkpoint_corrupt), written only while
+    its lease token is the job's."""
+    held = conn.execute(text("SELECT id FROM jobs WHERE id = :id AND lease_token = :tok"),
+                        {"id": job_id, "tok": token}).fetchone()
+    if held is not None:
+        _event(conn, job_id, worker, event, detail, at=at)
+    return held is not None
+
+
+# events that end a claim's running interval (a later claim ends it too)
+_RUN_ENDS = ("released", "requeued", "failed", "cancelled", "succeeded")
+
+
+def running_seconds(conn, job_id, now=None):
+    """A job's accumulated running time since it was queued or last retried: the sum
+    over its claims of the time to the claim's end (from job_events, so it survives
+    worker restarts)."""
     now = time.time() if now is None else now
+    rows = conn.execute(text("SELECT at, event FROM job_events WHERE job_id = :id "
+                             "ORDER BY id"), {"id": job_id}).fetchall()
+    total, since = 0.0, None
+    for at, ev in rows:
+        if ev == "retried":
+            total, since = 0.0, None
+        elif ev == "claimed":
+            total += 0.0 if since is None else at - since
+            since = at
+        elif ev in _RUN_ENDS and since is not None:
+            total, since = total + at - since, None
+    return total + (0.0 if since is None else max(0.0, now - since))
+
+
+def fail_overtime(conn, wall_seconds, actor="service", now=None):
+    """Running jobs whose accumulated running time passed wall_seconds fail with that
+    reason (their worker sees it at its next heartbeat and ends the child; the lease is
+    kept until it confirms). Returns the failed ids."""
+    now = time.time() if now is None else now
+    # accumulated time <= now - started_at (the first claim), so only these can be over
+    candidates = conn.execute(text(
+        "SELECT id FROM jobs WHERE state = 'running' AND started_at < :cut"),
+        {"cut": now - wall_seconds}).scalars().all()
+    failed = []
+    for jid in candidates:
+        ran = running_seconds(conn, jid, now)
+        if ran <= wall_seconds:
+            continue
+        error = (f"wall-time limit: the job ran {ran:.1f} s in total, more than "
+                 f"job_wall_seconds = {wall_seconds:g} s (WETDEM_JOB_WALL_SECONDS)")
+        r = conn.execute(text(
+            "UPDATE jobs SET state = 'failed', error = :err, finished_at = :now "
+            "WHERE id = :id AND state = 'running' RETURNING id"),
+            {"err": error, "now": now, "id": jid}).fetchone()
+        if r is not None:
+            _event(conn, jid, actor, "failed", {"error": error, "reason": "wall time"},
+                   at=now)
+            failed.append(jid)
+    return failed
+
+
+def requeue_expired(conn, actor="service", now=None, wall_seconds=None):
+    """Running jobs whose lease expired: back to the queue, or failed past the attempt
+    limit with their last error; with wall_seconds, also those past the wall-time limit
+    (fail_overtime). Returns (requeued ids, failed ids)."""
+    now = time.time() if now is None else now
+    overtime = [] if wall_seconds is None else fail_overtime(conn, wall_seconds, actor, now)
     requeued = conn.execute(text(
         "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
         "lease_expires_at = NULL "
@@ -233,7 +313,7 @@ def requeue_expired(conn, actor="service", now=None):
     for jid in failed:
         _event(conn, jid, actor, "failed", {"reason": "lease expired, attempts used up"},
                at=now)
-    return list(requeued), list(failed)
+    return list(requeued), overtime + list(failed)
 
 
 # ------------------------------------------------------------------ users
@@ -241,12 +321,12 @@ def requeue_expired(conn, actor="service", now=None):
 
 def cancel(conn, job_id, actor):
     """Queued or running → cancelled (a running job's lease is revoked: its worker sees
-    that at its next heartbeat and ends the child). Returns (changed, state); state is
+    that at its next heartbeat, ends the child and then clears the lease). Returns (changed, state); state is
     None if there is no such job."""
     now = time.time()
     r = conn.execute(text(
-        "UPDATE jobs SET state = 'cancelled', finished_at = :now, lease_token = NULL, "
-        "lease_expires_at = NULL WHERE id = :id AND state IN ('queued', 'running') "
+        "UPDATE jobs SET state = 'cancelled', finished_at = :now "
+        "WHERE id = :id AND state IN ('queued', 'running') "
         "RETURNING id"), {"id": job_id, "now": now}).fetchone()
     if r is not None:
         _event(conn, job_id, actor, "cancelled", at=now)
@@ -273,8 +353,8 @@ def retry(conn, job_id, actor):
 def cancel_sweep(conn, sweep_id, actor):
     now = time.time()
     ids = conn.execute(text(
-        "UPDATE jobs SET state = 'cancelled', finished_at = :now, lease_token = NULL, "
-        "lease_expires_at = NULL WHERE sweep_id = :s AND state IN ('queued', 'running') "
+        "UPDATE jobs SET state = 'cancelled', finished_at = :now "
+        "WHERE sweep_id = :s AND state IN ('queued', 'running') "
         "RETURNING id"), {"s": sweep_id, "now": now}).scalars().all()
     conn.execute(text("UPDATE sweeps SET cancelled = :t WHERE id = :s"),
                  {"s": sweep_id, "t": True})

@@ -4,6 +4,7 @@ import json
 import threading
 
 import pytest
+from sqlalchemy import text
 
 from service import queue
 from service.db import Database
@@ -166,3 +167,81 @@ def test_racing_claims_take_each_job_exactly_once(tmp_path, database_url):
     # Then every job was claimed once, by exactly one thread, with no errors
     assert errors == []
     assert sorted(taken) == sorted(ids)
+
+
+def test_cancel_then_retry_is_not_claimable_until_the_old_child_is_gone(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        old = queue.claim(conn, "w1", lease_seconds=10, now=100.0)
+    with db.write() as conn:
+        assert queue.cancel(conn, jid, "user") == (True, "cancelled")
+        assert queue.retry(conn, jid, "user") == (True, "queued")
+    # queued, but w1 has not confirmed its child gone and its lease runs to 110
+    assert state(db, jid)["state"] == "queued"
+    with db.write() as conn:
+        assert queue.claim(conn, "w2", 10, now=101.0) is None
+        assert not queue.heartbeat(conn, jid, old["lease_token"], 10)  # w1 ends its child
+        assert not queue.child_ended(conn, jid, "wrong-token", "w1", "cancelled")
+        assert queue.child_ended(conn, jid, old["lease_token"], "w1", "cancelled")
+        assert not queue.child_ended(conn, jid, old["lease_token"], "w1", "cancelled")
+        new = queue.claim(conn, "w2", 10, now=102.0)
+    assert new["id"] == jid and new["attempts"] == 1
+    assert events(db, jid) == ["queued", "claimed", "cancelled", "retried", "ended", "claimed"]
+
+
+def test_cancel_then_retry_is_claimable_once_the_old_lease_expired(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        queue.claim(conn, "w1", lease_seconds=10, now=100.0)
+        queue.cancel(conn, jid, "user")
+        queue.retry(conn, jid, "user")
+        assert queue.claim(conn, "w2", 10, now=109.0) is None
+        # w1 never confirms (it died): its lease runs out at 110
+        job = queue.claim(conn, "w2", 10, now=111.0)
+    assert job["id"] == jid and state(db, jid)["lease_owner"] == "w2"
+
+
+def test_child_ended_never_touches_a_running_claim(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        job = queue.claim(conn, "w1", 10)
+        assert not queue.child_ended(conn, jid, job["lease_token"], "w1", "why")
+        assert queue.heartbeat(conn, jid, job["lease_token"], 10)
+
+
+def test_record_event_needs_the_lease_token(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        job = queue.claim(conn, "w1", 10)
+        assert queue.record_event(conn, jid, job["lease_token"], "w1", "checkpoint_corrupt",
+                                  {"moved_to": "x.corrupt"})
+        assert not queue.record_event(conn, jid, "stale", "w1", "checkpoint_corrupt")
+    with db.read() as conn:
+        ev = queue.job_events(conn, jid)
+    assert [e["event"] for e in ev] == ["queued", "claimed", "checkpoint_corrupt"]
+    assert ev[-1]["detail"] == {"moved_to": "x.corrupt"} and ev[-1]["actor"] == "w1"
+
+
+def test_running_time_accumulates_over_claims_and_restarts_at_retry(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        a = queue.claim(conn, "w1", lease_seconds=10, now=100.0)
+        conn.execute(text("UPDATE job_events SET at = 130.0 WHERE job_id = :j AND "
+                          "event = 'claimed'"), {"j": jid})  # claimed at 130
+        queue.release(conn, jid, a["lease_token"], "w1")
+        conn.execute(text("UPDATE job_events SET at = 170.0 WHERE job_id = :j AND "
+                          "event = 'released'"), {"j": jid})  # 40 s of running
+        queue.claim(conn, "w2", lease_seconds=100, now=500.0)  # queued 330 s: not counted
+        assert queue.running_seconds(conn, jid, now=520.0) == pytest.approx(60.0)
+        # Then under the limit nothing happens; past it the job fails naming the setting
+        assert queue.fail_overtime(conn, 60.0, now=519.0) == []
+        assert queue.requeue_expired(conn, now=530.0, wall_seconds=80.0) == ([], [])
+        assert queue.requeue_expired(conn, now=541.0, wall_seconds=80.0) == ([], [jid])
+    j = state(db, jid)
+    assert j["state"] == "failed" and "job_wall_seconds = 80 s" in j["error"]
+    assert "WETDEM_JOB_WALL_SECONDS" in j["error"] and "ran 81.0 s" in j["error"]
+    assert j["lease_owner"] == "w2"  # the lease stays until w2 confirms its child gone
+    with db.write() as conn:
+        assert queue.claim(conn, "w3", 10, now=542.0) is None
+        assert queue.retry(conn, jid, "user") == (True, "queued")
+        assert queue.running_seconds(conn, jid, now=542.0) == 0.0
