@@ -15,16 +15,17 @@ MIGRATION_LOCK = 7_246_001  # pg_advisory_lock key for schema upgrades
 
 
 class Database:
-    """One engine, with `write()` and `read()` transactions as connections."""
+    """One engine, with `write()` and `read()` transactions as connections. On SQLite a
+    statement waits up to busy_timeout_s for a lock before "database is locked"."""
 
-    def __init__(self, url: str):
+    def __init__(self, url: str, busy_timeout_s: float = 60.0):
         self.url = url
         self.is_sqlite = url.startswith("sqlite")
         if self.is_sqlite:
-            self.engine = create_engine(url, connect_args={"timeout": 60,
+            self.engine = create_engine(url, connect_args={"timeout": busy_timeout_s,
                                                            "check_same_thread": False},
                                         pool_size=8, max_overflow=16)
-            _sqlite_setup(self.engine)
+            _sqlite_setup(self.engine, busy_timeout_s)
         else:
             self.engine = create_engine(url, pool_pre_ping=True, pool_size=10,
                                         max_overflow=20)
@@ -74,13 +75,13 @@ class Database:
         self.engine.dispose()
 
 
-def _sqlite_setup(engine: Engine):
+def _sqlite_setup(engine: Engine, busy_timeout_s: float):
     @event.listens_for(engine, "connect")
     def _connect(dbapi_conn, _record):
         dbapi_conn.isolation_level = None  # the driver must not BEGIN by itself
         cur = dbapi_conn.cursor()
         cur.execute("PRAGMA journal_mode=WAL")
-        cur.execute("PRAGMA busy_timeout=60000")
+        cur.execute(f"PRAGMA busy_timeout={int(busy_timeout_s * 1000)}")
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA synchronous=NORMAL")
         cur.close()

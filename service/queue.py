@@ -247,13 +247,16 @@ _RUN_ENDS = ("released", "requeued", "failed", "cancelled", "succeeded")
 
 def running_seconds(conn, job_id, now=None):
     """A job's accumulated running time since it was queued or last retried: the sum
-    over its claims of the time to the claim's end (from job_events, so it survives
-    worker restarts)."""
+    over its claims of the time to the claim's end — its last heartbeat if its lease
+    expired — from job_events, so it survives worker restarts."""
     now = time.time() if now is None else now
-    rows = conn.execute(text("SELECT at, event FROM job_events WHERE job_id = :id "
+    rows = conn.execute(text("SELECT at, event, detail FROM job_events WHERE job_id = :id "
                              "ORDER BY id"), {"id": job_id}).fetchall()
     total, since = 0.0, None
-    for at, ev in rows:
+    for at, ev, detail in rows:
+        d = json.loads(detail) if detail else None
+        beat = d.get("heartbeat_at") if isinstance(d, dict) else None
+        at = min(at, beat) if isinstance(beat, (int, float)) else at
         if ev == "retried":
             total, since = 0.0, None
         elif ev == "claimed":
@@ -301,19 +304,21 @@ def requeue_expired(conn, actor="service", now=None, wall_seconds=None):
         "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
         "lease_expires_at = NULL "
         "WHERE state = 'running' AND lease_expires_at < :now AND attempts < max_attempts "
-        "RETURNING id"), {"now": now}).scalars().all()
+        "RETURNING id, heartbeat_at"), {"now": now}).fetchall()
     failed = conn.execute(text(
         "UPDATE jobs SET state = 'failed', finished_at = :now, lease_token = NULL, "
         "lease_expires_at = NULL, error = COALESCE(error, "
         "'lease expired: the worker stopped heartbeating') "
         "WHERE state = 'running' AND lease_expires_at < :now AND attempts >= max_attempts "
-        "RETURNING id"), {"now": now}).scalars().all()
-    for jid in requeued:
-        _event(conn, jid, actor, "requeued", {"reason": "lease expired"}, at=now)
-    for jid in failed:
-        _event(conn, jid, actor, "failed", {"reason": "lease expired, attempts used up"},
-               at=now)
-    return list(requeued), overtime + list(failed)
+        "RETURNING id, heartbeat_at"), {"now": now}).fetchall()
+    # heartbeat_at: the claim's last sign of life, where its running time ends
+    for jid, beat in requeued:
+        _event(conn, jid, actor, "requeued", {"reason": "lease expired",
+                                              "heartbeat_at": beat}, at=now)
+    for jid, beat in failed:
+        _event(conn, jid, actor, "failed", {"reason": "lease expired, attempts used up",
+                                            "heartbeat_at": beat}, at=now)
+    return [r.id for r in requeued], overtime + [r.id for r in failed]
 
 
 # ------------------------------------------------------------------ users

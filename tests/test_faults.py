@@ -65,3 +65,227 @@ def test_a_checkpoint_of_another_spec_is_still_refused(tmp_path):
     with pytest.raises(ValueError, match="another spec"):
         engine.run(medium_spec(seed=5), tmp_path / "out.h5", checkpoint=str(ckpt))
     assert ckpt.exists() and not (tmp_path / "run.ckpt.corrupt").exists()
+
+
+# ---------------------------------------------------------------- with real components
+
+import signal  # noqa: E402
+import sqlite3  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from service_harness import Service  # noqa: E402
+from test_service import alive, job_children  # noqa: E402
+
+
+def long_spec(seed):
+    """About 10 s alone here: long enough to hit a running job with a fault."""
+    spec = medium_spec(seed)
+    spec["specimen"].update(count=300, width_mm=80.0)
+    spec["protocol"]["wet_at_mpa"] = [0.2, 0.4, 0.6, 0.8]
+    return spec
+
+
+def new_service(data, env=None):
+    data.mkdir(parents=True, exist_ok=True)
+    return Service(data, env=env)
+
+
+@pytest.fixture
+def service(tmp_path):
+    svc = new_service(tmp_path / "data").start()
+    yield svc
+    svc.stop()
+
+
+def wait_for(cond, timeout, what):
+    deadline = time.time() + timeout
+    while not cond():
+        assert time.time() < deadline, what
+        time.sleep(0.05)
+
+
+def events_of(service, jid):
+    return service.get(f"/v1/jobs/{jid}").json()["events"]
+
+
+def worker_log(service, k=0):
+    return (service.data_dir / f"worker-{k}.log").read_text()
+
+
+@pytest.mark.integration
+def test_jobs_with_unreadable_checkpoints_restart_and_equal_uninterrupted_runs(service,
+                                                                             tmp_path):
+    # Given three queued jobs whose checkpoints are garbage, empty and truncated
+    specs = {how: medium_spec(seed) for how, seed in
+             (("garbage", 21), ("empty", 22), ("truncated", 23))}
+    jobs, damaged = {}, {}
+    for how, spec in specs.items():
+        jobs[how] = service.post("/v1/jobs", {"spec": spec}).json()["id"]
+        ckpt = service.data_dir / "checkpoints" / f"{jobs[how]}.ckpt"
+        damaged[how] = corrupt(ckpt, how, spec, tmp_path)
+    # When a worker runs them
+    service.start_worker(concurrency=1)
+    for how, jid in jobs.items():
+        job = service.wait_job(jid, timeout=180)
+        # Then each succeeds, its checkpoint set aside and the event logged
+        assert job["state"] == "succeeded", job["error"]
+        aside = service.data_dir / "checkpoints" / f"{jid}.ckpt.corrupt"
+        assert aside.read_bytes() == damaged[how]
+        ev = [e for e in events_of(service, jid) if e["event"] == "checkpoint_corrupt"]
+        assert len(ev) == 1 and ev[0]["detail"]["moved_to"] == str(aside.resolve())
+        assert "cannot read" in ev[0]["detail"]["error"]
+        got = service.get(f"/v1/jobs/{jid}/results").json()
+        direct = engine.run(specs[how], tmp_path / f"direct-{how}.h5")
+        assert without_timing(got) == without_timing(direct)
+        assert job["attempts"] == 1
+
+
+def hold_write_lock(db_path, seconds):
+    """Another connection holds SQLite's write lock (BEGIN EXCLUSIVE) for `seconds`."""
+    conn = sqlite3.connect(db_path, timeout=30, isolation_level=None)
+    try:
+        conn.execute("BEGIN EXCLUSIVE")
+        time.sleep(seconds)
+        conn.execute("ROLLBACK")
+    finally:
+        conn.close()
+
+
+@pytest.mark.integration
+def test_the_worker_outlives_a_locked_database_and_finishes_the_job(service, tmp_path):
+    # Given a running job (lease 4 s, so the worker's lock wait is 1 s)
+    spec = long_spec(31)
+    jid = service.post("/v1/jobs", {"spec": spec}).json()["id"]
+    worker = service.start_worker(concurrency=1)
+    wait_for(lambda: service.get(f"/v1/jobs/{jid}").json()["progress"] > 0.05, 120,
+             "the job never got going")
+    (child,) = job_children(worker.pid)
+    db_path = service.data_dir / "wetdem.db"
+    # When the database is locked for 2.5 s (heartbeats fail, the lease still holds)
+    hold_write_lock(db_path, 2.5)
+    assert worker.poll() is None and alive(child)
+    assert "database error during job" in worker_log(service)
+    wait_for(lambda: "database reachable again" in worker_log(service), 10,
+             "the worker never wrote to the database again")
+    # and then for 7 s, longer than the lease: the child is ended, the job released
+    hold_write_lock(db_path, 7.0)
+    assert worker.poll() is None
+    # Then the worker goes on and the job succeeds, equal to an uninterrupted run
+    job = service.wait_job(jid, timeout=240)
+    assert worker.poll() is None
+    assert job["state"] == "succeeded", job["error"]
+    log = worker_log(service)
+    assert "no heartbeat could be written for the whole lease" in log or \
+        "finished, but" in log or "succeeded" in log
+    got = service.get(f"/v1/jobs/{jid}/results").json()
+    direct = engine.run(spec, tmp_path / "direct.h5")
+    assert without_timing(got) == without_timing(direct)
+
+
+def can_mount_tmpfs(where):
+    where.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(where)],
+                       capture_output=True, text=True)
+    return r.returncode == 0, r.stderr.strip()
+
+
+@pytest.mark.integration
+def test_a_full_results_disk_fails_the_job_cleanly_and_the_worker_goes_on(tmp_path):
+    data = tmp_path / "data"
+    results = data / "results"
+    ok, why = can_mount_tmpfs(results)
+    if not ok:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {why}")
+    svc = new_service(data)
+    try:
+        svc.start()
+        filler = results / "filler"
+        with open(filler, "wb") as f:  # fill the disk
+            try:
+                while True:
+                    f.write(b"\0" * 4096)
+                    f.flush()
+            except OSError:
+                pass
+        worker = svc.start_worker(concurrency=1)
+        jid = svc.post("/v1/jobs", {"spec": medium_spec(41)}).json()["id"]
+        job = svc.wait_job(jid, timeout=120)
+        # Then the job failed with the disk error, and nothing is left running
+        assert job["state"] == "failed" and "No space left on device" in job["error"]
+        assert worker.poll() is None and not job_children(worker.pid)
+        filler.unlink()
+        assert svc.post(f"/v1/jobs/{jid}/retry").json()["state"] == "queued"
+        assert svc.wait_job(jid, timeout=120)["state"] == "succeeded"
+    finally:
+        svc.stop()
+        subprocess.run(["umount", "-l", str(results)], check=False)
+
+
+@pytest.mark.integration
+def test_cancel_then_immediate_retry_never_gives_two_live_children(service):
+    # Given a worker with two slots running the only job
+    jid = service.post("/v1/jobs", {"spec": long_spec(51)}).json()["id"]
+    worker = service.start_worker(concurrency=2)
+    wait_for(lambda: job_children(worker.pid) and
+             service.get(f"/v1/jobs/{jid}").json()["state"] == "running", 60, "no child")
+    (old,) = job_children(worker.pid)
+    # When the job is cancelled and at once retried
+    assert service.post(f"/v1/jobs/{jid}/cancel").json()["state"] == "cancelled"
+    assert service.post(f"/v1/jobs/{jid}/retry").json()["state"] == "queued"
+    # Then no two job processes ever live at once, and a new one takes over once the
+    # old one is gone
+    most, new = 0, None
+    deadline = time.time() + 15
+    while time.time() < deadline and new is None:
+        live = [p for p in job_children(worker.pid) if alive(p)]
+        most = max(most, len(live))
+        new = next((p for p in live if p != old), None)
+        time.sleep(0.005)
+    assert most == 1 and new is not None and not alive(old)
+    kinds = [e["event"] for e in events_of(service, jid)]
+    assert kinds[:5] == ["queued", "claimed", "cancelled", "retried", "ended"]
+    assert service.get(f"/v1/jobs/{jid}").json()["state"] == "running"
+    service.post(f"/v1/jobs/{jid}/cancel")
+
+
+@pytest.mark.integration
+def test_the_wall_time_limit_fails_a_job_counting_every_worker_it_ran_on(tmp_path):
+    svc = new_service(tmp_path / "data", env={"WETDEM_JOB_WALL_SECONDS": "5"}).start()
+    try:
+        jid = svc.post("/v1/jobs", {"spec": long_spec(61)}).json()["id"]
+        first = svc.start_worker(concurrency=1)
+        wait_for(lambda: svc.get(f"/v1/jobs/{jid}").json()["state"] == "running", 60,
+                 "never claimed")
+        time.sleep(3.0)  # ran about 3 s there, then the worker dies
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+        wait_for(lambda: svc.get(f"/v1/jobs/{jid}").json()["state"] == "queued", 30,
+                 "the sweeper never requeued the job")
+        second = svc.start_worker(concurrency=1)
+        job = svc.wait_job(jid, timeout=60)
+        assert job["state"] == "failed"
+        assert "job_wall_seconds = 5 s" in job["error"]
+        assert "WETDEM_JOB_WALL_SECONDS" in job["error"]
+        ev = events_of(svc, jid)
+        claims = [e["at"] for e in ev if e["event"] == "claimed"]
+        failed_at = [e["at"] for e in ev if e["event"] == "failed"][-1]
+        assert len(claims) == 2
+        # the second worker ran it for the rest of the budget, not a whole new one
+        assert failed_at - claims[1] < 4.0
+        wait_for(lambda: not job_children(second.pid), 10, "the child outlived the limit")
+        assert second.poll() is None
+    finally:
+        svc.stop()
+
+
+@pytest.mark.integration
+def test_job_processes_run_niced(service):
+    jid = service.post("/v1/jobs", {"spec": long_spec(71)}).json()["id"]
+    worker = service.start_worker(concurrency=1)
+    wait_for(lambda: job_children(worker.pid), 60, "no child")
+    (child,) = job_children(worker.pid)
+    nice = lambda pid: int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])  # noqa: E731
+    wait_for(lambda: nice(child) == nice(worker.pid) + 10, 10, "the child is not niced")
+    service.post(f"/v1/jobs/{jid}/cancel")

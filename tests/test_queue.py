@@ -245,3 +245,14 @@ def test_running_time_accumulates_over_claims_and_restarts_at_retry(db):
         assert queue.claim(conn, "w3", 10, now=542.0) is None
         assert queue.retry(conn, jid, "user") == (True, "queued")
         assert queue.running_seconds(conn, jid, now=542.0) == 0.0
+
+
+def test_a_lapsed_claim_counts_up_to_its_last_heartbeat(db):
+    (jid,) = add(db)
+    with db.write() as conn:
+        queue.claim(conn, "w1", lease_seconds=10, now=1000.0)
+        conn.execute(text("UPDATE jobs SET heartbeat_at = 1003.0 WHERE id = :j"), {"j": jid})
+        assert queue.requeue_expired(conn, now=1014.0) == ([jid], [])
+        assert queue.running_seconds(conn, jid, now=2000.0) == pytest.approx(3.0)
+        queue.claim(conn, "w2", lease_seconds=10, now=2000.0)
+        assert queue.running_seconds(conn, jid, now=2002.0) == pytest.approx(5.0)

@@ -1,13 +1,16 @@
 """The work horse: one job in a child process that the supervisor can end at any time.
 
-It never touches the database: progress and the outcome go to the supervisor through a
-pipe. If the supervisor dies, the child dies too (PR_SET_PDEATHSIG, and a parent check
-at every progress report), so no orphan keeps computing.
+It never touches the database: progress, notes (an unreadable checkpoint set aside) and
+the outcome go to the supervisor through a pipe. It runs niced (`worker_nice`) so that a
+service on the same cores stays responsive. If the supervisor dies, the child dies too
+(PR_SET_PDEATHSIG, and a parent check at every progress report), so no orphan keeps
+computing.
 """
 
 import ctypes
 import os
 import signal
+import time
 import traceback
 
 
@@ -21,8 +24,10 @@ def _die_with_parent(parent_pid):
         os._exit(1)
 
 
-def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid):
+def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0):
     _die_with_parent(parent_pid)
+    if nice > 0:
+        os.nice(nice)
     import json
 
     import engine
@@ -32,9 +37,12 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid):
             os._exit(1)
         pipe.send(("progress", float(fraction), str(phase), str(message)))
 
+    def on_event(name, detail):
+        pipe.send(("event", str(name), detail, time.time()))
+
     try:
         summary = engine.run(json.loads(spec_json), out_path, progress=progress,
-                             checkpoint=checkpoint_path)
+                             checkpoint=checkpoint_path, on_event=on_event)
         pipe.send(("done", json.dumps(summary)))
     except BaseException as exc:  # report everything, then exit non-zero
         pipe.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
