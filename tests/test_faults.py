@@ -73,6 +73,7 @@ import signal  # noqa: E402
 import sqlite3  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
+from datetime import datetime  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from service_harness import Service  # noqa: E402
@@ -170,15 +171,15 @@ def test_the_worker_outlives_a_locked_database_and_finishes_the_job(service, tmp
     wait_for(lambda: "database reachable again" in worker_log(service), 10,
              "the worker never wrote to the database again")
     # and then for 7 s, longer than the lease: the child is ended, the job released
+    computing = alive(child)
     hold_write_lock(db_path, 7.0)
     assert worker.poll() is None
     # Then the worker goes on and the job succeeds, equal to an uninterrupted run
     job = service.wait_job(jid, timeout=240)
     assert worker.poll() is None
     assert job["state"] == "succeeded", job["error"]
-    log = worker_log(service)
-    assert "no heartbeat could be written for the whole lease" in log or \
-        "finished, but" in log or "succeeded" in log
+    if computing:
+        assert "no heartbeat could be written for the whole lease" in worker_log(service)
     got = service.get(f"/v1/jobs/{jid}/results").json()
     direct = engine.run(spec, tmp_path / "direct.h5")
     assert without_timing(got) == without_timing(direct)
@@ -202,11 +203,10 @@ def test_a_full_results_disk_fails_the_job_cleanly_and_the_worker_goes_on(tmp_pa
     try:
         svc.start()
         filler = results / "filler"
-        with open(filler, "wb") as f:  # fill the disk
+        with open(filler, "wb", buffering=0) as f:  # fill the disk
             try:
                 while True:
                     f.write(b"\0" * 4096)
-                    f.flush()
             except OSError:
                 pass
         worker = svc.start_worker(concurrency=1)
@@ -269,8 +269,9 @@ def test_the_wall_time_limit_fails_a_job_counting_every_worker_it_ran_on(tmp_pat
         assert "job_wall_seconds = 5 s" in job["error"]
         assert "WETDEM_JOB_WALL_SECONDS" in job["error"]
         ev = events_of(svc, jid)
-        claims = [e["at"] for e in ev if e["event"] == "claimed"]
-        failed_at = [e["at"] for e in ev if e["event"] == "failed"][-1]
+        at = lambda e: datetime.fromisoformat(e["at"]).timestamp()  # noqa: E731
+        claims = [at(e) for e in ev if e["event"] == "claimed"]
+        failed_at = [at(e) for e in ev if e["event"] == "failed"][-1]
         assert len(claims) == 2
         # the second worker ran it for the rest of the budget, not a whole new one
         assert failed_at - claims[1] < 4.0
