@@ -267,20 +267,24 @@ def running_seconds(conn, job_id, now=None):
     return total + (0.0 if since is None else max(0.0, now - since))
 
 
-def fail_overtime(conn, wall_seconds, actor="service", now=None):
-    """Running jobs whose accumulated running time passed wall_seconds fail with that
-    reason (their worker sees it at its next heartbeat and ends the child; the lease is
-    kept until it confirms). Returns the failed ids."""
+def overtime_jobs(conn, wall_seconds, now=None):
+    """(id, running seconds) of the running jobs past wall_seconds (reads only)."""
     now = time.time() if now is None else now
     # accumulated time <= now - started_at (the first claim), so only these can be over
     candidates = conn.execute(text(
         "SELECT id FROM jobs WHERE state = 'running' AND started_at < :cut"),
         {"cut": now - wall_seconds}).scalars().all()
+    ran = [(jid, running_seconds(conn, jid, now)) for jid in candidates]
+    return [(jid, t) for jid, t in ran if t > wall_seconds]
+
+
+def fail_overtime(conn, wall_seconds, actor="service", now=None):
+    """Running jobs whose accumulated running time passed wall_seconds fail with that
+    reason (their worker sees it at its next heartbeat and ends the child; the lease is
+    kept until it confirms). Returns the failed ids."""
+    now = time.time() if now is None else now
     failed = []
-    for jid in candidates:
-        ran = running_seconds(conn, jid, now)
-        if ran <= wall_seconds:
-            continue
+    for jid, ran in overtime_jobs(conn, wall_seconds, now):
         error = (f"wall-time limit: the job ran {ran:.1f} s in total, more than "
                  f"job_wall_seconds = {wall_seconds:g} s (WETDEM_JOB_WALL_SECONDS)")
         r = conn.execute(text(

@@ -235,6 +235,7 @@ def test_running_time_accumulates_over_claims_and_restarts_at_retry(db):
         assert queue.running_seconds(conn, jid, now=520.0) == pytest.approx(60.0)
         # Then under the limit nothing happens; past it the job fails naming the setting
         assert queue.fail_overtime(conn, 60.0, now=519.0) == []
+        assert queue.overtime_jobs(conn, 60.0, now=521.0) == [(jid, pytest.approx(61.0))]
         assert queue.requeue_expired(conn, now=530.0, wall_seconds=80.0) == ([], [])
         assert queue.requeue_expired(conn, now=541.0, wall_seconds=80.0) == ([], [jid])
     j = state(db, jid)

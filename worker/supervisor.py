@@ -138,12 +138,13 @@ class Supervisor:
         self.db.dispose()
 
     # -- the database, with retries
-    def _db(self, what, fn):
-        """fn(conn) in one write transaction; DB_DOWN (logged, retried later) on an error."""
+    def _db(self, what, fn, read=False):
+        """fn(conn) in one write (or read) transaction; DB_DOWN (logged, retried later) on
+        an error."""
         if time.monotonic() < self.retry_at:
             return DB_DOWN
         try:
-            with self.db.write() as conn:
+            with (self.db.read() if read else self.db.write()) as conn:
                 result = fn(conn)
         except (SQLAlchemyError, OSError) as exc:
             self._down(what, exc)
@@ -284,7 +285,11 @@ class Supervisor:
             return
         self.next_overtime = now + self.settings.sweeper_seconds
         limit = self.settings.job_wall_seconds
-        failed = self._db("wall-time check",
+        over = self._db("wall-time check", lambda c: queue.overtime_jobs(c, limit),
+                        read=True)
+        if over is DB_DOWN or not over:
+            return
+        failed = self._db("wall-time limit",
                           lambda c: queue.fail_overtime(c, limit, self.name))
         if failed is not DB_DOWN and failed:
             log.warning("jobs %s: past job_wall_seconds = %g s; failed", failed, limit)
