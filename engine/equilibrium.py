@@ -4,11 +4,35 @@ Protocols decide, they never integrate: `settle` only calls `advance` in chunks 
 reads the state between them; every decision is keyed to step counts and state.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .dynamics import advance, contacts, masses, sigma_v, wall_contacts
+
+
+class NonFiniteState(ValueError):
+    """The state holds NaN or infinity: the run cannot go on (the spec's material or
+    time step is not sane for its specimen)."""
+
+
+def check_finite(scene):
+    """Raise NonFiniteState naming the first non-finite position, velocity, spin, force
+    or torque (one vectorised pass per array; cheap next to the steps between two
+    checks)."""
+    for name in ("x", "y", "vx", "vy", "omega", "fx", "fy", "torque"):
+        a = getattr(scene, name)
+        ok = np.isfinite(a)
+        if not ok.all():
+            k = int(np.flatnonzero(~ok)[0])
+            raise NonFiniteState(
+                f"the state is not finite at step {int(scene.steps)}: {name}[{k}] = "
+                f"{float(a[k])!r} ({int((~ok).sum())} such entries); NaN or infinity "
+                f"means the material or the time step is not sane for this specimen")
+    if scene.box is not None and not all(map(math.isfinite, scene.box)):
+        raise NonFiniteState(f"the state is not finite at step {int(scene.steps)}: the "
+                             f"box is {scene.box}")
 
 
 def unbalanced_force_ratio(scene, material, trim_fraction=0.01):
@@ -63,6 +87,7 @@ def settle(scene, material, servo=None, dt=None, tolerance=1e-3, check_interval=
         k = min(check_interval, max_steps - taken)
         advance(scene, material, k, dt=dt, servo=servo)
         taken += k
+        check_finite(scene)
         ratio, untrimmed = unbalanced_force_ratio(scene, material, trim_fraction)
         sv = sigma_v(scene, material) if scene.box is not None else float("nan")
         ok = ratio < tolerance

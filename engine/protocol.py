@@ -22,7 +22,7 @@ import numpy as np
 from . import breakage as brk
 from .analysis import coordination, void_ratio, wall_stresses
 from .dynamics import advance, contacts, critical_dt, energy, wall_contacts, wall_forces
-from .equilibrium import unbalanced_force_ratio
+from .equilibrium import NonFiniteState, check_finite, unbalanced_force_ratio
 from .material import Material, Servo
 from .specimen import dense_packing, load_csv, spatial_sort
 from .state_io import scene_from_dict, scene_to_dict
@@ -233,10 +233,14 @@ def settle(ctx, sub, material, target, curve=None):
         dt = ctx.dt(material)
         top = ctx.scene.box[3]
         advance(ctx.scene, material, k, dt=dt, servo=servo)
+        check_finite(ctx.scene)
         st["taken"] += k
         ctx.records["steps"] += k
         ratio, _ = unbalanced_force_ratio(ctx.scene, material, eq.trim_fraction)
         sv = wall_forces(ctx.scene, material)[3] / ctx.scene.width
+        if not math.isfinite(sv):
+            raise NonFiniteState(f"the platen stress is {sv!r} Pa at step "
+                                 f"{int(ctx.scene.steps)}")
         ok = ratio < eq.tolerance and abs(sv - target) <= eq.stress_tolerance * target
         st["held"] = st["held"] + 1 if ok else 0
         _quasi_static(ctx, material, top, k, dt)
@@ -359,16 +363,19 @@ def run_stages(ctx):
         kind, sigma, label = ctx.stage
         sub = ctx.cursor["sub"]
         ctx.report(label, force=True)
-        if kind == "generate":
-            stage_generate(ctx, sub)
-        elif kind == "compress":
-            stage_compress(ctx, sub, sigma, "compression")
-        elif kind == "wet":
-            stage_wet(ctx, sub, sigma)
-        elif kind == "reference_start":
-            stage_reference_start(ctx, sub)
-        elif kind == "reference":
-            stage_compress(ctx, sub, sigma, "reference_compression")
+        try:
+            if kind == "generate":
+                stage_generate(ctx, sub)
+            elif kind == "compress":
+                stage_compress(ctx, sub, sigma, "compression")
+            elif kind == "wet":
+                stage_wet(ctx, sub, sigma)
+            elif kind == "reference_start":
+                stage_reference_start(ctx, sub)
+            elif kind == "reference":
+                stage_compress(ctx, sub, sigma, "reference_compression")
+        except NonFiniteState as exc:  # fail at once, naming the stage
+            raise NonFiniteState(f"stage '{label}': {exc}") from None
         ctx.cursor = {"stage": ctx.cursor["stage"] + 1, "sub": {}}
         ctx.maybe_checkpoint(force=True)
 

@@ -2,13 +2,14 @@
 
 import os
 
+from . import budget as work_budget
 from . import results
 from .protocol import Context, run_stages
 from .spec import Experiment, canonical_json, load_spec, spec_hash
 from .state_io import load as load_checkpoint
 
 
-def run(experiment, out_path, progress=None, checkpoint=None):
+def run(experiment, out_path, progress=None, checkpoint=None, budget=None):
     """Run `experiment` (an Experiment, a dict, JSON/TOML text or a spec file path) and
     write its HDF5 results to out_path atomically; return the summary (a JSON-ready
     dict).
@@ -18,8 +19,12 @@ def run(experiment, out_path, progress=None, checkpoint=None):
     the run saves its whole state there at stage boundaries and every
     numerics.checkpoint_every_s wall seconds, resumes from it if it exists, and deletes
     it once the results are written. A resumed run gives bitwise the same numbers.
+    budget: an engine.budget.Budget; None = Budget.from_env() (the service's WETDEM_*
+    limits). A spec past it raises SpecError naming the field and the limit, before any
+    work.
     """
     spec = experiment if isinstance(experiment, Experiment) else load_spec(experiment)
+    work_budget.enforce(spec, budget)
     canon = canonical_json(spec)
     digest = spec_hash(spec)
     ctx = Context(spec, progress, checkpoint)

@@ -1,9 +1,10 @@
 """Experiment specs: what to simulate, as a validated pydantic model (design.md "Specs").
 
 Field names carry their units; the sweep service addresses fields by dotted path, so the
-names are a contract. Unknown fields, NaN/inf and impossible values are rejected with the
-field's path. A spec's identity is the SHA-256 of its canonical JSON (sorted keys,
-defaults filled in).
+names are a contract. Unknown fields, NaN/inf, values of the wrong type ("20" or true for
+a count; an int is fine for a float), values out of their documented ranges and
+geometries past the limits of engine.spec_limits are rejected with the field's path. A
+spec's identity is the SHA-256 of its canonical JSON (sorted keys, defaults filled in).
 """
 
 import hashlib
@@ -12,23 +13,41 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
-                      model_validator)
+from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationError,
+                      field_validator, model_validator)
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+from . import particles_csv as pcsv
+from . import spec_limits as limits
 
 __all__ = ["Experiment", "SpecError", "canonical_json", "load_spec", "spec_hash"]
 
-Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True,
-                              frozen=True)
+                              frozen=True, strict=True)
+
+
+def _fail(title, problems):
+    """Raise a ValidationError with one error per (loc tuple, message), so that a
+    model-level check still names the field it is about."""
+    raise ValidationError.from_exception_data(title, [
+        InitErrorDetails(type=PydanticCustomError("value_error", "{msg}", {"msg": m}),
+                         loc=loc, input=None) for loc, m in problems])
+
+
+def _loc(path):
+    return tuple(path.split("."))
 
 
 class Specimen(_Strict):
     """Seeded dense packing (radii_mm, fractions by number, count, width_mm, seed), or
-    an inlined particles_csv with the header `x_mm,y_mm,r_mm` (it is part of the hash)."""
+    an inlined particles_csv with the header `x_mm,y_mm,r_mm` (it is part of the hash).
+
+    particles_csv is CSV text, never a file path; every row is checked, and the box is
+    the disks' bounding box, so every disk lies inside it."""
 
     radii_mm: list[Annotated[float, Field(gt=0, le=1000)]] | None = None
     fractions: list[NonNegative] | None = None
@@ -36,6 +55,18 @@ class Specimen(_Strict):
     width_mm: Annotated[float, Field(gt=0, le=1e5)] | None = None
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] | None = None
     particles_csv: str | None = None
+    # (n, rmin, rmax, width, height) [mm]: from the rows, or of the random placement
+    _geometry: tuple | None = PrivateAttr(None)
+
+    @property
+    def n_particles(self):
+        """The initial particle count: `count`, or the rows of particles_csv."""
+        return self._geometry[0]
+
+    @property
+    def geometry(self):
+        """(n, rmin, rmax, width, height) [mm] of the initial specimen's box."""
+        return self._geometry
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -45,6 +76,14 @@ class Specimen(_Strict):
             if given:
                 raise ValueError(f"give either particles_csv or {', '.join(five)}, not both "
                                  f"(also given: {', '.join(given)})")
+            try:
+                rows = pcsv.parse(self.particles_csv)
+            except pcsv.CsvError as exc:
+                _fail("Specimen", [(("particles_csv",), m) for m in exc.problems])
+            x, y, r = rows[:, 0], rows[:, 1], rows[:, 2]
+            self._geometry = (int(rows.shape[0]), float(r.min()), float(r.max()),
+                              float((x + r).max() - (x - r).min()),
+                              float((y + r).max() - (y - r).min()))
             return self
         missing = [f for f in five if getattr(self, f) is None]
         if missing:
@@ -58,24 +97,31 @@ class Specimen(_Strict):
             raise ValueError("fractions must have a positive sum")
         if self.width_mm <= 2 * max(self.radii_mm):
             raise ValueError("width_mm must exceed the largest diameter")
+        used = [r for r, f in zip(self.radii_mm, self.fractions) if f > 0]
+        width, height = limits.generated_box(self.radii_mm, self.fractions, self.count,
+                                             self.width_mm)
+        self._geometry = (self.count, min(used), max(used), width, height)
         return self
 
 
 class Breakage(_Strict):
     """Breakage criterion, eqs. (2)–(4): T = (2/Nc)^a F1/(π L R) ≥ Tr (Rr/R)^b."""
 
-    a: NonNegative = 1.0
-    b: NonNegative = 1.0
-    ref_radius_mm: Positive = 1.0
-    ref_strength_mpa: Positive = 10.0
-    min_radius_mm: NonNegative = 0.5
+    a: Annotated[float, Field(ge=0, le=10)] = 1.0
+    b: Annotated[float, Field(ge=0, le=10)] = 1.0
+    ref_radius_mm: Annotated[float, Field(gt=0, le=1000)] = 1.0
+    ref_strength_mpa: Annotated[float, Field(gt=0, le=1e6)] = 10.0
+    min_radius_mm: Annotated[float, Field(ge=0, le=1000)] = 0.5
 
 
 class Material(_Strict):
-    kn_n_per_m: Positive = 3e8
-    kt_n_per_m: Positive = 1e8
-    density_kg_m3: Positive = 2.7e6
-    damping_per_s: NonNegative = 5.0
+    """Documented ranges: kn, kt in (0, 1e12] N/m with kt ≤ kn (the time step follows
+    kn), density in (0, 1e10] kg/m³, damping in [0, 1e6] 1/s, friction in [0, 100]."""
+
+    kn_n_per_m: Annotated[float, Field(gt=0, le=1e12)] = 3e8
+    kt_n_per_m: Annotated[float, Field(gt=0, le=1e12)] = 1e8
+    density_kg_m3: Annotated[float, Field(gt=0, le=1e10)] = 2.7e6
+    damping_per_s: Annotated[float, Field(ge=0, le=1e6)] = 5.0
     friction: Annotated[float, Field(ge=0, le=100)] = 1.482
     wall_friction: Annotated[float, Field(ge=0, le=100)] = 0.0
     breakage: Breakage | None = None
@@ -86,7 +132,7 @@ class Wetting(_Strict):
 
     kind: Literal["none", "lubrication", "breakage"] = "none"
     friction: Annotated[float, Field(ge=0, le=100)] | None = None
-    ref_strength_mpa: Positive | None = None
+    ref_strength_mpa: Annotated[float, Field(gt=0, le=1e6)] | None = None
 
     @model_validator(mode="after")
     def _needs(self):
@@ -130,9 +176,9 @@ class Protocol(_Strict):
 
 
 class Numerics(_Strict):
-    dt_safety: Annotated[float, Field(gt=0, le=0.5)] = 0.2
-    mass_floor_radius_mm: NonNegative = 0.5
-    checkpoint_every_s: Annotated[float, Field(gt=0)] = 30.0
+    dt_safety: Annotated[float, Field(ge=1e-3, le=0.5)] = 0.2
+    mass_floor_radius_mm: Annotated[float, Field(ge=0, le=1000)] = 0.5
+    checkpoint_every_s: Annotated[float, Field(ge=0.1, le=86400)] = 30.0
 
 
 class Experiment(_Strict):
@@ -149,7 +195,36 @@ class Experiment(_Strict):
         if w.kind == "breakage" and self.material.breakage is None:
             raise ValueError("protocol.wetting.kind 'breakage' needs material.breakage "
                              "(the breakage criterion)")
+        problems = _limits(self)
+        if problems:
+            _fail("Experiment", [(_loc(p), m) for p, m in problems])
         return self
+
+
+def _limits(exp):
+    """The cell grid and the time step against engine.spec_limits."""
+    s, m, nu = exp.specimen, exp.material, exp.numerics
+    _, rmin, rmax, width, height = s.geometry
+    csv = s.particles_csv is not None
+    out = []
+    if m.kt_n_per_m > m.kn_n_per_m:
+        out.append(("material.kt_n_per_m", f"{m.kt_n_per_m:.4g} N/m exceeds kn_n_per_m "
+                                           f"({m.kn_n_per_m:.4g}): the time step follows kn, "
+                                           f"so kt must not exceed it"))
+    b = m.breakage
+    if b is not None and rmax / max(b.min_radius_mm, 1e-300) > limits.MAX_SIZE_RATIO:
+        out.append(("material.breakage.min_radius_mm",
+                    f"must be at least the largest radius / {limits.MAX_SIZE_RATIO:g} = "
+                    f"{rmax / limits.MAX_SIZE_RATIO:.4g} mm, got {b.min_radius_mm:.4g} mm "
+                    f"(fragments of smaller disks would pass the size-ratio limit)"))
+    out += limits.check_geometry("specimen.particles_csv" if csv else "specimen.radii_mm",
+                                 "specimen.particles_csv" if csv else "specimen.width_mm",
+                                 rmin, rmax, width, height, generated=not csv)
+    if rmin >= limits.MIN_RADIUS_MM:
+        dt = limits.time_step(rmin, m.density_kg_m3, m.kn_n_per_m, nu.dt_safety,
+                              nu.mass_floor_radius_mm)
+        out += limits.check_time_step(dt, m.damping_per_s)
+    return out
 
 
 class SpecError(ValueError):

@@ -7,13 +7,14 @@ import os
 
 import numpy as np
 
+from . import particles_csv
 from ._jit import jit
 from .dynamics import advance, sigma_v as platen_stress
-from .equilibrium import settle
+from .equilibrium import check_finite, settle
 from .material import Material, Servo
 from .scene import Scene
 
-CSV_HEADER = "x_mm,y_mm,r_mm"
+CSV_HEADER = particles_csv.CSV_HEADER
 PLACEMENT_PACKING = 0.40   # solid fraction of the random placement before compaction
 AFFINE_STRAIN = 1.5e-3     # vertical strain per compaction chunk [-]
 CHUNK_STEPS = 40
@@ -23,12 +24,17 @@ def counts_from_fractions(fractions, count):
     """Integer numbers per size from number fractions (largest remainder, ties to the
     earlier size): they sum to `count` exactly."""
     f = np.asarray(fractions, dtype=np.float64)
-    if f.ndim != 1 or f.size == 0 or np.any(~np.isfinite(f)) or np.any(f < 0) or f.sum() <= 0:
+    if f.ndim != 1 or f.size == 0 or np.any(~np.isfinite(f)) or np.any(f < 0) or f.max() <= 0:
         raise ValueError(f"fractions must be non-negative numbers with a positive sum, "
                          f"got {list(fractions)!r}")
     if int(count) != count or count < 1:
         raise ValueError(f"count must be a positive integer, got {count!r}")
-    exact = f / f.sum() * int(count)
+    with np.errstate(over="ignore"):
+        total = f.sum()
+    if not math.isfinite(total):  # e.g. [1e308, 1e308]: scale by the largest first
+        f = f / f.max()
+        total = f.sum()
+    exact = f / total * int(count)
     n = np.floor(exact).astype(np.int64)
     rest = int(count) - int(n.sum())
     order = np.argsort(-(exact - n), kind="stable")
@@ -121,6 +127,7 @@ def dense_packing(radii, fractions, count, width, material, seed, sigma_v=5.0e4,
     target = max(float(sigma_v), 1.0)
     while True:
         advance(scene, compact, CHUNK_STEPS)
+        check_finite(scene)
         if platen_stress(scene, compact) >= 0.1 * target:
             break
         f = 1.0 - AFFINE_STRAIN
@@ -156,36 +163,18 @@ def spatial_sort(scene):
 
 
 def load_csv(source, box=None):
-    """A Scene from CSV text or a file path with the header `x_mm,y_mm,r_mm` [mm].
+    """A Scene from CSV text (a str) or a file (a pathlib.Path or other os.PathLike) with
+    the header `x_mm,y_mm,r_mm` [mm]. A str is always the text itself, never a path.
 
     box [m]: (xmin, xmax, ymin, ymax); None = the disks' bounding box."""
-    if isinstance(source, (str, os.PathLike)) and not str(source).lstrip().startswith(
-            CSV_HEADER) and os.path.exists(source):
+    if isinstance(source, os.PathLike):
         with open(source, encoding="utf-8") as fh:
-            text = fh.read()
-    else:
-        text = str(source)
-    lines = [ln.strip() for ln in io.StringIO(text) if ln.strip()]
-    if not lines or lines[0].replace(" ", "") != CSV_HEADER:
-        raise ValueError(f"particles CSV must start with the header '{CSV_HEADER}'")
-    rows = []
-    for k, line in enumerate(lines[1:], start=2):
-        parts = line.split(",")
-        if len(parts) != 3:
-            raise ValueError(f"particles CSV line {k}: expected 3 values, got {line!r}")
-        try:
-            vals = [float(p) for p in parts]
-        except ValueError:
-            raise ValueError(f"particles CSV line {k}: not a number in {line!r}") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise ValueError(f"particles CSV line {k}: values must be finite, got {line!r}")
-        if vals[2] <= 0:
-            raise ValueError(f"particles CSV line {k}: r_mm must be positive, got {vals[2]!r}")
-        rows.append(vals)
-    if not rows:
-        raise ValueError("particles CSV has no disks")
-    a = np.array(rows) * 1e-3
-    x, y, r = a[:, 0], a[:, 1], a[:, 2]
+            source = fh.read()
+    elif not isinstance(source, str):
+        raise TypeError(f"load_csv needs CSV text (str) or a path (os.PathLike), "
+                        f"got {type(source).__name__}")
+    a = particles_csv.parse(source) * 1e-3
+    x, y, r = a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
     if box is None:
         box = (float((x - r).min()), float((x + r).max()),
                float((y - r).min()), float((y + r).max()))

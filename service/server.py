@@ -20,7 +20,9 @@ def settings_env(settings: Settings) -> dict:
         env["WETDEM_DATABASE_URL"] = settings.database_url
     if settings.api_token:
         env["WETDEM_API_TOKEN"] = settings.api_token
-    for name in ("lease_seconds", "heartbeat_seconds", "max_attempts"):
+    for name in ("lease_seconds", "heartbeat_seconds", "max_attempts", "max_particles",
+                 "max_ramp_levels", "max_wetting_stresses", "max_particle_steps",
+                 "job_wall_seconds"):
         env[f"WETDEM_{name.upper()}"] = str(getattr(settings, name))
     return env
 

@@ -30,6 +30,14 @@ class Settings(BaseSettings):
     max_sweep_jobs: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
     max_particles: int = Field(200_000, ge=1)
+    max_ramp_levels: int = Field(2_000, ge=1, description="largest wetting stress / ramp "
+                                                          "increment of a spec")
+    max_wetting_stresses: int = Field(200, ge=1, description="entries of wet_at_mpa")
+    max_particle_steps: float = Field(2e12, ge=1, allow_inf_nan=False,
+                                      description="initial particles × equilibrium "
+                                                  "max_steps (which is per stage)")
+    job_wall_seconds: float = Field(172_800.0, gt=0, allow_inf_nan=False,
+                                    description="a running job past this wall time fails")
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
     api_token: str | None = Field(None, description="required on a non-loopback bind; "
                                                     "then every request but /healthz needs it")

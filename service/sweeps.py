@@ -9,6 +9,9 @@ import copy
 import itertools
 import json
 
+import dataclasses
+
+from engine import budget as work_budget
 from engine.spec import SpecError, canonical_json, load_spec, spec_hash
 
 
@@ -61,9 +64,19 @@ def _check_axes(grid, zip_):
         raise SweepError(errors)
 
 
-def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_particles=None):
+def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_particles=None,
+           budget=None):
     """Every job of a sweep as (params, Experiment, canonical JSON, hash), or SweepError
-    naming every bad field (with the job index) before anything is stored."""
+    naming every bad field (with the job index) before anything is stored.
+
+    Every job is checked against the work budget: `budget` (an engine.budget.Budget,
+    e.g. service.budget_check.budget_of(settings)); None = Budget.from_env(), the
+    WETDEM_* limits the settings read. max_particles, if given, overrides its
+    max_particles."""
+    if budget is None:
+        budget = work_budget.Budget.from_env()
+    if max_particles is not None:
+        budget = dataclasses.replace(budget, max_particles=max_particles)
     grid = grid or {}
     zip_ = zip_ or {}
     overrides = overrides if overrides is not None else []
@@ -101,8 +114,7 @@ def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_part
                     params[p] = zip_[p][zi]
                 try:
                     exp = load_spec(spec)
-                    if max_particles is not None:
-                        _check_size(exp, max_particles)
+                    work_budget.enforce(exp, budget)
                 except SpecError as exc:
                     for path, msg in exc.errors:
                         errors.append((["body", "jobs", k] + (path.split(".") if path else []),
@@ -115,15 +127,6 @@ def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_part
     if errors:
         raise SweepError(errors)
     return out
-
-
-def _check_size(exp, max_particles):
-    count = exp.specimen.count
-    if count is None:
-        count = max(len(exp.specimen.particles_csv.splitlines()) - 1, 0)
-    if count > max_particles:
-        raise SpecError([("specimen.count", f"{count} particles, more than the limit of "
-                                            f"{max_particles}")])
 
 
 def varied_paths(grid=None, zip_=None, overrides=None):
