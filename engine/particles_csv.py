@@ -5,6 +5,7 @@ file path, so a spec cannot make the engine or the service read a file.
 """
 
 import math
+import re
 
 import numpy as np
 
@@ -20,21 +21,31 @@ class CsvError(ValueError):
         super().__init__("; ".join(self.problems))
 
 
+_NUMBER = re.compile(r"\s*[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*",
+                     re.IGNORECASE)
+
+
 def _row_problem(row, line, parts):
     if len(parts) != 3:
         return f"row {row}, line {line}: expected 3 values (x_mm,y_mm,r_mm), got {len(parts)}"
     vals = []
     for name, p in zip(("x_mm", "y_mm", "r_mm"), parts):
-        try:
-            v = float(p)
-        except ValueError:
+        if not _NUMBER.fullmatch(p):
             return f"row {row}, line {line}: not a number ({name})"
+        v = float(p)
         if not math.isfinite(v):
             return f"row {row}, line {line}: not finite ({name}); NaN and infinity are refused"
         vals.append(v)
     if vals[2] <= 0:
         return f"row {row}, line {line}: r_mm must be positive"
     return None
+
+
+def _header_problem(first):
+    msg = f"the first line must be the header '{CSV_HEADER}'"
+    if "," not in first:
+        msg += " (particles_csv is the CSV text itself, not a file name)"
+    return msg
 
 
 def parse(text):
@@ -45,36 +56,40 @@ def parse(text):
     bad rows (row 1 is the first after the header) and their line numbers."""
     if not isinstance(text, str):
         raise CsvError([f"must be CSV text, got {type(text).__name__}"])
-    lines = text.splitlines()
-    numbered = [(k, ln) for k, ln in enumerate(lines, start=1) if ln.strip()]
-    if not numbered or numbered[0][1].strip().lstrip("\ufeff").replace(" ", "") != CSV_HEADER:
-        raise CsvError([f"the first line must be the header '{CSV_HEADER}'"])
-    body = numbered[1:]
-    if not body:
+    lines = [ln for ln in text.splitlines() if ln and not ln.isspace()]
+    if not lines or lines[0].strip().lstrip("\ufeff").replace(" ", "") != CSV_HEADER:
+        raise CsvError([_header_problem(lines[0] if lines else "")])
+    if len(lines) == 1:
         raise CsvError([f"no disks: give at least one row after the header '{CSV_HEADER}'"])
-    fields = [ln.split(",") for _, ln in body]
-    widths = np.fromiter(map(len, fields), dtype=np.int64, count=len(fields))
-    values = None
-    if np.all(widths == 3):
-        try:
-            values = np.array(list(map(float, (p for f in fields for p in f))),
-                              dtype=np.float64).reshape(-1, 3)
-        except ValueError:
-            values = None
-    if values is not None:
+    try:  # the fast path, in C
+        values = np.loadtxt(lines[1:], delimiter=",", comments=None, ndmin=2,
+                            dtype=np.float64)
+    except ValueError:
+        values = None
+    if values is not None and values.shape[1] == 3:
         bad = ~np.isfinite(values).all(axis=1) | (values[:, 2] <= 0)
         if not bad.any():
             return values
-        suspects = np.flatnonzero(bad)
+        suspects = np.flatnonzero(bad).tolist()
     else:
-        suspects = range(len(body))
+        suspects = None
+    return _slow(text, suspects)
+
+
+def _slow(text, suspects):
+    """Name the bad rows (only on the error path); rows None = look at every row."""
+    body = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
+            if ln and not ln.isspace()][1:]
     problems = []
-    for i in suspects:  # only on the error path, and stops after MAX_REPORTED
-        msg = _row_problem(i + 1, body[i][0], fields[i])
+    for i in (range(len(body)) if suspects is None else suspects):
+        msg = _row_problem(i + 1, body[i][0], body[i][1].split(","))
         if msg is None:
             continue
         if len(problems) == MAX_REPORTED:
             problems.append(f"(only the first {MAX_REPORTED} bad rows are named)")
             break
         problems.append(msg)
-    raise CsvError(problems)
+    if problems:
+        raise CsvError(problems)
+    # every row is a plain number that the fast path still refused: parse them here
+    return np.array([[float(p) for p in ln.split(",")] for _, ln in body], dtype=np.float64)

@@ -53,7 +53,8 @@ def gen_spec(**over):
 def test_particles_csv_naming_a_server_path_is_refused_as_text(path):
     errs = errors_of(csv_spec(path))
     assert errs == [("specimen.particles_csv",
-                     "the first line must be the header 'x_mm,y_mm,r_mm'")]
+                     "the first line must be the header 'x_mm,y_mm,r_mm' (particles_csv "
+                     "is the CSV text itself, not a file name)")]
 
 
 def test_a_server_file_starting_with_the_header_is_never_read(tmp_path):
@@ -87,6 +88,17 @@ def test_every_csv_row_is_checked_and_named(text, message):
     errs = errors_of(csv_spec(text))
     assert all(p == "specimen.particles_csv" for p, _ in errs)
     assert any(message in m for _, m in errs), errs
+
+
+@pytest.mark.parametrize("row", ["1_0,2,3", "0x10,1,1", "1,,3", "# 1,2,3", "1;2;3"])
+def test_only_plain_numbers_are_numbers(row):
+    errs = errors_of(csv_spec(f"x_mm,y_mm,r_mm\n{row}\n"))
+    assert len(errs) == 1 and "row 1, line 2: not a number" in errs[0][1]
+
+
+def test_whitespace_and_crlf_are_fine():
+    exp = load_spec(csv_spec("x_mm, y_mm, r_mm\r\n 10 , 10 , 2 \r\n\r\n+20,1e1,2.\r\n"))
+    assert exp.specimen.geometry == (2, 2.0, 2.0, 14.0, 4.0)
 
 
 def test_many_bad_rows_name_the_first_five():
