@@ -90,10 +90,13 @@ def test_every_csv_row_is_checked_and_named(text, message):
     assert any(message in m for _, m in errs), errs
 
 
-@pytest.mark.parametrize("row", ["1_0,2,3", "0x10,1,1", "1,,3", "# 1,2,3", "1;2;3"])
-def test_only_plain_numbers_are_numbers(row):
+@pytest.mark.parametrize("row, message", [
+    ("1_0,2,3", "not a number (x_mm)"), ("0x10,1,1", "not a number (x_mm)"),
+    ("1,,3", "not a number (y_mm)"), ("# 1,2,3", "not a number (x_mm)"),
+    ("1;2;3", "expected 3 values (x_mm,y_mm,r_mm), got 1")])
+def test_only_plain_numbers_are_numbers(row, message):
     errs = errors_of(csv_spec(f"x_mm,y_mm,r_mm\n{row}\n"))
-    assert len(errs) == 1 and "row 1, line 2: not a number" in errs[0][1]
+    assert errs == [("specimen.particles_csv", f"row 1, line 2: {message}")]
 
 
 def test_whitespace_and_crlf_are_fine():
