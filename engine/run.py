@@ -2,6 +2,7 @@
 
 import os
 
+from . import budget as work_budget
 from . import results
 from .protocol import Context, run_stages
 from .spec import Experiment, canonical_json, load_spec, spec_hash
@@ -9,7 +10,8 @@ from .state_io import CheckpointError, set_aside
 from .state_io import load as load_checkpoint
 
 
-def run(experiment, out_path, progress=None, checkpoint=None, on_event=None):
+def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
+        budget=None):
     """Run `experiment` (an Experiment, a dict, JSON/TOML text or a spec file path) and
     write its HDF5 results to out_path atomically; return the summary (a JSON-ready
     dict).
@@ -23,8 +25,12 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None):
     `<checkpoint>.corrupt` and the run starts from the beginning; progress is told (phase
     "checkpoint") and so is on_event("checkpoint_corrupt", {"path", "moved_to", "error"})
     if given. A readable checkpoint of another spec is an error (ValueError).
+    budget: an engine.budget.Budget; None = Budget.from_env() (the service's WETDEM_*
+    limits). A spec past it raises SpecError naming the field and the limit, before any
+    work.
     """
     spec = experiment if isinstance(experiment, Experiment) else load_spec(experiment)
+    work_budget.enforce(spec, budget)
     canon = canonical_json(spec)
     digest = spec_hash(spec)
     ctx = Context(spec, progress, checkpoint)

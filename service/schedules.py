@@ -120,6 +120,7 @@ def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
     """Fire every enabled schedule whose next tick has come. Returns the firings made
     here as (schedule id, fire time, sweep id or None)."""
     from .schemas import SweepIn
+    from .budget_check import budget_of
     from .sweeps import SweepError, expand
 
     now = time.time() if now is None else now
@@ -136,7 +137,8 @@ def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
         try:
             jobs = expand(body.base, body.grid, body.zip, body.overrides,
                           max_jobs=settings.max_sweep_jobs,
-                          max_particles=settings.max_particles)
+                          max_particles=settings.max_particles,
+                          budget=budget_of(settings))
         except SweepError as exc:  # the engine changed under a stored template
             error = str(exc)
         try:

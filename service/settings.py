@@ -30,8 +30,15 @@ class Settings(BaseSettings):
     max_sweep_jobs: int = Field(10_000, ge=1)
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
     max_particles: int = Field(200_000, ge=1)
-    job_wall_seconds: float = Field(172800.0, gt=0, description="a running job whose "
-                                    "accumulated running time passes this fails")
+    max_ramp_levels: int = Field(2_000, ge=1, description="largest wetting stress / ramp "
+                                                          "increment of a spec")
+    max_wetting_stresses: int = Field(200, ge=1, description="entries of wet_at_mpa")
+    max_particle_steps: float = Field(2e12, ge=1, allow_inf_nan=False,
+                                      description="initial particles × equilibrium "
+                                                  "max_steps (which is per stage)")
+    job_wall_seconds: float = Field(172_800.0, gt=0, allow_inf_nan=False,
+                                    description="a running job whose accumulated running "
+                                                "time passes this fails")
     worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' job "
                                                           "processes (the API stays responsive)")
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")

@@ -9,6 +9,7 @@ from engine.spec import SpecError, canonical_json, load_spec, spec_hash
 
 from .. import queue
 from ..models import JobState
+from ..budget_check import enforce_budget
 from ..reads import get_job_or_404
 from ..schemas import JobDetail, JobIn, JobOut, iso, job_out
 from .common import ACTOR, db_of, spec_errors, unprocessable
@@ -23,11 +24,7 @@ def router(app, settings):
             exp = load_spec(body.spec)
         except SpecError as exc:
             raise unprocessable(spec_errors(exc, ["body", "spec"]))
-        count = exp.specimen.count or len(exp.specimen.particles_csv.splitlines()) - 1
-        if count > settings.max_particles:
-            raise unprocessable([(["body", "spec", "specimen", "count"],
-                                  f"{count} particles, more than the limit of "
-                                  f"{settings.max_particles}")])
+        enforce_budget(exp, settings)   # particles, ramp levels, stresses, steps
         with db_of(app).write() as conn:
             (row,) = queue.enqueue(conn, [{"spec_hash": spec_hash(exp),
                                            "spec_json": canonical_json(exp),

@@ -6,6 +6,7 @@ from pydantic import ValidationError
 
 from .. import schedules
 from ..schemas import ScheduleIn, SchedulePatch, SweepIn, iso
+from ..budget_check import budget_of
 from ..sweeps import SweepError, expand
 from .common import db_of, unprocessable
 
@@ -25,7 +26,8 @@ def _check_schedule(settings, cron, timezone, sweep):
         try:
             body = SweepIn(**sweep)
             expand(body.base, body.grid, body.zip, body.overrides,
-                   max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
+                   max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles,
+                   budget=budget_of(settings))
         except SweepError as exc:
             errors += [(["body", "sweep"] + list(loc)[1:], m) for loc, m in exc.errors]
         except ValidationError as exc:

@@ -11,6 +11,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from .. import queue, table
 from ..reads import get_sweep_or_404, sweep_out
 from ..schemas import SweepCreated, SweepIn, SweepOut
+from ..budget_check import budget_of
 from ..sweeps import SweepError, body_json, expand, varied_paths
 from .common import ACTOR, db_of, unprocessable
 
@@ -42,7 +43,8 @@ def create_sweep(db, settings, body: SweepIn, schedule_id=None, actor=ACTOR):
     """Validate the whole expansion, then store the sweep and its jobs in one
     transaction. Raises SweepError (nothing stored) on any bad combination."""
     jobs = expand(body.base, body.grid, body.zip, body.overrides,
-                  max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
+                  max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles,
+                  budget=budget_of(settings))
     with db.write() as conn:
         return create_sweep_in(conn, settings, body, jobs, schedule_id, actor)
 
