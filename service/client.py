@@ -8,12 +8,16 @@ sends.
 
 import hashlib
 import os
+import uuid
 from pathlib import Path
 from urllib.parse import quote
 
 import httpx
 
 TIMEOUT = httpx.Timeout(60.0, connect=5.0)  # plots are rendered on first request
+# the connection dropped after the request may have been sent: safe to repeat with the
+# same Idempotency-Key (a refused connection is not in this list: nothing was sent)
+DROPPED = (httpx.RemoteProtocolError, httpx.ReadError, httpx.WriteError)
 
 
 class ClientError(Exception):
@@ -81,9 +85,14 @@ class Client:
 
     # ------------------------------------------------------------ plumbing
 
-    def _send(self, method, path, **kw):
+    def _send(self, method, path, retry_dropped=False, **kw):
         try:
-            resp = self.http.request(method, path, **kw)
+            try:
+                resp = self.http.request(method, path, **kw)
+            except DROPPED:
+                if not retry_dropped:
+                    raise
+                resp = self.http.request(method, path, **kw)
         except (httpx.UnsupportedProtocol, httpx.InvalidURL) as exc:
             raise BadURL(f"{self.url!r} is not a usable URL ({exc})") from None
         except httpx.TransportError as exc:
@@ -104,12 +113,17 @@ class Client:
     def health(self):
         return self._json("GET", "/healthz")
 
-    def submit_job(self, spec, priority=0, force=False):
-        return self._json("POST", "/v1/jobs",
-                          json={"spec": spec, "priority": priority, "force": force})
+    def _submit(self, path, body, key):
+        key = key or str(uuid.uuid4())
+        return self._json("POST", path, json=body, headers={"Idempotency-Key": key},
+                          retry_dropped=True)
 
-    def submit_sweep(self, body):
-        return self._json("POST", "/v1/sweeps", json=body)
+    def submit_job(self, spec, priority=0, force=False, idempotency_key=None):
+        return self._submit("/v1/jobs", {"spec": spec, "priority": priority, "force": force},
+                            idempotency_key)
+
+    def submit_sweep(self, body, idempotency_key=None):
+        return self._submit("/v1/sweeps", body, idempotency_key)
 
     def jobs(self, state=None, sweep=None, limit=1000):
         params = {"limit": limit}

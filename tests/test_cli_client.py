@@ -259,3 +259,65 @@ def test_a_wrong_url_is_a_readable_error(service):
     p = subprocess.run([sys.executable, "-m", "service.cli", "show", "j1"], cwd=ROOT,
                        env=env, capture_output=True, text=True, timeout=30)
     assert p.returncode == 3 and str(port) in p.stderr
+
+
+def _rows(stdout):
+    """The rows of a piped table, as dicts by the header line."""
+    lines = stdout.strip().splitlines()
+    head = lines[0].split("\t")
+    return [dict(zip(head, line.split("\t"))) for line in lines[1:]]
+
+
+def test_a_cancelled_sweep_shows_its_state_not_100_percent(service, tmp_path):
+    f = tmp_path / "slow.toml"
+    f.write_text(SWEEP.replace("count = 30", "count = 1500").replace("width_mm = 30",
+                                                                      "width_mm = 250")
+                 .replace("tolerance = 0.01", "tolerance = 0.001"))
+    sweep_id = wetdem(service, "submit", str(f)).stdout.strip()
+    assert sweep_id.startswith("s")
+    assert wetdem(service, "cancel", sweep_id).returncode == 0
+    w = wetdem(service, "wait", sweep_id, "--timeout", "30")
+    assert w.returncode == 1 and "cancelled" in w.stdout
+    assert "100.0 %" not in w.stderr
+    (row,) = [r for r in _rows(wetdem(service, "ls", "--sweeps").stdout)
+              if r["id"] == sweep_id]
+    assert row["state"] == "cancelled" and row["cancelled"] == "2"
+    assert row["progress"] == "0%"
+    show = dict(line.split("\t", 1) for line in
+                wetdem(service, "show", sweep_id).stdout.splitlines()[:8] if "\t" in line)
+    assert show["state"] == "cancelled"
+    assert show["progress"] == "0% (0 of 2 jobs finished, 2 cancelled)"
+
+
+def test_schedules_show_next_times_in_their_zone_and_none_when_paused(service, tmp_path):
+    import datetime as dt
+    import zoneinfo
+
+    f = tmp_path / "nightly.toml"
+    f.write_text(SWEEP)
+    paris = wetdem(service, "schedule", "add", str(f), "--cron", "0 3 * * *", "--timezone",
+                   "Europe/Paris", "--json")
+    assert paris.returncode == 0, paris.stderr
+    sched = json.loads(paris.stdout)
+    assert sched["name"] == "seeds"  # the sweep file's name, not the file's
+    expected = dt.datetime.fromisoformat(sched["next_fire_at"]).astimezone(
+        zoneinfo.ZoneInfo("Europe/Paris")).isoformat()
+    assert expected[10:19] == "T03:00:00"  # 03:00 in Paris, not in UTC
+    paused = wetdem(service, "schedule", "add", str(f), "--cron", "0 3 * * *", "--paused",
+                    "--name", "held")
+    assert paused.returncode == 0, paused.stderr
+    assert "paused" in paused.stderr and "next at" not in paused.stderr
+    held = paused.stdout.strip()
+    rows = {r["id"]: r for r in _rows(wetdem(service, "schedule", "ls").stdout)}
+    assert rows[sched["id"]]["next"] == expected
+    assert rows[sched["id"]]["timezone"] == "Europe/Paris"
+    assert rows[held]["next"] == "paused" and rows[held]["enabled"] == "no"
+    p = wetdem(service, "schedule", "pause", sched["id"])
+    assert p.returncode == 0 and p.stdout.strip() == f"{sched['id']} paused"
+    rows = {r["id"]: r for r in _rows(wetdem(service, "schedule", "ls").stdout)}
+    assert rows[sched["id"]]["next"] == "paused"
+    p = wetdem(service, "schedule", "resume", sched["id"])
+    assert p.returncode == 0 and p.stdout.strip() == f"{sched['id']} resumed, next at " \
+                                                     f"{expected}"
+    for sid in (sched["id"], held):
+        assert wetdem(service, "schedule", "rm", sid).returncode == 0

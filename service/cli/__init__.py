@@ -14,15 +14,36 @@ lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
   124 `wait --timeout` ran out, 130 interrupted.
 """
 
+from typing import Annotated
+
 import typer
 
 from . import client_cmds, local, schedules, server
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+# rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
+# it) and flags show no "<bool>" metavar
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="wetdem: 2D DEM of wetting-induced collapse in an oedometer.",
                   epilog="Exit status: 0 ok, 1 job/sweep failed or cancelled (or refused), "
                          "2 bad input, 3 cannot reach the service, 4 not found, "
                          "5 service error, 124 wait timed out.")
+
+
+def _print_version(value: bool):
+    if value:
+        import engine
+
+        typer.echo(engine.__version__)
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(version: Annotated[bool, typer.Option(
+        "--version", callback=_print_version, is_eager=True,
+        help="print the wetdem version and exit")] = False):
+    """wetdem: 2D DEM of wetting-induced collapse in an oedometer."""
+
+
 app.add_typer(local.app)
 app.add_typer(server.app)
 app.add_typer(client_cmds.app)

@@ -14,7 +14,7 @@ from .common import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXI
 from .local import plot_local
 from .progress import Watch
 from .tables import (describe, pct, phase_key, print_summary, show_job, show_sweep,
-                     sweep_done, sweep_ok, sweep_table, table, when)
+                     sweep_done, sweep_ok, sweep_progress, sweep_table, table, when)
 
 RESULT_KINDS = ("summary", "void-ratio", "stress-path", "gsd", "fractal", "fabric", "k0")
 ResultKind = Literal[RESULT_KINDS]
@@ -98,7 +98,7 @@ def list_(
                 return
             table(["id", "name", "state", "progress", "jobs", "succeeded", "failed",
                    "cancelled", "created"],
-                  [(s["id"], s["name"], s["state"], pct(s["progress"]), s["n_jobs"],
+                  [(s["id"], s["name"], s["state"], pct(sweep_progress(s)), s["n_jobs"],
                     s["counts"].get("succeeded", 0), s["counts"].get("failed", 0),
                     s["counts"].get("cancelled", 0), when(s["created_at"]))
                    for s in rows])
@@ -161,7 +161,8 @@ def wait(
             with Watch() as watch:
                 while True:
                     watch.update(phase_key(k, obj), describe(k, obj),
-                                 obj["progress"], obj.get("eta_seconds"))
+                                 sweep_progress(obj) if k == "sweep" else obj["progress"],
+                                 obj.get("eta_seconds"))
                     if sweep_done(obj) if k == "sweep" else obj["state"] in FINISHED:
                         break
                     if deadline is not None and time.monotonic() >= deadline:

@@ -2,6 +2,7 @@
 connection (its errors become a message and an exit status) and input files."""
 
 import json
+import math
 import os
 from contextlib import contextmanager
 from pathlib import Path
@@ -110,30 +111,77 @@ def write_atomic(path: Path, data: bytes):
     os.replace(tmp, path)
 
 
-def load_file(path: Path):
+MAX_DEPTH = 32  # nesting of tables/arrays in an input file; a spec needs about 5
+
+
+class BadFile(ValueError):
+    """An input file that cannot be used, with a one-line reason."""
+
+
+def parse_file(path: Path):
+    """A JSON or TOML file (by its suffix; else JSON, then TOML) as a dict. Raises BadFile
+    for text that is not UTF-8, that does not parse, that nests deeper than MAX_DEPTH or
+    that holds a NaN or an infinity (TOML's nan/inf, JSON's NaN/Infinity)."""
     import tomllib
 
-    if not path.is_file():
-        err(f"error: no such file: {path}")
-        raise typer.Exit(EXIT_BAD_INPUT)
-    text = path.read_text()
-    suffix = path.suffix.lower()
+    raw = path.read_bytes()
     try:
-        if suffix == ".json":
-            data = json.loads(text)
-        elif suffix == ".toml":
-            data = tomllib.loads(text)
-        else:
-            try:
-                data = json.loads(text)
-            except json.JSONDecodeError:
-                data = tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        kind_ = "JSON" if suffix == ".json" else "TOML" if suffix == ".toml" else \
-            "JSON or TOML"
-        err(f"error: {path} is not valid {kind_}: {exc}")
-        raise typer.Exit(EXIT_BAD_INPUT)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise BadFile(f"is not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line})")
+    suffix = path.suffix.lower()
+    kinds = {".json": ["JSON"], ".toml": ["TOML"]}.get(suffix, ["JSON", "TOML"])
+    for i, kind_ in enumerate(kinds):
+        try:
+            data = (json.loads(text, parse_constant=_no_constant) if kind_ == "JSON"
+                    else tomllib.loads(text))
+            break
+        except RecursionError:
+            raise BadFile(f"nests tables or arrays too deeply (at most {MAX_DEPTH} levels)")
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+            if i == len(kinds) - 1:
+                raise BadFile(f"is not valid {' or '.join(kinds)}: {exc}")
+        except ValueError as exc:  # NaN or Infinity in JSON
+            raise BadFile(str(exc))
     if not isinstance(data, dict):
-        err(f"error: {path} must hold a table (an object) at its top level")
-        raise typer.Exit(EXIT_BAD_INPUT)
+        raise BadFile("must hold a table (an object) at its top level")
+    _check_tree(data)
     return data
+
+
+def _no_constant(name):
+    raise ValueError(f"holds {name}: numbers must be finite")
+
+
+def _check_tree(data):
+    """Depth and finiteness, without recursion (so a deep tree cannot overflow)."""
+    stack = [(data, "", 1)]
+    while stack:
+        obj, path, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            where = path if len(path) <= 60 else path[:60] + "…"
+            raise BadFile(f"nests tables or arrays too deeply at {where} (at most "
+                          f"{MAX_DEPTH} levels)")
+        items = obj.items() if isinstance(obj, dict) else enumerate(obj)
+        for k, v in items:
+            sub = f"{path}[{k}]" if isinstance(obj, list) else f"{path}.{k}" if path else k
+            if isinstance(v, float) and not math.isfinite(v):
+                raise BadFile(f"holds {v} at {sub}: numbers must be finite")
+            if isinstance(v, (dict, list)):
+                stack.append((v, sub, depth + 1))
+
+
+def load_file(path: Path, missing="no such file"):
+    """parse_file for a command: a bad file is a one-line error and exit 2."""
+    if not path.is_file():
+        err(f"error: {missing}: {path}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    try:
+        return parse_file(path)
+    except BadFile as exc:
+        err(f"error: {path} {exc}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    except OSError as exc:
+        err(f"error: cannot read {path}: {exc.strerror or exc}")
+        raise typer.Exit(EXIT_BAD_INPUT)

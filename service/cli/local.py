@@ -1,13 +1,15 @@
 """Local engine commands: `pack`, `run`, the local half of `plot`, `version`."""
 
 import json
+import signal
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from .common import EXIT_BAD_INPUT, EXIT_FAILED, floats
+from .common import EXIT_BAD_INPUT, EXIT_FAILED, floats, load_file
 from .progress import progress_printer
 from .tables import print_summary
 
@@ -80,8 +82,9 @@ def run(
     import engine
     from engine.spec import SpecError, load_spec
 
+    data = load_file(spec, missing="no such spec file")
     try:
-        experiment = load_spec(spec)
+        experiment = load_spec(data)
     except SpecError as exc:
         typer.echo(f"error: bad spec {spec}:", err=True)
         for path, msg in exc.errors:
@@ -90,17 +93,38 @@ def run(
     out.parent.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint if checkpoint is not None else out.with_name(out.name + ".ckpt")
     try:
-        summary = engine.run(experiment, out, progress=progress_printer(), checkpoint=ckpt)
+        with _sigterm_as_sigint():
+            summary = engine.run(experiment, out, progress=progress_printer(),
+                                 checkpoint=ckpt)
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
     except KeyboardInterrupt:
-        typer.echo(f"interrupted; resume with the same command (checkpoint {ckpt})", err=True)
+        if ckpt.exists():
+            typer.echo(f"interrupted; resume with the same command (checkpoint {ckpt})",
+                       err=True)
+        else:
+            typer.echo("interrupted before the first checkpoint; the same command starts "
+                       "over", err=True)
         raise typer.Exit(EXIT_FAILED)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:
         print_summary(summary)
+
+
+@contextmanager
+def _sigterm_as_sigint():
+    """Batch schedulers stop a job with SIGTERM: treat it as Ctrl-C (KeyboardInterrupt;
+    the run stops, its checkpoint stays resumable)."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def plot_local(results_file: Path, out: Path):

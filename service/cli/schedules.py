@@ -6,7 +6,7 @@ from typing import Annotated
 import typer
 
 from .common import EXIT_BAD_INPUT, JsonOption, UrlOption, connect, err, load_file, print_json
-from .tables import table, when
+from .tables import table, when_in
 
 app = typer.Typer(no_args_is_help=True, help="Cron schedules that submit a sweep.")
 
@@ -17,7 +17,9 @@ def schedule_add(
     cron: Annotated[str, typer.Option(help="cron expression, e.g. '0 3 * * *' (five "
                                            "fields, or six with seconds last)")],
     timezone: Annotated[str, typer.Option(help="IANA time zone of the cron times")] = "UTC",
-    name: Annotated[str | None, typer.Option(help="default: the file's name")] = None,
+    name: Annotated[str | None, typer.Option(
+        help="the schedule's name (default: the sweep's `name` in FILE, else FILE's "
+             "name without its suffix)")] = None,
     paused: Annotated[bool, typer.Option("--paused", help="create it disabled")] = False,
     url: UrlOption = None,
     as_json: JsonOption = False,
@@ -37,7 +39,7 @@ def schedule_add(
         print_json(sched)
         return
     err(f"schedule {sched['id']} ({sched['name']}): '{sched['cron']}' {sched['timezone']}, "
-        f"next at {sched['next_fire_at']}{' (paused)' if paused else ''}")
+        f"{_next(sched)}")
     typer.echo(sched["id"])
 
 
@@ -51,8 +53,19 @@ def schedule_ls(url: UrlOption = None, as_json: JsonOption = False):
         return
     table(["id", "name", "cron", "timezone", "enabled", "next", "last", "fired"],
           [[r["id"], r["name"], r["cron"], r["timezone"], "yes" if r["enabled"] else "no",
-            when(r["next_fire_at"]), when(r["last_fire_at"]), len(r["firings"])]
+            next_fire(r), when_in(r["last_fire_at"], r["timezone"]), len(r["firings"])]
            for r in rows], title="schedules")
+
+
+def next_fire(sched):
+    """When it fires next, in its own time zone; nothing while it is paused."""
+    if not sched["enabled"]:
+        return "paused"
+    return when_in(sched["next_fire_at"], sched["timezone"])
+
+
+def _next(sched):
+    return "paused" if not sched["enabled"] else f"next at {next_fire(sched)}"
 
 
 def _set_enabled(schedule_id, enabled, url, as_json):
@@ -61,7 +74,7 @@ def _set_enabled(schedule_id, enabled, url, as_json):
     if as_json:
         print_json(sched)
     else:
-        typer.echo(f"{sched['id']} {'resumed' if enabled else 'paused'}")
+        typer.echo(f"{sched['id']} {'resumed, ' if enabled else ''}{_next(sched)}")
 
 
 @app.command("pause")

@@ -7,9 +7,40 @@ from typing import Annotated
 
 import typer
 
-from .common import load_settings
+from .common import EXIT_BAD_INPUT, err, load_settings
 
 app = typer.Typer()
+
+
+def check_port(host, port):
+    """Exit 2 with a hint if (host, port) cannot be bound, before anything is started:
+    bound as uvicorn binds it (SO_REUSEADDR), then released."""
+    import errno
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                   flags=socket.AI_PASSIVE)
+    except socket.gaierror as exc:
+        err(f"error: cannot bind {host!r}: {exc.strerror} (give --host an address of "
+            f"this machine, e.g. 127.0.0.1)")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    family, kind, proto, _, address = infos[0]
+    try:
+        with socket.socket(family, kind, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(address)
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            err(f"error: port {port} on {host} is already in use (another `wetdem up` or "
+                f"`wetdem serve`?); try --port {port + 1 if port < 65535 else 8000}, or "
+                f"stop what listens there")
+        elif exc.errno == errno.EACCES:
+            err(f"error: no permission to listen on port {port} (ports below 1024 need "
+                f"privileges); try --port 8000")
+        else:
+            err(f"error: cannot listen on {host}:{port}: {exc.strerror or exc}")
+        raise typer.Exit(EXIT_BAD_INPUT)
 
 
 @app.command()
@@ -23,6 +54,7 @@ def serve(
     from ..server import serve as serve_
 
     settings = load_settings()
+    check_port(host or settings.host, port or settings.port)
     serve_(settings, host or settings.host, port or settings.port)
 
 
@@ -66,4 +98,5 @@ def up(
     from ..server import up as up_
 
     settings = load_settings(**({"data_dir": data_dir} if data_dir is not None else {}))
+    check_port(host or settings.host, port or settings.port)  # before workers start
     up_(settings, host or settings.host, port or settings.port, workers)

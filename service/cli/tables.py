@@ -80,6 +80,22 @@ def when(iso):
     return dt.datetime.fromisoformat(iso).astimezone().strftime("%Y-%m-%d %H:%M:%S")
 
 
+def when_in(iso, timezone):
+    """ISO time in the given IANA zone: 'YYYY-MM-DD HH:MM:SS Zone' on a terminal, ISO
+    with the zone's offset when piped (the zone itself is in its own column)."""
+    if not iso:
+        return iso
+    import datetime as dt
+    import zoneinfo
+
+    try:
+        t = dt.datetime.fromisoformat(iso).astimezone(zoneinfo.ZoneInfo(timezone))
+    except (zoneinfo.ZoneInfoNotFoundError, ValueError, TypeError):
+        return iso
+    return t.isoformat() if not sys.stdout.isatty() else \
+        f"{t:%Y-%m-%d %H:%M:%S} {timezone}"
+
+
 def pct(fraction):
     return f"{100 * (fraction or 0):.0f}%"
 
@@ -166,7 +182,7 @@ def show_sweep(sweep, jobs):
     counts = sweep["counts"]
     fields([
         ("id", sweep["id"]), ("name", sweep["name"]), ("state", sweep["state"]),
-        ("progress", pct(sweep["progress"])), ("jobs", sweep["n_jobs"]),
+        ("progress", sweep_pct(sweep)), ("jobs", sweep["n_jobs"]),
         ("counts", ", ".join(f"{n} {s}" for s, n in counts.items() if n) or None),
         ("varied", ", ".join(sweep["varied"]) or None), ("cancelled", sweep["cancelled"]),
         ("created", when(sweep["created_at"])),
@@ -179,6 +195,28 @@ def show_sweep(sweep, jobs):
               [(j["id"], j["state"], pct(j["progress"]),
                 *(j["params"].get(p) for p in varied), f"{j['attempts']}/{j['max_attempts']}")
                for j in jobs], title="jobs")
+
+
+def sweep_pct(s):
+    """The sweep's progress; with cancelled jobs, of what ran."""
+    text = pct(sweep_progress(s))
+    c = s["counts"]
+    if c.get("cancelled", 0):
+        ran = c.get("succeeded", 0) + c.get("failed", 0)
+        text += f" ({ran} of {s['n_jobs']} jobs finished, {c['cancelled']} cancelled)"
+    return text
+
+
+def sweep_progress(s):
+    """The fraction of a sweep's work done, cancelled jobs not counted as done (the
+    service counts every finished job, cancelled ones too, as 1)."""
+    n = s["n_jobs"] or 0
+    counts = s["counts"]
+    if not n:
+        return 1.0
+    if sweep_done(s):
+        return (counts.get("succeeded", 0) + counts.get("failed", 0)) / n
+    return min(max(s["progress"] - counts.get("cancelled", 0) / n, 0.0), 1.0)
 
 
 def sweep_done(s):
