@@ -279,6 +279,7 @@ def test_a_cancelled_sweep_shows_its_state_not_100_percent(service, tmp_path):
     w = wetdem(service, "wait", sweep_id, "--timeout", "30")
     assert w.returncode == 1 and "cancelled" in w.stdout
     assert "100.0 %" not in w.stderr
+    assert "0/2 done (2 cancelled)" in w.stderr
     (row,) = [r for r in _rows(wetdem(service, "ls", "--sweeps").stdout)
               if r["id"] == sweep_id]
     assert row["state"] == "cancelled" and row["cancelled"] == "2"

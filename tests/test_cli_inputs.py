@@ -28,6 +28,11 @@ BAD_FILES = {
                     .encode(), "nests tables or arrays too deeply at t0.t1.t2"),
     "objects.json": (b'{"a":' * 1000 + b"1" + b"}" * 1000,
                      "nests tables or arrays too deeply"),
+    "date.toml": ((TINY + "[x]\nwhen = 2026-12-15T10:00:00Z\n").encode(),
+                  "holds the date or time 2026-12-15 10:00:00+00:00 at x.when: give it as a "
+                  "string"),
+    "surrogate.json": (b'{"name": "a\\ud800b", "specimen": {}}',
+                       "holds a lone surrogate (\\ud800-\\udfff) in a string at name"),
     "latin1.toml": (TINY.encode().replace(b"seed = 1", b"seed = 1 # caf\xe9"),
                     "is not UTF-8 text (byte 0xe9 on line 7)"),
 }

@@ -44,6 +44,10 @@ def _options(version: Annotated[bool, typer.Option(
     """wetdem: 2D DEM of wetting-induced collapse in an oedometer."""
 
 
+for part in (local.app, server.app, client_cmds.app, schedules.app):
+    for command in part.registered_commands:  # whole first lines in the command lists
+        doc = command.help or (command.callback.__doc__ or "")
+        command.short_help = command.short_help or doc.strip().split("\n\n")[0]
 app.add_typer(local.app)
 app.add_typer(server.app)
 app.add_typer(client_cmds.app)

@@ -1,6 +1,7 @@
 """What the command modules share: exit statuses, common options, the service
 connection (its errors become a message and an exit status) and input files."""
 
+import datetime as dt
 import json
 import math
 import os
@@ -168,8 +169,21 @@ def _check_tree(data):
             sub = f"{path}[{k}]" if isinstance(obj, list) else f"{path}.{k}" if path else k
             if isinstance(v, float) and not math.isfinite(v):
                 raise BadFile(f"holds {v} at {sub}: numbers must be finite")
+            if (isinstance(v, str) and not _utf8(v)) or not _utf8(str(k)):
+                raise BadFile(f"holds a lone surrogate (\\ud800-\\udfff) in a string at "
+                              f"{sub.encode('utf-8', 'replace').decode()}")
+            if isinstance(v, (dt.date, dt.time)):  # TOML dates have no JSON form
+                raise BadFile(f"holds the date or time {v} at {sub}: give it as a string")
             if isinstance(v, (dict, list)):
                 stack.append((v, sub, depth + 1))
+
+
+def _utf8(text):
+    try:
+        text.encode("utf-8")
+        return True
+    except UnicodeEncodeError:
+        return False
 
 
 def load_file(path: Path, missing="no such file"):

@@ -230,7 +230,7 @@ def sweep_ok(s):
 def describe(kind, obj):
     if kind == "sweep":
         n = obj["counts"]
-        done = n.get("succeeded", 0) + n.get("failed", 0) + n.get("cancelled", 0)
+        done = n.get("succeeded", 0) + n.get("failed", 0)  # cancelled jobs did not run
         text = f"sweep {obj['id']} {obj['state']}: {done}/{obj['n_jobs']} done"
         extra = [f"{n[s]} {s}" for s in ("running", "failed", "cancelled") if n.get(s)]
         return text + (f" ({', '.join(extra)})" if extra else "")
