@@ -73,9 +73,6 @@ def test_a_billion_ramp_levels_in_a_sweep_get_422_naming_the_field_and_limit(ser
     assert stored(service) == before
 
 
-@pytest.mark.xfail(strict=True, reason="needs the one-line budget call in the POST "
-                                       "/v1/jobs route (service/app.py, being split); "
-                                       "remove this marker when it is added")
 def test_a_billion_ramp_levels_in_a_job_get_422_naming_the_field_and_limit(service):
     before = stored(service)
     spec = tiny_spec(1, wet_at_mpa=[1000.0], ramp_increment_mpa=1e-9)
