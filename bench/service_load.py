@@ -121,7 +121,8 @@ def run(svc, args, backend):
     idle, wall = hammer(svc, ids, args)
     print(f"[{backend}] GET /v1/jobs/{{id}} with no worker, {args.threads} client threads, "
           f"{wall:.1f} s: {len(idle) / wall:.0f} requests/s, "
-          f"p50 {1e3 * statistics.median(idle):.1f} ms, p99 {1e3 * percentile(idle, 99):.1f} ms")
+          f"p50 {1e3 * statistics.median(idle):.1f} ms, "
+          f"p99 {1e3 * percentile(idle, 99):.1f} ms")
 
     workers = [svc.start_worker(concurrency=1), svc.start_worker(concurrency=1)]
     deadline = time.time() + 60
@@ -132,11 +133,11 @@ def run(svc, args, backend):
     busy, wall = hammer(svc, ids, args)
     done = svc.get(f"/v1/sweeps/{sweep['id']}").json()["counts"]
     ratio = percentile(busy, 99) / percentile(idle, 99)
-    print(f"[{backend}] GET /v1/jobs/{{id}} with two workers computing, {args.threads} client "
-          f"threads, {wall:.1f} s: {len(busy) / wall:.0f} requests/s, "
+    print(f"[{backend}] GET /v1/jobs/{{id}} with two workers computing, {args.threads} "
+          f"client threads, {wall:.1f} s: {len(busy) / wall:.0f} requests/s, "
           f"p50 {1e3 * statistics.median(busy):.1f} ms, "
-          f"p99 {1e3 * percentile(busy, 99):.1f} ms = {ratio:.2f}x idle (target: within 2x; "
-          f"jobs finished meanwhile: {done['succeeded']})")
+          f"p99 {1e3 * percentile(busy, 99):.1f} ms = {ratio:.2f}x idle "
+          f"(target: within 2x; jobs finished meanwhile: {done['succeeded']})")
 
     svc.post(f"/v1/sweeps/{sweep['id']}/cancel")
     time.sleep(3.0)  # let the workers drop their cancelled jobs and go idle

@@ -137,7 +137,8 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
 
 def claim(conn, worker, lease_seconds, now=None):
     """Take the most urgent queued job whose last lease is void (cleared or expired), or a
-    running one whose lease expired. Returns the job (with its new lease_token and spec_json) or None."""
+    running one whose lease expired. Returns the job (with its new lease_token and
+    spec_json) or None."""
     now = time.time() if now is None else now
     token = secrets.token_hex(16)
     args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds}
@@ -330,8 +331,8 @@ def requeue_expired(conn, actor="service", now=None, wall_seconds=None):
 
 def cancel(conn, job_id, actor):
     """Queued or running → cancelled (a running job's lease is revoked: its worker sees
-    that at its next heartbeat, ends the child and then clears the lease). Returns (changed, state); state is
-    None if there is no such job."""
+    that at its next heartbeat, ends the child and then clears the lease). Returns
+    (changed, state); state is None if there is no such job."""
     now = time.time()
     r = conn.execute(text(
         "UPDATE jobs SET state = 'cancelled', finished_at = :now "

@@ -32,8 +32,8 @@ class Settings(BaseSettings):
     max_particles: int = Field(200_000, ge=1)
     job_wall_seconds: float = Field(172800.0, gt=0, description="a running job whose "
                                     "accumulated running time passes this fails")
-    worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' job "
-                                                          "processes (the API stays responsive)")
+    worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' "
+                             "job processes (the API stays responsive)")
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
     api_token: str | None = Field(None, description="required on a non-loopback bind; "
                                                     "then every request but /healthz needs it")

@@ -287,6 +287,9 @@ def test_job_processes_run_niced(service):
     worker = service.start_worker(concurrency=1)
     wait_for(lambda: job_children(worker.pid), 60, "no child")
     (child,) = job_children(worker.pid)
-    nice = lambda pid: int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])  # noqa: E731
+
+    def nice(pid):
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
     wait_for(lambda: nice(child) == nice(worker.pid) + 10, 10, "the child is not niced")
     service.post(f"/v1/jobs/{jid}/cancel")
