@@ -20,18 +20,20 @@ from .routes.sweeps import create_sweep_in
 from .settings import Settings
 
 class Sweeper(threading.Thread):
-    """Requeues jobs whose lease expired (and fails those past the attempt limit)."""
+    """Requeues jobs whose lease expired; fails those past the attempt limit or the
+    wall-time limit (job_wall_seconds)."""
 
-    def __init__(self, db, every):
+    def __init__(self, db, every, wall_seconds=None):
         super().__init__(name="wetdem-sweeper", daemon=True)
-        self.db, self.every = db, every
+        self.db, self.every, self.wall_seconds = db, every, wall_seconds
         self.stop = threading.Event()
 
     def run(self):
         while not self.stop.wait(self.every):
             try:
                 with self.db.write() as conn:
-                    queue.requeue_expired(conn, actor="service")
+                    queue.requeue_expired(conn, actor="service",
+                                          wall_seconds=self.wall_seconds)
             except Exception:  # the database may be briefly unavailable; try again
                 pass
 
@@ -45,7 +47,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
-        sweeper = Sweeper(db, settings.sweeper_seconds)
+        sweeper = Sweeper(db, settings.sweeper_seconds, settings.job_wall_seconds)
         sweeper.start()
         scheduler = schedules.Scheduler(db, settings, create_sweep_in,
                                         every=settings.scheduler_seconds)
