@@ -1,30 +1,62 @@
 """The FastAPI service: jobs, sweeps and their results (design.md "The service").
 
-`create_app(settings)` builds the app and does no work at import: middleware, health,
-metrics, the routers of `service/routes/` (thin handlers over engine.spec, service.sweeps,
+`create_app(settings)` builds the app and does no work at import: middleware (body
+limits, Host/token/Origin guard, JSON checks: service/middleware.py), error handlers
+(service/errors.py), health, metrics, offline /docs, the routers of `service/routes/` (thin handlers over engine.spec, service.sweeps,
 service.queue and engine.results) and the HTML pages of `service/web.py`.
 """
 
+import shutil
 import threading
+import time
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse, RedirectResponse, Response
+from fastapi import FastAPI
+from fastapi.responses import Response
 
-from . import metrics, queue, schedules, security
+from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
+from .middleware import BodyLimit, Guard, JsonGuard
 from .reads import version as _version
-from .routes import jobs, results, sweeps
+from .routes import docs, jobs, results, sweeps
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
 
-class Sweeper(threading.Thread):
-    """Requeues jobs whose lease expired (and fails those past the attempt limit)."""
+LOGIN_BODY_BYTES = 16 * 1024
+DISK_FULL_MEMORY_S = 15.0   # /healthz reports a write failed on a full disk this long
 
-    def __init__(self, db, every):
+
+def health(settings, disk_full_at=None, now=None):
+    """{"status": "ok" | "degraded", "free_bytes", "reason"?}: degraded while the data
+    directory has less than min_free_bytes free, or a write failed on a full disk in the
+    last 15 s (the database may be on another host)."""
+    now = time.time() if now is None else now
+    try:
+        free = shutil.disk_usage(settings.data_dir).free
+    except OSError as exc:
+        return {"status": "degraded", "free_bytes": None,
+                "reason": f"the data directory cannot be read: {exc.strerror}"}
+    out = {"status": "ok", "free_bytes": free}
+    reasons = []
+    if free < settings.min_free_bytes:
+        reasons.append(f"the data directory has {free} bytes free, less than "
+                       f"WETDEM_MIN_FREE_BYTES = {settings.min_free_bytes}")
+    if disk_full_at is not None and now - disk_full_at < DISK_FULL_MEMORY_S:
+        reasons.append(f"a write failed on a full disk {now - disk_full_at:.0f} s ago")
+    if reasons:
+        out.update(status="degraded", reason="; ".join(reasons))
+    return out
+
+
+class Sweeper(threading.Thread):
+    """Requeues jobs whose lease expired (and fails those past the attempt limit);
+    purges expired idempotency keys."""
+
+    def __init__(self, db, every, idempotency_seconds=24 * 3600.0):
         super().__init__(name="wetdem-sweeper", daemon=True)
         self.db, self.every = db, every
+        self.idempotency_seconds = idempotency_seconds
         self.stop = threading.Event()
 
     def run(self):
@@ -32,6 +64,7 @@ class Sweeper(threading.Thread):
             try:
                 with self.db.write() as conn:
                     queue.requeue_expired(conn, actor="service")
+                    idempotency.purge(conn, time.time() - self.idempotency_seconds)
             except Exception:  # the database may be briefly unavailable; try again
                 pass
 
@@ -45,7 +78,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
-        sweeper = Sweeper(db, settings.sweeper_seconds)
+        sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds)
         sweeper.start()
         scheduler = schedules.Scheduler(db, settings, create_sweep_in,
                                         every=settings.scheduler_seconds)
@@ -56,44 +89,30 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db.dispose()
 
     app = FastAPI(title="wetdem", version=_version(), lifespan=lifespan,
+                  docs_url=None, redoc_url=None,
                   description="2D DEM of wetting-induced collapse in an oedometer: "
                               "experiments, sweeps and their results.")
     app.state.settings = settings
-
-    @app.middleware("http")
-    async def require_token(request: Request, call_next):
-        if not security.authorized(request, settings.api_token):
-            if request.method == "GET" and "text/html" in request.headers.get("accept", ""):
-                from urllib.parse import quote
-
-                target = request.url.path + (f"?{request.url.query}" if request.url.query
-                                             else "")
-                return RedirectResponse(f"/login?next={quote(target)}", status_code=303)
-            return JSONResponse(status_code=401, headers={"WWW-Authenticate": "Bearer"},
-                                content={"detail": "this service needs its API token: "
-                                                   "Authorization: Bearer <token>"})
-        return await call_next(request)
-
-    @app.middleware("http")
-    async def limit_body(request: Request, call_next):
-        size = request.headers.get("content-length")
-        if size is not None and size.isdigit() and int(size) > settings.max_body_bytes:
-            return JSONResponse(status_code=413, content={
-                "detail": f"request body of {size} bytes is over the limit of "
-                          f"{settings.max_body_bytes} bytes"})
-        return await call_next(request)
+    errors.install(app)
+    # added innermost first: BodyLimit sees the request first, JsonGuard last
+    app.add_middleware(JsonGuard, max_depth=settings.max_json_depth)
+    app.add_middleware(Guard, settings=settings)
+    app.add_middleware(BodyLimit, default=settings.max_body_bytes,
+                       limits=[("/v1/worker/", settings.max_upload_bytes),
+                               ("/login", LOGIN_BODY_BYTES)])
 
     @app.get("/healthz", tags=["health"])
     def healthz():
         with app.state.db.read() as conn:
             conn.exec_driver_sql("SELECT 1")
-        return {"status": "ok", "version": _version()}
+        return {**health(settings, app.state.disk_full_at), "version": _version()}
 
     @app.get("/metrics", tags=["health"], include_in_schema=True)
     def prometheus_metrics():
-        body, content_type = metrics.render(app.state.db)
+        body, content_type = metrics.render(app.state.db, settings.data_dir)
         return Response(body, media_type=content_type)
 
+    app.include_router(docs.router(app))
     app.include_router(jobs.router(app, settings))
     app.include_router(schedule_routes.router(app, settings))
     app.include_router(sweeps.router(app, settings))

@@ -1,6 +1,7 @@
 """GET /metrics in Prometheus text format (prometheus-client), computed from the database
 at each scrape, so every service process reports the same numbers."""
 
+import shutil
 import time
 
 from prometheus_client import CollectorRegistry, generate_latest
@@ -14,8 +15,8 @@ DURATION_BUCKETS = (1, 5, 15, 30, 60, 120, 300, 600, 1800, 3600, 7200, float("in
 
 
 class _Collector:
-    def __init__(self, db):
-        self.db = db
+    def __init__(self, db, data_dir=None):
+        self.db, self.data_dir = db, data_dir
 
     def collect(self):
         now = time.time()
@@ -58,9 +59,18 @@ class _Collector:
         yield GaugeMetricFamily("wetdem_sweeps", "Sweeps stored", value=sweeps or 0)
         yield GaugeMetricFamily("wetdem_schedules_enabled", "Enabled schedules",
                                 value=scheds or 0)
+        if self.data_dir is not None:
+            try:
+                free = shutil.disk_usage(self.data_dir).free
+            except OSError:
+                free = float("nan")
+            yield GaugeMetricFamily("wetdem_data_dir_free_bytes",
+                                    "Free bytes on the data directory's file system "
+                                    "(/healthz degraded below WETDEM_MIN_FREE_BYTES)",
+                                    value=free)
 
 
-def render(db):
+def render(db, data_dir=None):
     registry = CollectorRegistry(auto_describe=False)
-    registry.register(_Collector(db))
+    registry.register(_Collector(db, data_dir))
     return generate_latest(registry), CONTENT_TYPE_LATEST

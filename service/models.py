@@ -123,3 +123,18 @@ class ScheduleFiring(Base):
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     __table_args__ = (UniqueConstraint("schedule_id", "fire_time",
                                        name="uq_firing_once_per_tick"),)
+
+
+class IdempotencyKey(Base):
+    """The first answer to a POST with an Idempotency-Key, per (route, key), for 24 h."""
+
+    __tablename__ = "idempotency_keys"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    route: Mapped[str] = mapped_column(String(64))
+    key: Mapped[str] = mapped_column(String(200))
+    body_hash: Mapped[str] = mapped_column(String(64))
+    response_status: Mapped[int] = mapped_column(Integer)
+    response_json: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[float] = mapped_column(Float)
+    __table_args__ = (UniqueConstraint("route", "key", name="uq_idempotency_route_key"),
+                      Index("ix_idempotency_created", "created_at"))

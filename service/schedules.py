@@ -13,7 +13,7 @@ import threading
 import time
 import zoneinfo
 
-from croniter import croniter
+from croniter import CroniterBadDateError, croniter
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError
 
@@ -22,18 +22,50 @@ from . import queue
 ACTOR = "scheduler"
 
 
-def check(cron, timezone):
-    """(field, message) pairs for a bad cron expression or time zone."""
-    errors = []
-    if not isinstance(cron, str) or not croniter.is_valid(cron):
-        errors.append(("cron", f"not a cron expression: {cron!r} (five fields, or six with "
-                               f"seconds last)"))
+MAX_YEARS_TO_NEXT = 5      # a cron that does not fire within this is refused
+INTERVAL_SAMPLES = 500     # ticks looked at for the shortest interval
+
+
+def check(cron, timezone, min_interval_s=None, now=None):
+    """(field, message) pairs for a bad cron expression or time zone: not cron, never
+    firing (no tick within 5 years, e.g. `0 0 30 2 *`), firing faster than
+    `min_interval_s` (WETDEM_MIN_SCHEDULE_INTERVAL_S), or an unknown zone."""
+    zone, zone_errors = None, []
+    if not isinstance(timezone, str) or len(timezone) > 64:
+        zone_errors.append(("timezone", "must be an IANA time zone name of at most 64 "
+                                        "characters"))
+    else:
+        try:
+            zone = zoneinfo.ZoneInfo(timezone)
+        except (zoneinfo.ZoneInfoNotFoundError, ValueError, TypeError, OSError):
+            zone_errors.append(("timezone", f"unknown time zone {timezone!r} (an IANA name "
+                                            f"such as UTC or Europe/Paris)"))
+    return _cron_errors(cron, zone, min_interval_s, now) + zone_errors
+
+
+def _cron_errors(cron, zone, min_interval_s, now):
+    if not isinstance(cron, str) or len(cron) > 200 or not croniter.is_valid(cron):
+        shown = repr(cron[:200]) if isinstance(cron, str) else "this value"
+        return [("cron", f"not a cron expression: {shown} (five fields, or six with "
+                         f"seconds last)")]
+    start = dt.datetime.fromtimestamp(time.time() if now is None else now,
+                                      zone or dt.timezone.utc)
     try:
-        zoneinfo.ZoneInfo(timezone)
-    except (zoneinfo.ZoneInfoNotFoundError, ValueError, TypeError):
-        errors.append(("timezone", f"unknown time zone {timezone!r} (an IANA name such as "
-                                   f"UTC or Europe/Paris)"))
-    return errors
+        it = croniter(cron, start, max_years_between_matches=MAX_YEARS_TO_NEXT)
+        prev = it.get_next(float)
+    except (CroniterBadDateError, ValueError, OverflowError):
+        return [("cron", f"{cron!r} never fires (no tick within {MAX_YEARS_TO_NEXT} "
+                         f"years)")]
+    for _ in range(INTERVAL_SAMPLES if min_interval_s else 0):
+        try:
+            nxt = it.get_next(float)
+        except (CroniterBadDateError, ValueError, OverflowError):
+            break
+        if nxt - prev < min_interval_s:
+            return [("cron", f"{cron!r} has ticks {nxt - prev:g} s apart, closer than "
+                             f"WETDEM_MIN_SCHEDULE_INTERVAL_S = {min_interval_s:g} s")]
+        prev = nxt
+    return []
 
 
 def _at(t, timezone):
@@ -141,6 +173,11 @@ def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
             error = str(exc)
         try:
             with db.write() as conn:
+                if jobs is not None:
+                    error = _over_queue_limit(conn, s.id, len(jobs),
+                                              settings.max_queued_per_schedule)
+                    if error:
+                        jobs = None
                 conn.execute(text(
                     "INSERT INTO schedule_firings (schedule_id, fire_time, fired_at, error) "
                     "VALUES (:id, :tick, :now, :err)"),
@@ -159,6 +196,19 @@ def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
         except IntegrityError:
             pass  # another service process fired this tick first
     return made
+
+
+def _over_queue_limit(conn, sid, n_new, limit):
+    """Why a firing is skipped: its schedule's queued jobs plus this sweep's would pass
+    WETDEM_MAX_QUEUED_PER_SCHEDULE. None if it may fire."""
+    queued = conn.execute(text(
+        "SELECT COUNT(*) FROM jobs JOIN sweeps ON jobs.sweep_id = sweeps.id "
+        "WHERE sweeps.schedule_id = :id AND jobs.state = 'queued'"), {"id": sid}).scalar()
+    if queued + n_new > limit:
+        return (f"skipped: {queued} jobs of this schedule's sweeps are still queued, and "
+                f"this sweep's {n_new} more would pass WETDEM_MAX_QUEUED_PER_SCHEDULE = "
+                f"{limit}")
+    return None
 
 
 class Scheduler(threading.Thread):

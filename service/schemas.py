@@ -1,7 +1,7 @@
 """Request and response models of the API."""
 
 import datetime as dt
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -12,38 +12,46 @@ def iso(t):
     return None if t is None else dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat()
 
 
+# strict: JSON bodies are not coerced ("20" is not 20, true is not 1); query strings are
+# not models and are parsed as usual
+STRICT = ConfigDict(extra="forbid", strict=True)
+
+
+DottedPath = Annotated[str, Field(min_length=1, max_length=200)]
+
+
 class JobIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     spec: dict[str, Any]
     priority: int = Field(0, ge=-1000, le=1000)
     force: bool = False
 
 
 class SweepIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     name: str = Field(..., min_length=1, max_length=200)
     base: dict[str, Any]
-    grid: dict[str, list[Any]] | None = None
-    zip: dict[str, list[Any]] | None = None
+    grid: dict[DottedPath, list[Any]] | None = None
+    zip: dict[DottedPath, list[Any]] | None = None
     overrides: list[dict[str, Any]] | None = None
     priority: int = Field(0, ge=-1000, le=1000)
     force: bool = False
 
 
 class ScheduleIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     name: str = Field(..., min_length=1, max_length=200)
-    cron: str = Field(..., max_length=200)
-    timezone: str = "UTC"
+    cron: str = Field(..., min_length=1, max_length=200)
+    timezone: str = Field("UTC", min_length=1, max_length=64)
     sweep: dict[str, Any]
     enabled: bool = True
 
 
 class SchedulePatch(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     name: str | None = Field(None, min_length=1, max_length=200)
-    cron: str | None = Field(None, max_length=200)
-    timezone: str | None = None
+    cron: str | None = Field(None, min_length=1, max_length=200)
+    timezone: str | None = Field(None, min_length=1, max_length=64)
     sweep: dict[str, Any] | None = None
     enabled: bool | None = None
 

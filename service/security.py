@@ -14,7 +14,7 @@ import time
 
 SESSION_COOKIE = "wetdem_session"
 SESSION_SECONDS = 12 * 3600
-OPEN_PATHS = ("/healthz", "/login")
+OPEN_PATHS = ("/healthz", "/login", "/logout")
 
 
 class InsecureBind(SystemExit):
@@ -68,11 +68,105 @@ def session_ok(cookie: str | None, token: str, now: float | None = None) -> bool
 
 
 def authorized(request, token: str | None) -> bool:
+    return authenticate(request.url.path, request.headers, token) is not None
+
+
+def _cookie(headers, name):
+    from http.cookies import CookieError, SimpleCookie
+
+    jar = SimpleCookie()
+    try:
+        jar.load(headers.get("cookie", ""))
+    except CookieError:
+        return None
+    morsel = jar.get(name)
+    return morsel.value if morsel else None
+
+
+def authenticate(path, headers, token: str | None):
+    """How a request is let in: "none" (no token set), "bearer", "open" (/healthz,
+    /login, /logout: the cookie grants nothing there), "cookie", or None (refused)."""
     if not token:
-        return True
-    path = request.url.path
+        return "none"
+    if token_ok(bearer(headers.get("authorization")), token):
+        return "bearer"
     if path in OPEN_PATHS:
-        return True
-    if token_ok(bearer(request.headers.get("authorization")), token):
-        return True
-    return session_ok(request.cookies.get(SESSION_COOKIE), token)
+        return "open"
+    if session_ok(_cookie(headers, SESSION_COOKIE), token):
+        return "cookie"
+    return None
+
+
+def host_is_loopback(host: str | None) -> bool:
+    """A Host header naming the loopback (127.0.0.1, localhost, [::1]; any port)."""
+    if not host:
+        return False
+    host = host.strip().lower()
+    if host.startswith("["):
+        name = host[1:].split("]", 1)[0]
+    else:
+        name = host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    return name != "" and (name == "localhost" or is_loopback(name))
+
+
+def own_origin(scope, headers) -> str:
+    return f"{scope.get('scheme', 'http')}://{headers.get('host', '')}".lower()
+
+
+def origin_problem(scope, headers, auth) -> str | None:
+    """Why a state-changing request may not go on (CSRF), or None. A request let in by
+    its session cookie must come from this site: Origin (or Referer without Origin)
+    equal to the service's own origin. Without a token, a browser's request from another
+    site (a foreign Origin or Referer) is refused too; the CLI sends neither."""
+    if auth == "bearer":
+        return None
+    origin = headers.get("origin")
+    source = origin
+    if origin is None and headers.get("referer"):
+        from urllib.parse import urlsplit
+
+        parts = urlsplit(headers["referer"])
+        source = f"{parts.scheme}://{parts.netloc}" if parts.scheme else "null"
+    if source is None:
+        if auth == "cookie":
+            return ("a request signed in by the session cookie must carry an Origin (or "
+                    "Referer) header of this site")
+        return None
+    if source.lower() != own_origin(scope, headers):
+        return (f"cross-site request refused: Origin {source[:200]!r} is not this "
+                f"service's origin")
+    return None
+
+
+class LoginLimiter:
+    """Wrong logins per client address: past `max_failures` within `window` seconds,
+    refuse (429) until the oldest of them is `window` old. In memory, per process."""
+
+    MAX_ADDRESSES = 10_000
+
+    def __init__(self, max_failures=10, window=60.0):
+        self.max_failures, self.window = max_failures, window
+        self.failures = {}      # address → failure times, oldest first
+
+    def _recent(self, addr, now):
+        times = [t for t in self.failures.get(addr, ()) if now - t < self.window]
+        if times:
+            self.failures[addr] = times
+        else:
+            self.failures.pop(addr, None)
+        return times
+
+    def retry_after(self, addr, now=None) -> float | None:
+        """Seconds to wait, or None if this address may try now."""
+        now = time.time() if now is None else now
+        times = self._recent(addr, now)
+        if len(times) < self.max_failures:
+            return None
+        return max(times[-self.max_failures] + self.window - now, 0.001)
+
+    def failed(self, addr, now=None):
+        now = time.time() if now is None else now
+        if len(self.failures) >= self.MAX_ADDRESSES:
+            for a in list(self.failures):
+                self._recent(a, now)
+        self.failures.setdefault(addr, []).append(now)

@@ -7,7 +7,7 @@ environment finds the service's queue and results.
 from functools import cached_property
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -33,6 +33,29 @@ class Settings(BaseSettings):
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
     api_token: str | None = Field(None, description="required on a non-loopback bind; "
                                                     "then every request but /healthz needs it")
+    # hardening of the HTTP side (issue 8)
+    max_upload_bytes: int = Field(2 * 1024 ** 3, ge=1024,
+                                  description="largest request body under /v1/worker/")
+    max_json_depth: int = Field(64, ge=2, le=1000, description="deepest JSON nesting")
+    min_free_bytes: int = Field(100 * 1024 ** 2, ge=0, description="below this free space "
+                                                                  "in data_dir /healthz "
+                                                                  "says degraded")
+    min_schedule_interval_s: float = Field(60.0, gt=0, description="fastest cron allowed")
+    max_queued_per_schedule: int = Field(10_000, ge=1, description="a firing that would "
+                                         "leave more queued jobs of its schedule is skipped")
+    login_max_failures: int = Field(10, ge=1, description="wrong logins per client address "
+                                                          "per login_window_s, then 429")
+    login_window_s: float = Field(60.0, gt=0)
+    idempotency_seconds: float = Field(24 * 3600.0, gt=0, description="how long an "
+                                       "Idempotency-Key is remembered")
+
+    @field_validator("api_token")
+    @classmethod
+    def _token_not_blank(cls, v):
+        if v is not None and not v.strip():
+            raise ValueError("WETDEM_API_TOKEN is blank (empty or whitespace only): set a "
+                             "real token, or unset the variable on a loopback bind")
+        return v
 
     @cached_property
     def sqlalchemy_url(self) -> str:

@@ -30,7 +30,6 @@ TERMINAL = ("succeeded", "failed", "cancelled")
 STATES = ("succeeded", "running", "queued", "failed", "cancelled")  # display order
 EAGER_FIGURES = 12      # a sweep page loads this many figures at once, the rest lazily
 MAX_SWEEP_FIGURES = 500
-MAX_LOGIN_BODY = 16 * 1024
 
 
 def install(app, settings):
@@ -130,8 +129,10 @@ def _version():
     return reads.version()
 
 
-def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumbs=()):
-    """A whole HTML page. `inline_css` for the login form: /static needs the token."""
+def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumbs=(),
+         signed_in=False):
+    """A whole HTML page. `inline_css` for the login form: /static needs the token;
+    `signed_in` (a token is set) adds the sign-out button (POST /logout)."""
     v = esc(_version())
     if inline_css:
         head = f"<style>{(STATIC_DIR / 'app.css').read_text()}</style>"
@@ -142,6 +143,8 @@ def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumb
     attrs = f' data-page="{esc(kind)}"' + "".join(
         f' data-{k}="{esc(val)}"' for k, val in (data or {}).items())
     nav = "".join(f' <span class="sep">/</span> {c}' for c in crumbs)
+    logout = ('<form class="logout" method="post" action="/logout">'
+              '<button type="submit">Sign out</button></form>' if signed_in else "")
     return HTMLResponse(status_code=status, content=f"""<!doctype html>
 <html lang="en">
 <head>
@@ -153,7 +156,7 @@ def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumb
 </head>
 <body{attrs}>
 <header class="top"><nav><a class="brand" href="/">wetdem</a>{nav}</nav>
-<span id="live" class="live" aria-live="polite"></span></header>
+<span id="live" class="live" aria-live="polite"></span>{logout}</header>
 <main>
 {body}
 </main>
@@ -164,11 +167,12 @@ def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumb
 """)
 
 
-def not_found(what, ident):
+def not_found(what, ident, signed_in=False):
     body = (f'<h1>No {esc(what)} {esc(ident)}</h1>'
             f'<p>There is no {esc(what)} with the id <code>{esc(ident)}</code>; it may have '
             f'been deleted. <a href="/">Back to the sweeps and jobs</a>.</p>')
-    return page(f"No {what} {ident}", body, kind="missing", status=404)
+    return page(f"No {what} {ident}", body, kind="missing", status=404,
+                signed_in=signed_in)
 
 
 # ------------------------------------------------------------------ table columns
@@ -224,6 +228,7 @@ def _split_result_columns(rows):
 
 def router(app, settings) -> APIRouter:
     r = APIRouter(include_in_schema=False)
+    signed = bool(settings.api_token)   # every page but the login form needs the token
 
     def db():
         return app.state.db
@@ -264,7 +269,7 @@ def router(app, settings) -> APIRouter:
 </div>
 <template id="tpl-jobs">{_job_row(blank_job, {})}</template>
 """
-        return page("Sweeps and jobs", body, kind="index")
+        return page("Sweeps and jobs", body, kind="index", signed_in=signed)
 
     # ---------------------------------------------------------------- /sweeps/{id}
 
@@ -274,7 +279,7 @@ def router(app, settings) -> APIRouter:
             try:
                 s = reads.get_sweep_or_404(conn, sweep_id)
             except HTTPException:
-                return not_found("sweep", sweep_id)
+                return not_found("sweep", sweep_id, signed)
             sw = reads.sweep_out(conn, s)
             jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
         varied = sw["varied"]
@@ -320,7 +325,7 @@ def router(app, settings) -> APIRouter:
 """
         return page(sw["name"], body, kind="sweep",
                     data={"id": sweep_id, "state": sw["state"], "done": done},
-                    crumbs=[f"sweep {esc(sw['id'])}"])
+                    crumbs=[f"sweep {esc(sw['id'])}"], signed_in=signed)
 
     # ---------------------------------------------------------------- /jobs/{id}
 
@@ -329,7 +334,7 @@ def router(app, settings) -> APIRouter:
         with db().read() as conn:
             job = queue.get_job(conn, job_id)
             if job is None:
-                return not_found("job", job_id)
+                return not_found("job", job_id, signed)
             spec = queue.spec_of(conn, job["spec_hash"])
             events = queue.job_events(conn, job_id)
             sweep_name = None
@@ -400,7 +405,8 @@ def router(app, settings) -> APIRouter:
 {_job_details(spec, events)}
 """
         return page(f"Job {job_id}", body, kind="job",
-                    data={"id": job_id, "state": job["state"]}, crumbs=crumbs)
+                    data={"id": job_id, "state": job["state"]}, crumbs=crumbs,
+                    signed_in=signed)
 
     # ---------------------------------------------------------------- /login
 
@@ -410,13 +416,19 @@ def router(app, settings) -> APIRouter:
             return RedirectResponse("/", status_code=303)
         return _login_page(safe_next(next))
 
+    limiter = security.LoginLimiter(settings.login_max_failures, settings.login_window_s)
+
     @r.post("/login")
     async def login(request: Request):
         if not settings.api_token:
             return RedirectResponse("/", status_code=303)
-        raw = await request.body()
-        if len(raw) > MAX_LOGIN_BODY:
-            return Response("login form too large", status_code=413)
+        addr = request.client.host if request.client else "?"
+        wait = limiter.retry_after(addr)
+        if wait is not None:
+            return _login_page("/", error=f"Too many wrong tokens from this address: try "
+                                          f"again in {math.ceil(wait)} s.", status=429,
+                               headers={"Retry-After": str(math.ceil(wait))})
+        raw = await request.body()      # at most 16 KiB: service.middleware.BodyLimit
         try:
             form = parse_qs(raw.decode("utf-8", "replace"), keep_blank_values=True,
                             max_num_fields=20)
@@ -425,11 +437,20 @@ def router(app, settings) -> APIRouter:
         given = (form.get("token") or [""])[0]
         nxt = safe_next((form.get("next") or ["/"])[0])
         if not given or not security.token_ok(given, settings.api_token):
+            limiter.failed(addr)
             return _login_page(nxt, error="That is not the service's API token.", status=401)
         resp = RedirectResponse(nxt, status_code=303)
         resp.set_cookie(security.SESSION_COOKIE, security.make_session(settings.api_token),
                         max_age=security.SESSION_SECONDS, path="/", httponly=True,
                         samesite="strict", secure=request.url.scheme == "https")
+        return resp
+
+    @r.post("/logout")
+    def logout(request: Request):
+        """Clears the session cookie; back to the login form (or home without a token)."""
+        resp = RedirectResponse("/login" if settings.api_token else "/", status_code=303)
+        resp.delete_cookie(security.SESSION_COOKIE, path="/", httponly=True,
+                           samesite="strict", secure=request.url.scheme == "https")
         return resp
 
     return r
@@ -446,7 +467,7 @@ def safe_next(nxt) -> str:
     return nxt
 
 
-def _login_page(nxt, error=None, status=200):
+def _login_page(nxt, error=None, status=200, headers=None):
     err = f'<p class="error" role="alert">{esc(error)}</p>' if error else ""
     body = f"""
 <section class="panel login">
@@ -462,7 +483,9 @@ autofocus>
 </form>
 </section>
 """
-    return page("Sign in", body, kind="login", status=status, inline_css=True)
+    resp = page("Sign in", body, kind="login", status=status, inline_css=True)
+    resp.headers.update(headers or {})
+    return resp
 
 
 # ------------------------------------------------------------------ index rows

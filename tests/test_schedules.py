@@ -15,6 +15,7 @@ from service_harness import ROOT, Service, tiny_spec
 pytestmark = pytest.mark.integration
 
 SWEEP = {"name": "nightly", "base": tiny_spec(1, count=20)}
+FAST = {"WETDEM_MIN_SCHEDULE_INTERVAL_S": "1"}   # per-second schedules below
 
 
 def test_cron_ticks_in_a_time_zone():
@@ -74,8 +75,8 @@ def _firings(svc, sid):
 
 
 def test_two_service_processes_fire_each_tick_exactly_once(tmp_path, database_url):
-    a = Service(tmp_path, database_url=database_url).start()
-    b = Service(tmp_path, database_url=database_url).start()  # same data dir and database
+    a = Service(tmp_path, env=FAST, database_url=database_url).start()
+    b = Service(tmp_path, env=FAST, database_url=database_url).start()  # same data, database
     try:
         sid = a.post("/v1/schedules", {"name": "every-second", "cron": "* * * * * *",
                                        "sweep": SWEEP}).json()["id"]

@@ -3,11 +3,11 @@
 import json
 import time
 
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, Header, HTTPException, Query
 
 from engine.spec import SpecError, canonical_json, load_spec, spec_hash
 
-from .. import queue
+from .. import idempotency, queue
 from ..models import JobState
 from ..reads import get_job_or_404
 from ..schemas import JobDetail, JobIn, JobOut, iso, job_out
@@ -18,7 +18,11 @@ def router(app, settings):
     r = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
     @r.post("", status_code=201, response_model=JobOut)
-    def submit_job(body: JobIn):
+    def submit_job(body: JobIn, idempotency_key: str | None = Header(
+            None, alias=idempotency.HEADER, max_length=idempotency.MAX_KEY,
+            description="resending the same body with the same key returns the first "
+                        "answer and stores nothing (24 h)")):
+        idempotency.check_key(idempotency_key)
         try:
             exp = load_spec(body.spec)
         except SpecError as exc:
@@ -28,14 +32,18 @@ def router(app, settings):
             raise unprocessable([(["body", "spec", "specimen", "count"],
                                   f"{count} particles, more than the limit of "
                                   f"{settings.max_particles}")])
-        with db_of(app).write() as conn:
+
+        def create(conn):
             (row,) = queue.enqueue(conn, [{"spec_hash": spec_hash(exp),
                                            "spec_json": canonical_json(exp),
                                            "priority": body.priority, "params": {}}],
                                    actor=ACTOR, force=body.force,
                                    max_attempts=settings.max_attempts)
-            job = queue.get_job(conn, row["id"])
-        return job_out(job, time.time())
+            return job_out(queue.get_job(conn, row["id"]), time.time())
+
+        return idempotency.run_once(db_of(app), "POST /v1/jobs", idempotency_key,
+                                    idempotency.body_hash(body),
+                                    settings.idempotency_seconds, create)
 
     @r.get("", response_model=list[JobOut])
     def list_jobs(state: JobState | None = None, sweep: str | None = None,

@@ -20,12 +20,18 @@ def _schedule_out(conn, row):
 
 
 def _check_schedule(settings, cron, timezone, sweep):
-    errors = [(["body", field], msg) for field, msg in schedules.check(cron, timezone)]
+    errors = [(["body", field], msg) for field, msg in
+              schedules.check(cron, timezone, settings.min_schedule_interval_s)]
     if sweep is not None:
         try:
             body = SweepIn(**sweep)
-            expand(body.base, body.grid, body.zip, body.overrides,
-                   max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
+            jobs = expand(body.base, body.grid, body.zip, body.overrides,
+                          max_jobs=settings.max_sweep_jobs,
+                          max_particles=settings.max_particles)
+            if len(jobs) > settings.max_queued_per_schedule:
+                errors.append((["body", "sweep"], f"the sweep has {len(jobs)} jobs, more "
+                               f"than WETDEM_MAX_QUEUED_PER_SCHEDULE = "
+                               f"{settings.max_queued_per_schedule}: it could never fire"))
         except SweepError as exc:
             errors += [(["body", "sweep"] + list(loc)[1:], m) for loc, m in exc.errors]
         except ValidationError as exc:
@@ -64,7 +70,8 @@ def router(app, settings):
             row = schedules.get(conn, schedule_id)
         if row is None:
             raise HTTPException(404, f"no schedule {schedule_id}")
-        _check_schedule(settings, body.cron or row["cron"], body.timezone or row["timezone"],
+        _check_schedule(settings, row["cron"] if body.cron is None else body.cron,
+                        row["timezone"] if body.timezone is None else body.timezone,
                         body.sweep)
         with db_of(app).write() as conn:
             row = schedules.update(conn, schedule_id, body.model_dump())

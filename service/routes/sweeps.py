@@ -5,10 +5,10 @@ import json
 import time
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, Header, HTTPException, Query
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from .. import queue, table
+from .. import idempotency, queue, table
 from ..reads import get_sweep_or_404, sweep_out
 from ..schemas import SweepCreated, SweepIn, SweepOut
 from ..sweeps import SweepError, body_json, expand, varied_paths
@@ -38,24 +38,27 @@ def create_sweep_in(conn, settings, body: SweepIn, jobs, schedule_id=None, actor
     return out
 
 
-def create_sweep(db, settings, body: SweepIn, schedule_id=None, actor=ACTOR):
-    """Validate the whole expansion, then store the sweep and its jobs in one
-    transaction. Raises SweepError (nothing stored) on any bad combination."""
-    jobs = expand(body.base, body.grid, body.zip, body.overrides,
-                  max_jobs=settings.max_sweep_jobs, max_particles=settings.max_particles)
-    with db.write() as conn:
-        return create_sweep_in(conn, settings, body, jobs, schedule_id, actor)
-
-
 def router(app, settings):
     r = APIRouter(prefix="/v1/sweeps", tags=["sweeps"])
 
     @r.post("", status_code=201, response_model=SweepCreated)
-    def submit_sweep(body: SweepIn):
+    def submit_sweep(body: SweepIn, idempotency_key: str | None = Header(
+            None, alias=idempotency.HEADER, max_length=idempotency.MAX_KEY,
+            description="resending the same body with the same key returns the first "
+                        "answer and stores nothing (24 h)")):
+        """Validate the whole expansion, then store the sweep and its jobs in one
+        transaction (nothing stored on any bad combination)."""
+        idempotency.check_key(idempotency_key)
         try:
-            return create_sweep(db_of(app), settings, body)
+            jobs = expand(body.base, body.grid, body.zip, body.overrides,
+                          max_jobs=settings.max_sweep_jobs,
+                          max_particles=settings.max_particles)
         except SweepError as exc:
             raise unprocessable(exc.errors)
+        return idempotency.run_once(
+            db_of(app), "POST /v1/sweeps", idempotency_key, idempotency.body_hash(body),
+            settings.idempotency_seconds,
+            lambda conn: create_sweep_in(conn, settings, body, jobs))
 
     @r.get("", response_model=list[SweepOut])
     def list_sweeps(limit: int = Query(200, ge=1, le=10_000)):
