@@ -50,10 +50,12 @@ def lookup(conn, route, key, since):
         {"r": route, "k": key, "since": since}).fetchone()
 
 
-def remember(conn, route, key, digest, status, content, now=None):
+def remember(conn, route, key, digest, status, content, since, now=None):
+    """Store the answer; an expired row of the same key (created before `since`, not
+    purged yet) makes way. A live one makes the INSERT fail (IntegrityError)."""
     now = time.time() if now is None else now
-    conn.execute(text("DELETE FROM idempotency_keys WHERE route = :r AND key = :k"),
-                 {"r": route, "k": key})   # only an expired one can be there
+    conn.execute(text("DELETE FROM idempotency_keys WHERE route = :r AND key = :k "
+                      "AND created_at < :since"), {"r": route, "k": key, "since": since})
     conn.execute(text(
         "INSERT INTO idempotency_keys (route, key, body_hash, response_status, "
         "response_json, created_at) VALUES (:r, :k, :h, :s, :j, :t)"),
@@ -89,7 +91,7 @@ def run_once(db, route, key, digest, ttl, create, status=201):
             if prev is not None:
                 return _replay(prev, digest)
             content = jsonable_encoder(create(conn))
-            remember(conn, route, key, digest, status, content)
+            remember(conn, route, key, digest, status, content, since)
         return JSONResponse(status_code=status, content=content)
     except IntegrityError:
         with db.read() as conn:
