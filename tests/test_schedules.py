@@ -153,3 +153,66 @@ def test_schedule_cli_add_ls_pause_resume_rm(service, tmp_path):
     assert bad.returncode == 2 and "cron" in bad.stderr
     assert wetdem("schedule", "rm", sid).returncode == 0
     assert wetdem("schedule", "rm", sid).returncode == 4
+
+
+def test_a_cron_faster_than_the_minimum_interval_is_refused():
+    assert schedules.check("* * * * *", "UTC", 60) == []          # once a minute: allowed
+    assert schedules.check("0-5 3 * * *", "UTC", 60) == []
+    for cron in ("* * * * * *", "* * * * * */30", "* * * * * 0,1", "*/2 * * * *"):
+        (err,) = schedules.check(cron, "UTC", 180 if cron == "*/2 * * * *" else 60)
+        assert err[0] == "cron" and "WETDEM_MIN_SCHEDULE_INTERVAL_S" in err[1], cron
+    # the shortest gap is found even when the first ticks are far apart
+    (err,) = schedules.check("0,1 3 * * *", "UTC", 3600, now=0.0)
+    assert "60 s apart" in err[1]
+    assert schedules.check("* * * * * *", "UTC", 1) == []        # as the tests above set it
+
+
+def test_schedule_api_names_the_interval_setting_and_the_queue_limit(tmp_path):
+    svc = Service(tmp_path, env={"WETDEM_MAX_QUEUED_PER_SCHEDULE": "3"}).start()
+    try:
+        r = svc.post("/v1/schedules", {"name": "x", "cron": "* * * * * */10", "sweep": SWEEP})
+        assert r.status_code == 422
+        assert "WETDEM_MIN_SCHEDULE_INTERVAL_S" in r.json()["detail"][0]["msg"]
+        big = dict(SWEEP, grid={"specimen.seed": [1, 2, 3, 4]})
+        r = svc.post("/v1/schedules", {"name": "x", "cron": "0 3 * * *", "sweep": big})
+        assert r.status_code == 422
+        (d,) = r.json()["detail"]
+        assert d["loc"] == ["body", "sweep"] and "WETDEM_MAX_QUEUED_PER_SCHEDULE" in d["msg"]
+        assert svc.get("/v1/schedules").json() == []
+    finally:
+        svc.stop()
+
+
+def test_a_firing_past_the_queued_limit_is_skipped_and_logged(tmp_path):
+    from service import queue
+    from service.db import Database
+    from service.routes.sweeps import create_sweep_in
+    from service.settings import Settings
+
+    settings = Settings(data_dir=tmp_path, max_queued_per_schedule=3)
+    db = Database(settings.sqlalchemy_url)
+    db.upgrade()
+    two = dict(SWEEP, grid={"specimen.seed": [1, 2]})
+    try:
+        with db.write() as conn:
+            sid = schedules.create(conn, "often", "* * * * * */10", "UTC", two, True)
+            first = schedules.get(conn, sid)["next_fire_at"]
+        made = schedules.fire_due(db, settings, create_sweep_in, now=first)
+        assert made[0][2] is not None                        # 2 jobs queued
+        # the next tick would make 4 queued jobs > 3: skipped, with the reason
+        made = schedules.fire_due(db, settings, create_sweep_in, now=first + 10)
+        assert made == [(sid, first + 10, None)]
+        with db.read() as conn:
+            fired = schedules.firings(conn, sid)
+            assert len(queue.list_jobs(conn)) == 2
+        assert fired[0]["sweep_id"] is None
+        assert "WETDEM_MAX_QUEUED_PER_SCHEDULE = 3" in fired[0]["error"]
+        assert "2 jobs of this schedule's sweeps are still queued" in fired[0]["error"]
+        # once those jobs are no longer queued, it fires again
+        with db.write() as conn:
+            for j in queue.list_jobs(conn):
+                queue.cancel(conn, j["id"], "test")
+        made = schedules.fire_due(db, settings, create_sweep_in, now=first + 20)
+        assert made[0][2] is not None
+    finally:
+        db.dispose()
