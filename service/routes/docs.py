@@ -1,14 +1,15 @@
-"""/docs and /redoc without internet: Swagger UI and ReDoc served from the installed
-`fastapi-offline` package's static files, under /docs/assets/ (guarded like /docs)."""
+"""/docs without internet: Swagger UI served from the installed `fastapi-offline`
+package's static files, under /docs/assets/ (guarded like /docs). No /redoc: its bundle
+loads a logo from a CDN."""
 
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
-from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse
 
 ASSETS = {"swagger-ui-bundle.js": "text/javascript", "swagger-ui.css": "text/css",
-          "redoc.standalone.js": "text/javascript", "favicon.png": "image/png"}
+          "favicon.png": "image/png"}
 
 
 def assets_dir() -> Path:
@@ -29,13 +30,6 @@ def router(app):
             swagger_css_url=f"{base}/swagger-ui.css",
             swagger_favicon_url=f"{base}/favicon.png",
             swagger_ui_parameters={"validatorUrl": None})
-
-    @r.get("/redoc")
-    def redoc():
-        return get_redoc_html(openapi_url=app.openapi_url, title=f"{app.title} API",
-                              redoc_js_url=f"{base}/redoc.standalone.js",
-                              redoc_favicon_url=f"{base}/favicon.png",
-                              with_google_fonts=False)
 
     @r.get(base + "/{name}")
     def asset(name: str):
