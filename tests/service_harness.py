@@ -41,11 +41,11 @@ class Service:
         self.data_dir = Path(data_dir)
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.env = dict(os.environ, WETDEM_DATA_DIR=str(self.data_dir),
-                        PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                        WETDEM_LEASE_SECONDS="4", WETDEM_HEARTBEAT_SECONDS="0.5",
-                        WETDEM_SWEEPER_SECONDS="0.5", WETDEM_SCHEDULER_SECONDS="0.2",
-                        **(env or {}))
+        self.env = {**os.environ, "WETDEM_DATA_DIR": str(self.data_dir),
+                    "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                    "WETDEM_LEASE_SECONDS": "4", "WETDEM_HEARTBEAT_SECONDS": "0.5",
+                    "WETDEM_SWEEPER_SECONDS": "0.5", "WETDEM_SCHEDULER_SECONDS": "0.2",
+                    **(env or {})}        # env may override the defaults
         if database_url:
             self.env["WETDEM_DATABASE_URL"] = database_url
         self.server = None

@@ -1,0 +1,112 @@
+"""Property-based fuzzing of the whole API (issue 8): schemathesis generates requests
+from the OpenAPI schema of a real running service (uvicorn, SQLite file) — valid and
+invalid bodies, query strings, headers and path parameters for every operation — and
+every answer must be below 500; every rejected request (4xx) must leave every table's
+row count as it was.
+
+Bounded: a few examples per operation and mode, derandomized (the same requests every
+run), and a total time cap, so it runs in the default suite in about a minute and a half.
+"""
+
+import sqlite3
+import time
+
+import pytest
+
+from service_harness import Service, tiny_spec
+
+schemathesis = pytest.importorskip("schemathesis")
+from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
+from hypothesis.errors import Unsatisfiable  # noqa: E402
+from schemathesis import GenerationMode  # noqa: E402
+
+pytestmark = pytest.mark.integration
+
+TIME_CAP_S = 90.0
+EXAMPLES = 12                     # per operation and generation mode
+TABLES = ("jobs", "sweeps", "experiments", "job_events", "schedules", "schedule_firings",
+          "idempotency_keys")
+
+
+class TimeUp(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    data = tmp_path_factory.mktemp("fuzz")
+    # the scheduler must not fire a fuzzed schedule while row counts are compared
+    svc = Service(data, env={"WETDEM_SCHEDULER_SECONDS": "100000",
+                             "WETDEM_MAX_SWEEP_JOBS": "50"}).start()
+    yield svc
+    svc.stop()
+
+
+def counts(db_path):
+    with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30) as conn:
+        return {t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in TABLES}
+
+
+def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
+    db_path = service.data_dir / "wetdem.db"
+    job = service.post("/v1/jobs", {"spec": tiny_spec(1)}).json()
+    sweep = service.post("/v1/sweeps", {"name": "fz", "base": tiny_spec(2)}).json()
+    sched = service.post("/v1/schedules", {"name": "fz", "cron": "0 3 * * *",
+                                           "sweep": {"name": "fz", "base": tiny_spec(3)}})
+    assert sched.status_code == 201
+    real = {"job_id": job["id"], "sweep_id": sweep["id"], "schedule_id": sched.json()["id"]}
+
+    schema = schemathesis.openapi.from_url(service.url + "/openapi.json")
+    operations = [r.ok() for r in schema.get_all_operations()]
+    assert len(operations) >= 25
+    start = time.time()
+    failures, seen = [], {"calls": 0, "rejected": 0, "accepted": 0}
+
+    def run(op, strategy):
+        @given(strategy)
+        @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+                  phases=[Phase.explicit, Phase.generate],
+                  suppress_health_check=list(HealthCheck))
+        def one(case):
+            if time.time() - start > TIME_CAP_S:
+                raise TimeUp()
+            before = counts(db_path)
+            r = case.call(timeout=30)
+            seen["calls"] += 1
+            what = f"{case.method} {case.formatted_path} -> {r.status_code}"
+            if r.status_code >= 500:
+                failures.append(f"{what}: {r.text[:300]} (body {str(case.body)[:200]})")
+            elif r.status_code >= 400:
+                seen["rejected"] += 1
+                after = counts(db_path)
+                if after != before:
+                    failures.append(f"{what} stored rows: {before} -> {after}")
+            else:
+                seen["accepted"] += 1
+
+        try:
+            one()
+        except TimeUp:
+            return False
+        except Unsatisfiable:     # e.g. no invalid request exists for GET /healthz
+            pass
+        return True
+
+    done = 0
+    for op in operations:
+        params = {k: v for k, v in real.items() if "{" + k + "}" in op.path}
+        strategies = [op.as_strategy(generation_mode=GenerationMode.POSITIVE),
+                      op.as_strategy(generation_mode=GenerationMode.NEGATIVE)]
+        if params and "{name}" not in op.path:
+            strategies.append(op.as_strategy(generation_mode=GenerationMode.POSITIVE,
+                                             path_parameters=params))
+        if not all(run(op, s) for s in strategies):
+            break
+        done += 1
+    print(f"fuzzed {done} of {len(operations)} operations in {time.time() - start:.0f} s: "
+          f"{seen}")
+    assert not failures, "\n".join(failures[:20])
+    assert done >= len(operations) // 2, f"only {done} operations fuzzed in {TIME_CAP_S} s"
+    assert seen["rejected"] > 100 and seen["accepted"] > 20, seen
+    # the service still serves
+    assert service.get("/healthz").json()["status"] in ("ok", "degraded")
