@@ -95,7 +95,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     errors.install(app)
     # added innermost first: BodyLimit sees the request first, JsonGuard last
-    app.add_middleware(JsonGuard, max_depth=settings.max_json_depth)
+    app.add_middleware(JsonGuard, max_depth=settings.max_json_depth,
+                       max_bytes=settings.max_body_bytes)
     app.add_middleware(Guard, settings=settings)
     app.add_middleware(BodyLimit, default=settings.max_body_bytes,
                        limits=[("/v1/worker/", settings.max_upload_bytes),

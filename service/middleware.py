@@ -130,19 +130,25 @@ def _is_json(content_type):
 
 
 class JsonGuard:
-    def __init__(self, app, max_depth):
-        self.app, self.max_depth = app, max_depth
+    """`max_bytes`: the most it buffers (the routes' limit; /v1/worker/ uploads may be
+    larger under BodyLimit but are never buffered here as JSON)."""
+
+    def __init__(self, app, max_depth, max_bytes):
+        self.app, self.max_depth, self.max_bytes = app, max_depth, max_bytes
 
     async def __call__(self, scope, receive, send):
         if (scope["type"] != "http" or scope["method"] not in BODY_METHODS
                 or not _is_json(Headers(scope=scope).get("content-type"))):
             return await self.app(scope, receive, send)
-        chunks, more = [], True
+        chunks, more, total = [], True, 0
         while more:
             message = await receive()
             if message["type"] != "http.request":   # the client went away
                 return
             chunks.append(message.get("body", b""))
+            total += len(chunks[-1])
+            if total > self.max_bytes:
+                return await _too_large(self.max_bytes)(scope, receive, send)
             more = message.get("more_body", False)
         raw = b"".join(chunks)
         errors = jsonbody.problems(raw, self.max_depth) if raw else []

@@ -15,6 +15,7 @@ import zoneinfo
 
 from croniter import CroniterBadDateError, croniter
 from sqlalchemy import text
+from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError
 
 from . import queue
@@ -163,14 +164,14 @@ def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
     for s in due:
         tick = latest_due(s.cron, s.timezone, now)
         following = next_after(s.cron, s.timezone, now)
-        body = SweepIn(**json.loads(s.sweep_json))
-        error, jobs = None, None
+        error, jobs, body = None, None, None
         try:
+            body = SweepIn.model_validate(json.loads(s.sweep_json))
             jobs = expand(body.base, body.grid, body.zip, body.overrides,
                           max_jobs=settings.max_sweep_jobs,
                           max_particles=settings.max_particles)
-        except SweepError as exc:  # the engine changed under a stored template
-            error = str(exc)
+        except (SweepError, ValidationError) as exc:  # a template stored by an older
+            error = str(exc)[:2000]                   # version no longer validates
         try:
             with db.write() as conn:
                 if jobs is not None:

@@ -159,6 +159,10 @@ def test_the_upload_prefix_has_its_own_streamed_limit(tmp_path):
         assert status == 413 and sent < 3 * MiB + 16 * MiB
         status, sent, _ = chunked_post(port, "/v1/jobs", 64 * MiB, chunk=256 * 1024)
         assert status == 413 and sent < MiB + 16 * MiB
+        # a JSON body is checked whole, so it is never buffered past max_body_bytes
+        r = httpx.post(url + "/v1/worker/echo", content=gen(8),
+                       headers={"Content-Type": "application/json"})
+        assert r.status_code == 413
     finally:
         server.should_exit = True
         thread.join(10)
