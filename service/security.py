@@ -72,15 +72,9 @@ def authorized(request, token: str | None) -> bool:
 
 
 def _cookie(headers, name):
-    from http.cookies import CookieError, SimpleCookie
+    from starlette.requests import cookie_parser   # as request.cookies parses them
 
-    jar = SimpleCookie()
-    try:
-        jar.load(headers.get("cookie", ""))
-    except CookieError:
-        return None
-    morsel = jar.get(name)
-    return morsel.value if morsel else None
+    return cookie_parser(headers.get("cookie", "")).get(name)
 
 
 def authenticate(path, headers, token: str | None):

@@ -25,6 +25,8 @@ def small_disk(tmp_path):
     p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)],
                        capture_output=True, text=True)
     if p.returncode != 0:
+        if os.environ.get("CI") == "true" and os.geteuid() == 0:
+            pytest.fail(f"CI runs as root and must mount a tmpfs: {p.stderr.strip()}")
         pytest.skip(f"cannot mount a tmpfs here ({p.stderr.strip() or p.returncode}); "
                     f"CI runs as root and does")
     try:

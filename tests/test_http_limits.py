@@ -38,13 +38,14 @@ def rss_bytes(pid):
     raise AssertionError("no VmRSS")
 
 
-def chunked_post(port, path, total, chunk=MiB, headers=(), host="127.0.0.1"):
+def chunked_post(port, path, total, chunk=MiB, headers=(), host="127.0.0.1",
+                 content_type="application/json"):
     """POST `total` bytes of '{' padding as a chunked body on a raw socket, stopping as
     soon as the server answers. Returns (status, bytes sent, seconds)."""
     t0 = time.time()
     s = socket.create_connection(("127.0.0.1", port), timeout=30)
     head = [f"POST {path} HTTP/1.1", f"Host: {host}:{port}",
-            "Content-Type: application/json", "Transfer-Encoding: chunked", *headers]
+            f"Content-Type: {content_type}", "Transfer-Encoding: chunked", *headers]
     s.sendall(("\r\n".join(head) + "\r\n\r\n").encode())
     piece = b"[" * chunk
     sent, answer = 0, b""
@@ -96,6 +97,11 @@ def test_a_100_mib_chunked_post_is_cut_at_the_limit(service):
     status, sent, seconds = chunked_post(service.port, "/v1/jobs", 100 * MiB)
     assert status == 413
     assert sent < 20 * MiB, f"{sent} bytes were read before the 413"  # limit 8 MiB
+    assert rss_bytes(pid) - rss0 < 40 * MiB
+    # not JSON: FastAPI itself reads the body, and the limit still cuts it
+    status, sent, seconds = chunked_post(service.port, "/v1/jobs", 100 * MiB,
+                                         content_type="text/plain")
+    assert status == 413 and sent < 20 * MiB
     assert rss_bytes(pid) - rss0 < 40 * MiB
     assert stored(service) == before
     assert service.get("/healthz").status_code == 200

@@ -116,8 +116,7 @@ def test_a_tokenless_service_answers_only_for_the_loopback(open_service):
 
 def test_a_300_mib_chunked_login_is_cut_fast(guarded):
     status, sent, seconds = chunked_post(guarded.port, "/login", 300 * 1024 * 1024,
-                                         headers=["Content-Type: application/x-www-form-"
-                                                  "urlencoded"])
+                                         content_type="application/x-www-form-urlencoded")
     assert status == 413
     assert sent < 32 * 1024 * 1024 and seconds < 10
     assert guarded.get("/healthz").status_code == 200
