@@ -118,7 +118,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(schedule_routes.router(app, settings))
     app.include_router(sweeps.router(app, settings))
     app.include_router(results.router(app, settings))
-    from . import web  # the HTML pages (/, /sweeps/…, /jobs/…, /login) and /static
+    from . import login, web  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
 
     web.install(app, settings)
+    app.include_router(login.router(app, settings))   # /login, /logout
     return app
