@@ -12,7 +12,7 @@ import time
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse, Response
 
 from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
@@ -104,8 +104,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/healthz", tags=["health"])
     def healthz():
-        with app.state.db.read() as conn:
-            conn.exec_driver_sql("SELECT 1")
+        try:
+            with app.state.db.read() as conn:
+                conn.exec_driver_sql("SELECT 1")
+        except Exception as exc:   # the one state in which the service cannot serve
+            return JSONResponse(status_code=503, content={
+                "status": "down", "version": _version(),
+                "reason": f"the database does not answer ({type(exc).__name__})"})
         return {**health(settings, app.state.disk_full_at), "version": _version()}
 
     @app.get("/metrics", tags=["health"], include_in_schema=True)

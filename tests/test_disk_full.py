@@ -93,3 +93,25 @@ def test_a_full_disk_answers_507_and_healthz_says_degraded(small_disk):
             time.sleep(0.5)
     finally:
         svc.stop()
+
+
+def test_healthz_says_down_with_503_when_the_database_does_not_answer(tmp_path):
+    import contextlib
+
+    import sqlalchemy.exc
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    class Gone:
+        @contextlib.contextmanager
+        def read(self):
+            raise sqlalchemy.exc.OperationalError("SELECT 1", {}, OSError("refused"))
+            yield
+
+    app = create_app(Settings(data_dir=tmp_path))
+    app.state.db = Gone()                  # no lifespan: the database is this stub
+    r = TestClient(app, base_url="http://127.0.0.1").get("/healthz")
+    assert r.status_code == 503
+    assert r.json()["status"] == "down" and "OperationalError" in r.json()["reason"]

@@ -159,3 +159,21 @@ def test_a_blank_token_refuses_to_start(tmp_path, token):
                         "--port", str(port)], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=60)
     assert p.returncode != 0 and "WETDEM_API_TOKEN is blank" in p.stderr
+
+
+def test_host_names_of_the_loopback_and_the_login_limiter():
+    from service import security
+
+    for host in ("127.0.0.1", "127.0.0.1:8000", "localhost", "LOCALHOST:1", "[::1]",
+                 "[::1]:8000", "127.9.9.9:80"):
+        assert security.host_is_loopback(host), host
+    for host in (None, "", ":8000", "evil.example", "localhost.evil.example:80",
+                 "[::2]:80", "10.0.0.1", "0.0.0.0:8000", "127.0.0.1@evil.example"):
+        assert not security.host_is_loopback(host), host
+    lim = security.LoginLimiter(max_failures=3, window=10.0)
+    for t in (0.0, 1.0, 2.0):
+        assert lim.retry_after("a", now=t) is None
+        lim.failed("a", now=t)
+    assert lim.retry_after("a", now=2.5) == pytest.approx(7.5)   # until the first is 10 s old
+    assert lim.retry_after("b", now=2.5) is None                 # per address
+    assert lim.retry_after("a", now=10.01) is None
