@@ -1,5 +1,6 @@
 """The HTML pages of the service: the sweeps and recent jobs, a sweep with its summary
-table and figures, a job with its results and figures, and the login form.
+table and figures, a job with its results and figures (the login form and logout are in
+service/login.py, which uses this module's page shell).
 
 Server-rendered with f-strings; every value that comes from the database or from a request
 goes through `esc` (html.escape). `service/static/app.js` polls the JSON API (the routes
@@ -16,13 +17,13 @@ import math
 import re
 import time
 from pathlib import Path
-from urllib.parse import parse_qs, quote, urlsplit
+from urllib.parse import quote
 
-from fastapi import APIRouter, HTTPException, Request
-from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
-from . import queue, reads, security, table
+from . import queue, reads, table
 from .schemas import job_out
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -30,7 +31,6 @@ TERMINAL = ("succeeded", "failed", "cancelled")
 STATES = ("succeeded", "running", "queued", "failed", "cancelled")  # display order
 EAGER_FIGURES = 12      # a sweep page loads this many figures at once, the rest lazily
 MAX_SWEEP_FIGURES = 500
-MAX_LOGIN_BODY = 16 * 1024
 
 
 def install(app, settings):
@@ -130,8 +130,10 @@ def _version():
     return reads.version()
 
 
-def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumbs=()):
-    """A whole HTML page. `inline_css` for the login form: /static needs the token."""
+def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumbs=(),
+         signed_in=False):
+    """A whole HTML page. `inline_css` for the login form: /static needs the token;
+    `signed_in` (a token is set) adds the sign-out button (POST /logout)."""
     v = esc(_version())
     if inline_css:
         head = f"<style>{(STATIC_DIR / 'app.css').read_text()}</style>"
@@ -142,6 +144,8 @@ def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumb
     attrs = f' data-page="{esc(kind)}"' + "".join(
         f' data-{k}="{esc(val)}"' for k, val in (data or {}).items())
     nav = "".join(f' <span class="sep">/</span> {c}' for c in crumbs)
+    logout = ('<form class="logout" method="post" action="/logout">'
+              '<button type="submit">Sign out</button></form>' if signed_in else "")
     return HTMLResponse(status_code=status, content=f"""<!doctype html>
 <html lang="en">
 <head>
@@ -153,7 +157,7 @@ def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumb
 </head>
 <body{attrs}>
 <header class="top"><nav><a class="brand" href="/">wetdem</a>{nav}</nav>
-<span id="live" class="live" aria-live="polite"></span></header>
+<span id="live" class="live" aria-live="polite"></span>{logout}</header>
 <main>
 {body}
 </main>
@@ -164,11 +168,12 @@ def page(title, body, *, kind="", data=None, status=200, inline_css=False, crumb
 """)
 
 
-def not_found(what, ident):
+def not_found(what, ident, signed_in=False):
     body = (f'<h1>No {esc(what)} {esc(ident)}</h1>'
             f'<p>There is no {esc(what)} with the id <code>{esc(ident)}</code>; it may have '
             f'been deleted. <a href="/">Back to the sweeps and jobs</a>.</p>')
-    return page(f"No {what} {ident}", body, kind="missing", status=404)
+    return page(f"No {what} {ident}", body, kind="missing", status=404,
+                signed_in=signed_in)
 
 
 # ------------------------------------------------------------------ table columns
@@ -224,6 +229,7 @@ def _split_result_columns(rows):
 
 def router(app, settings) -> APIRouter:
     r = APIRouter(include_in_schema=False)
+    signed = bool(settings.api_token)   # every page but the login form needs the token
 
     def db():
         return app.state.db
@@ -264,7 +270,7 @@ def router(app, settings) -> APIRouter:
 </div>
 <template id="tpl-jobs">{_job_row(blank_job, {})}</template>
 """
-        return page("Sweeps and jobs", body, kind="index")
+        return page("Sweeps and jobs", body, kind="index", signed_in=signed)
 
     # ---------------------------------------------------------------- /sweeps/{id}
 
@@ -274,7 +280,7 @@ def router(app, settings) -> APIRouter:
             try:
                 s = reads.get_sweep_or_404(conn, sweep_id)
             except HTTPException:
-                return not_found("sweep", sweep_id)
+                return not_found("sweep", sweep_id, signed)
             sw = reads.sweep_out(conn, s)
             jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
         varied = sw["varied"]
@@ -320,7 +326,7 @@ def router(app, settings) -> APIRouter:
 """
         return page(sw["name"], body, kind="sweep",
                     data={"id": sweep_id, "state": sw["state"], "done": done},
-                    crumbs=[f"sweep {esc(sw['id'])}"])
+                    crumbs=[f"sweep {esc(sw['id'])}"], signed_in=signed)
 
     # ---------------------------------------------------------------- /jobs/{id}
 
@@ -329,7 +335,7 @@ def router(app, settings) -> APIRouter:
         with db().read() as conn:
             job = queue.get_job(conn, job_id)
             if job is None:
-                return not_found("job", job_id)
+                return not_found("job", job_id, signed)
             spec = queue.spec_of(conn, job["spec_hash"])
             events = queue.job_events(conn, job_id)
             sweep_name = None
@@ -400,69 +406,10 @@ def router(app, settings) -> APIRouter:
 {_job_details(spec, events)}
 """
         return page(f"Job {job_id}", body, kind="job",
-                    data={"id": job_id, "state": job["state"]}, crumbs=crumbs)
-
-    # ---------------------------------------------------------------- /login
-
-    @r.get("/login", response_class=HTMLResponse)
-    def login_form(next: str = "/"):
-        if not settings.api_token:
-            return RedirectResponse("/", status_code=303)
-        return _login_page(safe_next(next))
-
-    @r.post("/login")
-    async def login(request: Request):
-        if not settings.api_token:
-            return RedirectResponse("/", status_code=303)
-        raw = await request.body()
-        if len(raw) > MAX_LOGIN_BODY:
-            return Response("login form too large", status_code=413)
-        try:
-            form = parse_qs(raw.decode("utf-8", "replace"), keep_blank_values=True,
-                            max_num_fields=20)
-        except ValueError:
-            return Response("malformed login form", status_code=400)
-        given = (form.get("token") or [""])[0]
-        nxt = safe_next((form.get("next") or ["/"])[0])
-        if not given or not security.token_ok(given, settings.api_token):
-            return _login_page(nxt, error="That is not the service's API token.", status=401)
-        resp = RedirectResponse(nxt, status_code=303)
-        resp.set_cookie(security.SESSION_COOKIE, security.make_session(settings.api_token),
-                        max_age=security.SESSION_SECONDS, path="/", httponly=True,
-                        samesite="strict", secure=request.url.scheme == "https")
-        return resp
+                    data={"id": job_id, "state": job["state"]}, crumbs=crumbs,
+                    signed_in=signed)
 
     return r
-
-
-def safe_next(nxt) -> str:
-    """`nxt` if it is a path on this site, else "/": never a URL to another host."""
-    if (not nxt or not nxt.startswith("/") or nxt.startswith("//") or "\\" in nxt
-            or any(ord(c) < 32 or ord(c) == 127 for c in nxt)):
-        return "/"
-    parts = urlsplit(nxt)
-    if parts.scheme or parts.netloc or parts.path == "/login":
-        return "/"
-    return nxt
-
-
-def _login_page(nxt, error=None, status=200):
-    err = f'<p class="error" role="alert">{esc(error)}</p>' if error else ""
-    body = f"""
-<section class="panel login">
-<h1>Sign in</h1>
-<p>This service needs its API token (<code>WETDEM_API_TOKEN</code>).</p>
-{err}
-<form method="post" action="/login">
-<input type="hidden" name="next" value="{esc(nxt)}">
-<label for="token">API token</label>
-<input type="password" id="token" name="token" autocomplete="current-password" required
-autofocus>
-<button type="submit">Sign in</button>
-</form>
-</section>
-"""
-    return page("Sign in", body, kind="login", status=status, inline_css=True)
 
 
 # ------------------------------------------------------------------ index rows
