@@ -83,7 +83,7 @@ def main():
               f"{w['k0_after']:>8.3f} | {w['n_particles_before']:>8} "
               f"{w['n_particles_after']:>8} ({fmt(p.get('n_after'), 'd')}) | "
               f"{w['n_breakage_events']:>6} {w['breakage_rounds']:>6} | "
-              f"{fmt(w['fractal_after']['B'], '.2f'):>5} ({PAPER['breakage']['B']}) | "
+              f"{fmt((w['fractal_after'] or {}).get('B'), '.2f'):>5} ({PAPER['breakage']['B']}) | "
               f"{w['vertical_strain']:>6.3f} {w['solid_area_lost_fraction']:>9.3f} | "
               f"{f['a_kn']:>5.2f} {f['b_kn']:>5.2f} {f['c_kn']:>6.3f} | "
               f"{fmt(w['k0_eq10_after'])}")
@@ -92,7 +92,7 @@ def main():
                               "n_particles_before", "n_particles_after",
                               "n_breakage_events", "breakage_rounds", "vertical_strain",
                               "solid_area_lost_fraction", "k0_eq10_after",
-                              "fabric_fit_after")}, "B": w["fractal_after"]["B"]})
+                              "fabric_fit_after")}, "B": (w["fractal_after"] or {}).get("B")})
     total = sum(walls.values())
     qs = {k: runs[k]["quasi_static"] for k in runs}
     print()

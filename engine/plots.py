@@ -1,8 +1,9 @@
 """Figures of a results file, of the kinds of the paper's figures 3–6 and 9–15.
 
     plot_names(results) -> list[str]      the plots this results file supports
-    render(results, name) -> bytes        one PNG
-    write_all(results, out_dir) -> [Path] every plot as <name>.png
+    render(results, name, fmt) -> bytes   one figure as PNG, SVG or PDF
+    figure(results, name) -> Figure       the same as a matplotlib Figure
+    write_all(results, out_dir, formats) -> [Path]  every plot as <name>.<fmt>
     size_px(results, name) -> (w, h)      the PNG's size in pixels (DPI = 110)
 
 `results` is an `engine.results.Results` (from `engine.results.load`). Everything is
@@ -13,6 +14,8 @@ Plot names (in this order):
     stress_path              σh vs σv, wetting jumps, reference curve (figs 4, 10)
     fabric_<L>               contact-angle density f(θ) before/after wetting at L (5, 11)
     forces_<L>               F̄n(θ), |F̄t(θ)| before/after with the eq. (5)/(6) fits (6, 12)
+    wetting_<L>              e and particle count vs step while wetting at L, breakage
+                             rounds marked (engine.wetting_plots)
     gsd                      grain-size distributions (fig. 13), only with breakage
     fractal                  N(d ≥ D) vs D with A·D^−B fits (fig. 15), only with breakage
     specimen_<state>         disks to scale, coloured by diameter (fig. 14)
@@ -38,7 +41,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-__all__ = ["DPI", "FIGSIZES", "plot_names", "render", "size_px", "write_all"]
+from . import wetting_plots
+
+__all__ = ["DPI", "FIGSIZES", "FORMATS", "figure", "plot_names", "render", "save", "size_px",
+           "write_all"]
 
 DPI = 110
 # figure size [in] per plot kind (the PNG is exactly FIGSIZES[kind] * DPI pixels); the
@@ -48,6 +54,7 @@ FIGSIZES = {
     "stress_path": (6.0, 4.5),
     "fabric": (6.0, 3.4),
     "forces": (6.0, 6.0),
+    "wetting": (6.0, 5.0),
     "gsd": (6.0, 4.5),
     "fractal": (6.0, 4.5),
     "specimen": (6.0, 5.0),
@@ -103,9 +110,17 @@ def _figure(kind, size=None):
     return fig
 
 
-def _png(fig):
+FORMATS = ("png", "svg", "pdf")
+_NO_DATE = {"svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
+
+
+def save(fig, fmt="png"):
+    """The figure's bytes as PNG (DPI), SVG or PDF (without a date, so the same data
+    give the same bytes)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown figure format {fmt!r}; use one of {', '.join(FORMATS)}")
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    fig.savefig(buf, format=fmt, dpi=DPI, metadata=_NO_DATE.get(fmt))
     return buf.getvalue()
 
 
@@ -289,7 +304,7 @@ def _curve_plot(results, kind, ykey, before_key, after_key, ylabel, title):
     ax.grid(True, alpha=0.3)
     if len(ax.get_legend_handles_labels()[0]) > 1:
         ax.legend(fontsize=8, loc="best")
-    return _png(fig)
+    return fig
 
 
 def _compression(results):
@@ -362,7 +377,7 @@ def _fabric(results, label):
                frameon=False)
     fig.suptitle(f"Contact-angle density f(θ) [1/rad], wetting at σv = {sv:g} MPa",
                  fontsize=10)
-    return _png(fig)
+    return fig
 
 
 def _forces(results, label):
@@ -421,7 +436,7 @@ def _forces(results, label):
                labels=["bin mean", "fit: eq. (5) √(a²cos²θ + b²sin²θ), eq. (6) |c sin 2θ|"],
                loc="outside lower center", ncol=2, fontsize=7, frameon=False)
     fig.suptitle(f"Mean contact forces, wetting at σv = {sv:g} MPa", fontsize=10)
-    return _png(fig)
+    return fig
 
 
 # ------------------------------------------------------------------- size distribution
@@ -454,7 +469,7 @@ def _gsd(results):
     ax.grid(True, which="both", alpha=0.3)
     if len(names) > 1:
         ax.legend(fontsize=8, loc="upper left")
-    return _png(fig)
+    return fig
 
 
 def _fractal(results):
@@ -496,7 +511,7 @@ def _fractal(results):
         ax.legend(handles, names, handler_map={tuple: HandlerTuple(ndivide=None)},
                   fontsize=8, loc="upper right", title="points N(d ≥ D), lines fits",
                   title_fontsize=8)
-    return _png(fig)
+    return fig
 
 
 # ------------------------------------------------------------------------ specimen maps
@@ -553,7 +568,7 @@ def _specimen(results, label):
     fig.colorbar(coll, cax=cax, label="diameter [mm]")
     ax.set_title(_state_title(results, label, "Specimen") + f"\n{d.size} disks",
                  fontsize=9)
-    return _png(fig)
+    return fig
 
 
 def _forcechains(results, label):
@@ -585,7 +600,7 @@ def _forcechains(results, label):
     ax.set_title(_state_title(results, label, "Force chains")
                  + f"\n{fn.size} disk–disk contacts, line width ∝ Fn "
                  f"(max {fmax:.2f} kN)", fontsize=9)
-    return _png(fig)
+    return fig
 
 
 # ------------------------------------------------------------------------------ the API
@@ -600,6 +615,9 @@ def _registry(results):
         if f"{label}_before" in results.analysis and f"{label}_after" in results.analysis:
             reg[f"fabric_{label}"] = ("fabric", lambda L=label: _fabric(results, L))
             reg[f"forces_{label}"] = ("forces", lambda L=label: _forces(results, L))
+    for label in (results.curves.get("wetting") or {}):
+        reg[f"wetting_{label}"] = ("wetting", lambda L=label: wetting_plots.draw(
+            _figure("wetting"), results, L))
     if _has_breakage(results):
         if "initial" in results.analysis or _wetting(results):
             reg["gsd"] = ("gsd", lambda: _gsd(results))
@@ -638,22 +656,30 @@ def _unknown(name, reg):
             + ", ".join(reg))
 
 
-def render(results, name):
-    """PNG bytes of the named plot; KeyError for a name plot_names does not list."""
+def figure(results, name):
+    """The named plot as a matplotlib Figure (its artists hold the plotted data)."""
     reg = _registry(results)
     if name not in reg:
         raise KeyError(_unknown(name, reg))
     return reg[name][1]()
 
 
-def write_all(results, out_dir):
-    """Write every plot as <out_dir>/<name>.png (out_dir created if missing); returns
-    the paths in plot_names order."""
+def render(results, name, fmt="png"):
+    """Bytes of the named plot as PNG, SVG or PDF; KeyError for a name plot_names does
+    not list."""
+    return save(figure(results, name), fmt)
+
+
+def write_all(results, out_dir, formats=("png",)):
+    """Write every plot as <out_dir>/<name>.<fmt> for each format (out_dir created if
+    missing); returns the paths in plot_names order."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, (_kind, draw) in _registry(results).items():
-        p = out / f"{name}.png"
-        p.write_bytes(draw())
-        paths.append(p)
+        fig = draw()
+        for fmt in formats:
+            p = out / f"{name}.{fmt}"
+            p.write_bytes(save(fig, fmt))
+            paths.append(p)
     return paths

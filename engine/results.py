@@ -103,11 +103,16 @@ def build_summary(spec_hash, records, analyses, timing, reference_curve):
             k: [row[k] for row in ref] for k in
             ("sigma_v_mpa", "sigma_h_mpa", "e", "coordination", "k0", "n_particles",
              "breakage_events")}
+    n_initial = (int(np.sum(analyses["initial"]["gsd"]["count"]))
+                 if "initial" in analyses else None)
     for wet in records["wetting"]:
         label = f"{wet['sigma_v_mpa']:.3f}MPa"
         before, after = analyses[f"{label}_before"], analyses[f"{label}_after"]
         b, a = wet["before"], wet["after"]
         frac = after["fractal"]
+        # no grain broke: a fit to the initial sizes is not a fractal distribution
+        broke = (int(a["n_particles"]) != n_initial if n_initial is not None
+                 else int(wet["n_breakage_events"]) > 0)
         summary["wetting"].append({
             "sigma_v_mpa": wet["sigma_v_mpa"], "kind": wet["kind"],
             "e_before": b["e"], "e_after": a["e"], "delta_e": a["e"] - b["e"],
@@ -125,8 +130,9 @@ def build_summary(spec_hash, records, analyses, timing, reference_curve):
                                   "c_kn": _kn(before["c"])},
             "k0_eq10_after": after["k0_eq10"],
             "k0_eq10_before": before["k0_eq10"],
-            "fractal_after": {"A": frac["A"], "B": frac["B"], "r2": frac["r2"],
-                              "cutoff_mm": frac["cutoff_mm"], "points": frac["points"]},
+            "fractal_after": ({"A": frac["A"], "B": frac["B"], "r2": frac["r2"],
+                               "cutoff_mm": frac["cutoff_mm"], "points": frac["points"]}
+                              if broke else None),
             "vertical_strain": (before["height"] - after["height"]) / before["height"],
             "solid_area_lost_fraction":
                 (before["solid_area"] - after["solid_area"]) / before["solid_area"],

@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse, RedirectResponse, Response
 from . import metrics, queue, schedules, security
 from .db import Database
 from .reads import version as _version
-from .routes import jobs, results, sweeps
+from .routes import jobs, results, sweep_results, sweeps
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -98,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(schedule_routes.router(app, settings))
     app.include_router(sweeps.router(app, settings))
     app.include_router(results.router(app, settings))
+    app.include_router(sweep_results.router(app, settings))
     from . import web  # the HTML pages (/, /sweeps/…, /jobs/…, /login) and /static
 
     web.install(app, settings)

@@ -96,16 +96,23 @@ def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_part
     zip_paths = list(zip_)
     out, errors = [], []
     k = 0
+    labels = set()
     for oi, over in enumerate(overrides or [{}]):
         if not isinstance(over, dict):
             raise SweepError([(["body", "overrides", oi], "must be a partial spec (a table)")])
+        over, label = split_label(over, oi)
+        if label is not None:
+            if label in labels:
+                raise SweepError([(["body", "overrides", oi, "label"],
+                                   f"label {label!r} is given to another override too")])
+            labels.add(label)
         merged = deep_merge(base, over)
         for point in itertools.product(*(grid[p] for p in grid_paths)):
             for zi in range(n_zip):
                 spec = copy.deepcopy(merged)
                 params = {}
                 if overrides:
-                    params["override"] = oi
+                    params["override"] = oi if label is None else label
                 for p, v in zip(grid_paths, point):
                     set_path(spec, p, v)
                     params[p] = v
@@ -127,6 +134,18 @@ def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_part
     if errors:
         raise SweepError(errors)
     return out
+
+
+def split_label(over, oi):
+    """(the override without its optional `label`, the label or None): the label names
+    the override in the `override` column; it is not part of the spec."""
+    if "label" not in over:
+        return over, None
+    label = over["label"]
+    if not isinstance(label, str) or not label.strip() or len(label) > 200:
+        raise SweepError([(["body", "overrides", oi, "label"],
+                           "must be a non-empty string of at most 200 characters")])
+    return {k: v for k, v in over.items() if k != "label"}, label
 
 
 def varied_paths(grid=None, zip_=None, overrides=None):

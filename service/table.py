@@ -11,14 +11,11 @@ KEYS = ("delta_e", "e_before", "e_after", "k0_before", "k0_after", "sigma_h_befo
         "sigma_h_after_mpa", "n_particles_before", "n_particles_after",
         "n_breakage_events", "vertical_strain", "k0_eq10_after")
 
-# two-sided 95 % Student t quantiles, df = 1…30 (then the normal 1.96)
-T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-       2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-       2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
-
-
 def t95(df):
-    return T95[df - 1] if 1 <= df <= len(T95) else 1.96
+    """t(0.975, df) from scipy.stats, the quantile the tidy route uses too."""
+    from engine.replicates import t975
+
+    return float(t975(df))
 
 
 def job_row(job, summary, varied):
@@ -30,7 +27,8 @@ def job_row(job, summary, varied):
             tag = f"{w['sigma_v_mpa']:g}MPa"
             for k in KEYS:
                 row[f"{k}@{tag}"] = w.get(k)
-            row[f"fractal_B@{tag}"] = (w.get("fractal_after") or {}).get("B")
+            row[f"fractal_B@{tag}"] = (None if w.get("kind") == "lubrication" else
+                                       (w.get("fractal_after") or {}).get("B"))
             fit = w.get("fabric_fit_after") or {}
             for k in ("a_kn", "b_kn", "c_kn"):
                 row[f"{k}@{tag}"] = fit.get(k)

@@ -109,7 +109,7 @@ def print_summary(summary):
               f"{'B':>6} {'K0_eq10':>8}")
     typer.echo(header)
     for w in summary["wetting"]:
-        b = w["fractal_after"]["B"]
+        b = (w.get("fractal_after") or {}).get("B")
         k10 = w["k0_eq10_after"]
         typer.echo(f"{w['sigma_v_mpa']:>8.3f} {w['kind']:>11} {w['e_before']:>9.4f} "
                    f"{w['e_after']:>9.4f} {w['delta_e']:>9.4f} {w['k0_before']:>9.3f} "

@@ -1,6 +1,7 @@
 """/v1/jobs/{id}/results…, plots and the HDF5 file of a finished job."""
 
 import json
+import secrets
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
@@ -9,6 +10,9 @@ from fastapi.responses import FileResponse, JSONResponse
 from ..models import JobState
 from ..reads import get_job_or_404, load_results, num
 from .common import db_of
+
+INTEGER = ("step", "round", "n_particles")
+MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
 
 
 def router(app, settings):
@@ -60,6 +64,25 @@ def router(app, settings):
                       ("sigma_v_mpa", "k0_before", "k0_after", "k0_eq10_before",
                        "k0_eq10_after"))
 
+    @r.get("/results/wetting")
+    def wetting(job_id: str):
+        """Per wetting stress, the series of equilibrium checks while wetting."""
+        from engine.results import WETTING_COLUMNS
+
+        job, res = loaded(job_id)
+        stored = res.curves.get("wetting") or {}
+        out = []
+        for w in json.loads(job["summary_json"])["wetting"]:
+            label = f"{float(w['sigma_v_mpa']):.3f}MPa"
+            curve = stored.get(label, {})
+            out.append({"sigma_v_mpa": w["sigma_v_mpa"], "label": label, "kind": w["kind"],
+                        "converged": w.get("converged"),
+                        "breakage_rounds": w.get("breakage_rounds"),
+                        "series": {k: [int(v) if k in INTEGER else num(v)
+                                       for v in curve[k].tolist()] if k in curve else []
+                                   for k in WETTING_COLUMNS}})
+        return {"wetting": out}
+
     @r.get("/results/gsd")
     def gsd(job_id: str):
         _, res = loaded(job_id)
@@ -97,20 +120,24 @@ def router(app, settings):
         _, res = loaded(job_id)
         return {"plots": plots.plot_names(res)}
 
-    @r.get("/plots/{name}.png")
-    def plot(job_id: str, name: str):
+    @r.get("/plots/{filename}")
+    def plot(job_id: str, filename: str):
         from engine import plots
 
+        name, _, fmt = filename.rpartition(".")
+        if fmt not in MEDIA or not name:
+            raise HTTPException(404, f"no plot {filename!r}: ask for <name>.png, .svg or "
+                                     f".pdf (names at /v1/jobs/{job_id}/plots)")
         job, res = loaded(job_id)
         if name not in plots.plot_names(res):
             raise HTTPException(404, f"no plot {name!r} for job {job_id}")
-        cache = settings.plots_dir / job["result_checksum"] / f"{name}.png"
+        cache = settings.plots_dir / job["result_checksum"] / f"{name}.{fmt}"
         if not cache.exists():
             cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(".tmp")
-            tmp.write_bytes(plots.render(res, name))
+            tmp = cache.with_suffix(f".{secrets.token_hex(4)}.tmp")
+            tmp.write_bytes(plots.render(res, name, fmt))
             tmp.replace(cache)
-        return FileResponse(cache, media_type="image/png")
+        return FileResponse(cache, media_type=MEDIA[fmt])
 
     @r.get("/hdf5")
     def hdf5(job_id: str):
