@@ -251,6 +251,31 @@ class Results:
     def labels(self):
         return list(self.states)
 
+    # pandas views (engine.frames; pandas imported on first use)
+    def compression(self, reference=False):
+        """DataFrame of the compression (or reference) curve, one row per ramp level."""
+        from . import frames
+
+        return frames.compression(self, reference, CURVE_COLUMNS)
+
+    def wetting(self, sigma):
+        """DataFrame of the checks while wetting at sigma [MPa] (or "0.400MPa")."""
+        from . import frames
+
+        return frames.wetting(self, sigma, WETTING_COLUMNS)
+
+    def particles(self, label):
+        """DataFrame of the disks of a state (x, y, r, vx, vy, omega; SI)."""
+        from . import frames
+
+        return frames.particles(self, label)
+
+    def contacts(self, label):
+        """DataFrame of the disk–disk contacts of a state (i, j, fn, ft, nx, ny)."""
+        from . import frames
+
+        return frames.contacts(self, label)
+
 
 def _read_group(g):
     out = {k: v for k, v in g.attrs.items()}

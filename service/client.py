@@ -180,12 +180,41 @@ class Client:
             return self._send("GET", path, params=params).text
         return self._json("GET", path, params=params)
 
+    def sweep_rows(self, sweep_id, aggregate=None):
+        """The tidy rows of a sweep (one per job and wetting stress) as dicts; with
+        aggregate (a varied path, e.g. "specimen.seed") folded over its replicates."""
+        params = {"aggregate": aggregate} if aggregate else {}
+        return self._json("GET", f"/v1/sweeps/{sweep_id}/results", params=params)
+
+    def sweep_results(self, sweep_id, aggregate=None):
+        """The tidy rows of a sweep as a pandas DataFrame (columns as the route's)."""
+        import pandas as pd
+
+        rows = self.sweep_rows(sweep_id, aggregate)
+        cols = list(dict.fromkeys(c for r in rows for c in r))
+        return pd.DataFrame(rows, columns=cols)
+
+    def sweep_results_csv(self, sweep_id, aggregate=None):
+        params = {"format": "csv", **({"aggregate": aggregate} if aggregate else {})}
+        return self._send("GET", f"/v1/sweeps/{sweep_id}/results", params=params).text
+
+    def sweep_plot_names(self, sweep_id):
+        return self._json("GET", f"/v1/sweeps/{sweep_id}/plots")["plots"]
+
+    def sweep_plot(self, sweep_id, name, fmt="png"):
+        """The bytes of one sweep figure (png, svg or pdf)."""
+        return self._send("GET", f"/v1/sweeps/{sweep_id}/plots/{quote(name)}.{fmt}").content
+
+    def wetting(self, job_id):
+        """Per wetting stress, the series of checks while wetting (GET …/results/wetting)."""
+        return self._json("GET", f"/v1/jobs/{job_id}/results/wetting")["wetting"]
+
     def plot_names(self, job_id):
         return self._json("GET", f"/v1/jobs/{job_id}/plots")["plots"]
 
-    def plot(self, job_id, name):
-        """The PNG bytes of one plot."""
-        return self._send("GET", f"/v1/jobs/{job_id}/plots/{quote(name)}.png").content
+    def plot(self, job_id, name, fmt="png"):
+        """The bytes of one plot (png, svg or pdf)."""
+        return self._send("GET", f"/v1/jobs/{job_id}/plots/{quote(name)}.{fmt}").content
 
     def download(self, job_id, out, on_chunk=None, expect_sha256=None):
         """Stream the job's HDF5 file to `out`: written as out.tmp, checked against

@@ -22,7 +22,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from . import queue, reads, security, table
+from . import queue, reads, security, table, tidy
 from .schemas import job_out
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -296,7 +296,7 @@ def router(app, settings) -> APIRouter:
             views.append(f"<strong>{label}</strong>" if p == aggregate else
                          f'<a href="?aggregate={esc(quote(p))}">{label}</a>')
         table_html = (_aggregate_table(rows, varied, aggregate) if aggregate
-                      else _summary_table(rows, varied))
+                      else _summary_table(rows, varied, job_flags(jobs)))
         body = f"""
 <div class="title"><h1>{esc(sw['name'])}</h1>{badge(sw['state'])}</div>
 <section class="panel" id="status">
@@ -308,6 +308,9 @@ def router(app, settings) -> APIRouter:
 <dt>Varied</dt><dd>{', '.join(f'<code>{esc(p)}</code>' for p in varied) or 'nothing'}</dd>
 </dl>
 </section>
+
+<h2>Trends</h2>
+{_trend_figures(sweep_id, jobs, varied)}
 
 <h2>Summary</h2>
 {notice}
@@ -498,9 +501,32 @@ def _job_row(j, sweep_names):
 # ------------------------------------------------------------------ sweep page parts
 
 
-def _summary_table(rows, varied):
+def job_flags(jobs):
+    """{job_id: [flag text, …]} of the jobs that did not converge or have warnings."""
+    out = {}
+    for j in jobs:
+        if not j.get("summary_json"):
+            continue
+        s = json.loads(j["summary_json"])
+        flags = [f"not converged at {w['sigma_v_mpa']:g} MPa" for w in s.get("wetting", [])
+                 if w.get("converged") is False]
+        n = len(s.get("warnings") or [])
+        if n:
+            flags.append(f"{n} warning{'s' if n != 1 else ''}")
+        if flags:
+            out[j["id"]] = flags
+    return out
+
+
+def _flag_cell(flags):
+    return ('<td class="flags">' + " ".join(f'<span class="warn">{esc(f)}</span>'
+                                            for f in flags) + "</td>")
+
+
+def _summary_table(rows, varied, flags=None):
     if not rows:
         return '<p class="na">This sweep has no jobs.</p>'
+    flags = flags or {}
     groups = _split_result_columns(rows)
     has_error = any(r.get("error") for r in rows)
     span = ' rowspan="2"' if groups else ""
@@ -508,6 +534,7 @@ def _summary_table(rows, varied):
     head1 += [f'<th{span} class="param"><code>{esc(p)}</code></th>' for p in varied]
     head1 += [f'<th colspan="{len(keys)}" class="group">σ<sub>v</sub> = {esc(_mpa(tag))}</th>'
               for tag, keys in groups.items()]
+    head1.append(f'<th{span} title="did not reach equilibrium, or has warnings">Flags</th>')
     if has_error:
         head1.append(f'<th{span}>Error</th>')
     head2 = [f'<th class="num{" first" if i == 0 else ""}">{_result_header(k)}</th>'
@@ -523,9 +550,11 @@ def _summary_table(rows, varied):
         for tag, keys in groups.items():
             cells += [f'<td class="num{" first" if i == 0 else ""}">'
                       f'{fmt(r.get(f"{k}@{tag}"))}</td>' for i, k in enumerate(keys)]
+        cells.append(_flag_cell(flags.get(jid, [])))
         if has_error:
             cells.append(f'<td class="error-cell">{esc(r.get("error") or "")}</td>')
-        body.append(f'<tr data-job="{esc(jid)}">{"".join(cells)}</tr>')
+        body.append(f'<tr data-job="{esc(jid)}"'
+                    f'{" class=flagged" if jid in flags else ""}>{"".join(cells)}</tr>')
     head = f'<tr>{"".join(head1)}</tr>' + (f'<tr>{"".join(head2)}</tr>' if groups else "")
     return (f'<div class="scroll"><table id="summary" class="data">'
             f'<thead>{head}</thead><tbody>{"".join(body)}</tbody></table></div>')
@@ -538,7 +567,7 @@ def _aggregate_table(rows, varied, over):
     head1 += ['<th rowspan="2">Jobs</th>',
               f'<th rowspan="2" class="param"><code>{esc(over)}</code></th>']
     head1 += [f'<th colspan="{len(keys)}" class="group">σ<sub>v</sub> = {esc(_mpa(tag))}'
-              f' <span class="unit">(mean ± std)</span></th>'
+              f' <span class="unit">(mean ± 95 % CI half-width)</span></th>'
               for tag, keys in groups.items()]
     head2 = [f'<th class="num{" first" if i == 0 else ""}">{_result_header(k)}</th>'
              for keys in groups.values() for i, k in enumerate(keys)]
@@ -550,11 +579,11 @@ def _aggregate_table(rows, varied, over):
         for tag, keys in groups.items():
             for i, k in enumerate(keys):
                 c = f"{k}@{tag}"
-                mean, std = r.get(f"{c}:mean"), r.get(f"{c}:std")
+                mean, high = r.get(f"{c}:mean"), r.get(f"{c}:ci95_high")
                 title = "; ".join(f"{STAT_LABELS[s]} {_plain(r.get(f'{c}:{s}'))}"
                                   for s in STAT_LABELS)
-                text = fmt(mean) + (f' <span class="std">± {fmt(std, 2)}</span>'
-                                    if std is not None else "")
+                text = fmt(mean) + (f' <span class="ci">± {fmt(high - mean, 2)}</span>'
+                                    if high is not None and mean is not None else "")
                 cells.append(f'<td class="num{" first" if i == 0 else ""}" '
                              f'title="{esc(title)}">{text}</td>')
         body.append(f'<tr>{"".join(cells)}</tr>')
@@ -567,6 +596,35 @@ def _plain(v):
     if isinstance(v, float) and math.isfinite(v):
         return f"{v:.4g}"
     return "—" if v is None else str(v)
+
+
+def _trend_figures(sweep_id, jobs, varied):
+    """The sweep's trend (and map) figures, from the tidy rows."""
+    from engine import sweep_plots
+    from engine.plots import DPI, FIGSIZES
+
+    rows = tidy.rows([{"id": j["id"], "state": j["state"], "params": j["params"],
+                       "wetting": (json.loads(j["summary_json"])["wetting"]
+                                   if j.get("summary_json") else None)} for j in jobs],
+                     varied)
+    names = [n for n in sweep_plots.plot_names(rows, varied)
+             if n.startswith(("trend_", "map_"))]
+    if not names:
+        return '<p class="na">The trend figures appear here as the jobs succeed.</p>'
+    w, h = (round(x * DPI) for x in FIGSIZES["compression"])
+    q = esc(quote(sweep_id))
+    cards = []
+    for n in names:
+        src = f"/v1/sweeps/{q}/plots/{esc(quote(n))}"
+        metric = n.split("_", 1)[1]
+        what = ("mean ± 95 % CI half-width over replicates against σv"
+                if n.startswith("trend_") else "heat map of the replicate mean")
+        cards.append(f'<figure class="card"><a href="{src}.png"><img class="trend" '
+                     f'src="{src}.png" width="{w}" height="{h}" alt="{esc(n)}"></a>'
+                     f'<figcaption><code>{esc(metric)}</code>: {what} · '
+                     f'<a href="{src}.svg">SVG</a> · <a href="{src}.pdf">PDF</a>'
+                     f'</figcaption></figure>')
+    return f'<div class="figures" id="trends">{"".join(cards)}</div>'
 
 
 def _sweep_figures(jobs, varied):
@@ -680,11 +738,35 @@ def _job_results(summary):
                      f"<dd>{fmt(qs.get('max_inertial_number'), 3)}</dd>")
     if facts:
         parts.append(f'<dl class="facts">{"".join(facts)}</dl>')
+    parts.append(_quasi_static(summary))
     warnings = summary.get("warnings") or []
     if warnings:
         parts.append('<div class="warnings"><h3>Warnings</h3><ul>'
                      + "".join(f"<li>{esc(w)}</li>" for w in warnings) + "</ul></div>")
     return "\n".join(parts)
+
+
+def _quasi_static(summary):
+    """The flags (not converged, warnings) and, beside them, the quasi-static measures
+    of each stage; no threshold: breakage stages are dynamic by design."""
+    flags = [f"did not converge at σv = {w['sigma_v_mpa']:g} MPa"
+             for w in summary.get("wetting") or [] if w.get("converged") is False]
+    n = len(summary.get("warnings") or [])
+    if n:
+        flags.append(f"{n} warning{'s' if n != 1 else ''} (below)")
+    stages = (summary.get("quasi_static") or {}).get("stages") or {}
+    flag_html = (f'<p class="flags" id="flags">' + " ".join(
+        f'<span class="warn">{esc(f)}</span>' for f in flags) + "</p>") if flags else ""
+    if not stages:
+        return flag_html
+    rows = "".join(f'<tr><th scope="row">{esc(st)}</th>'
+                   f'<td class="num">{fmt(q.get("max_kinetic_to_elastic"), 3)}</td>'
+                   f'<td class="num">{fmt(q.get("max_inertial_number"), 3)}</td></tr>'
+                   for st, q in stages.items())
+    return (f'{flag_html}<table class="data kv" id="quasi-static"><thead><tr><th>Stage</th>'
+            f'<th class="num">largest kinetic / elastic energy</th>'
+            f'<th class="num">largest inertial number</th></tr></thead><tbody>{rows}'
+            f'</tbody></table>')
 
 
 def _more_results(wet):
