@@ -39,6 +39,15 @@ def _number(v):
     return math.nan
 
 
+def _column(rows, m):
+    """The metric as floats, NaN where null (or not a number)."""
+    values = [r.get(m) for r in rows]
+    try:
+        return np.array(values, dtype=float)
+    except (TypeError, ValueError):
+        return np.array([_number(v) for v in values], dtype=float)
+
+
 def aggregate(rows, over, params, metrics, x="sigma_v_mpa"):
     """Fold rows that differ only in `over` (e.g. "specimen.seed"). `params` are the
     row's parameter columns (with `over` among them), `metrics` the numeric columns to
@@ -73,8 +82,7 @@ def aggregate(rows, over, params, metrics, x="sigma_v_mpa"):
     if not ng:
         return out
     for m in metrics:
-        v = np.fromiter((_number(r.get(m)) for r in present), dtype=float,
-                        count=len(present))
+        v = _column(present, m)
         ok = np.isfinite(v)
         n = np.bincount(groups[ok], minlength=ng)
         s = np.bincount(groups[ok], weights=v[ok], minlength=ng)

@@ -48,14 +48,11 @@ X = "sigma_v_mpa"
 
 
 def _records(rows):
-    """Tidy rows as a list of dicts (a DataFrame's NaN → None)."""
+    """Tidy rows with a σv, as a list of dicts (a DataFrame's NaN → None)."""
     if hasattr(rows, "to_dict"):
-        rows = rows.to_dict("records")
-    out = []
-    for r in rows:
-        out.append({k: (None if isinstance(v, float) and math.isnan(v) else v)
-                    for k, v in r.items()})
-    return out
+        rows = [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+                 for k, v in r.items()} for r in rows.to_dict("records")]
+    return [r for r in rows if r.get(X) is not None]
 
 
 def replicate_of(params):
@@ -72,10 +69,11 @@ def _show(v):
 
 def _distinct(values):
     """Distinct values, numbers ascending, anything else in order of appearance."""
-    seen = []
+    seen, keys = [], set()
     for v in values:
         k = _hashable(v)
-        if k not in [_hashable(s) for s in seen]:
+        if k not in keys:
+            keys.add(k)
             seen.append(v)
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in seen):
         seen.sort()
@@ -107,7 +105,12 @@ def _map_dims(rows, params):
 
 
 def plot_names(rows, params, curves=None):
-    rows = [r for r in _records(rows) if r.get(X) is not None]
+    """The figures these tidy rows support, in order (curves: the compression curves
+    by job id, for compression_overlay)."""
+    return _names(_records(rows), params, curves)
+
+
+def _names(rows, params, curves):
     if not rows:
         return []
     metrics = trend_metrics(rows)
@@ -289,8 +292,8 @@ def _map(rows, params, metric):
 def figure(name, rows, params, curves=None):
     """The named sweep figure as a matplotlib Figure; KeyError for a name plot_names
     does not list."""
-    rows = [r for r in _records(rows) if r.get(X) is not None]
-    names = plot_names(rows, params, curves)
+    rows = _records(rows)
+    names = _names(rows, params, curves)
     if name not in names:
         raise KeyError(f"unknown sweep figure {name!r}; available: {', '.join(names)}")
     if name == "compression_overlay":

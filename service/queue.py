@@ -451,21 +451,54 @@ def sweep_counts(conn, sweep_id):
     return counts, progress
 
 
-def sweep_result_rows(conn, sweep_id, compression=False):
-    """The jobs of a sweep in seq order, lean: id, state, params, seq, error,
-    result_checksum and, from the summary, only `wetting` (JSON text) and the number of
-    warnings — extracted by the database, not the whole summary (tidy results of 10,000
-    jobs in well under 2 s). With compression, also the summary's `compression` curve."""
-    if conn.dialect.name == "postgresql":
-        part = "(summary_json::json -> '{0}')::text"
-        n_warn = "json_array_length(summary_json::json -> 'warnings')"
+
+def sweep_result_rows(conn, sweep_id, fields, compression=False):
+    """The tidy rows of a sweep, lean: one row per (job, wetting entry) in seq order —
+    id, state, params, seq, result_checksum, the job's number of warnings and `vals`,
+    the list of the wetting entry's `fields` (dotted paths inside it, e.g.
+    "fractal_after.B"), picked by the database from the summary JSON (json_each /
+    json_array_elements), so that Python parses a few numbers, not 8 KB per job. A job
+    without results has one row with vals None. With compression, also the summary's
+    `compression` curve (JSON text)."""
+    for f in fields:
+        if not all(part.isidentifier() for part in f.split(".")):
+            raise ValueError(f"not a field path: {f!r}")
+    pg = conn.dialect.name == "postgresql"
+    if pg:
+        pick = ", ".join("w.value" + "".join(f" -> '{p}'" for p in f.split("."))
+                         for f in fields)
+        cols = (f"json_build_array({pick})::text AS vals, "
+                f"json_array_length(j.summary_json::json -> 'warnings') AS n_warnings")
+        source = ("jobs j LEFT JOIN LATERAL json_array_elements(j.summary_json::json -> "
+                  "'wetting') WITH ORDINALITY AS w(value, k) ON true")
+        curve = "(j.summary_json::json -> 'compression')::text"
     else:
-        part = "json_extract(summary_json, '$.{0}')"
-        n_warn = "json_array_length(summary_json, '$.warnings')"
-    cols = (f"id, state, params, seq, error, result_checksum, "
-            f"{part.format('wetting')} AS wetting, {n_warn} AS n_warnings")
+        pick = ", ".join(f"'$.{f}'" for f in fields)
+        cols = (f"CASE WHEN w.value IS NULL THEN NULL ELSE json_extract(w.value, {pick}) "
+                f"END AS vals, json_array_length(j.summary_json, '$.warnings') AS n_warnings")
+        source = "jobs j LEFT JOIN json_each(j.summary_json, '$.wetting') w"
+        curve = "json_extract(j.summary_json, '$.compression')"
     if compression:
-        cols += f", {part.format('compression')} AS compression"
-    rows = conn.execute(text(f"SELECT {cols} FROM jobs WHERE sweep_id = :s "
-                             f"ORDER BY seq, id"), {"s": sweep_id})
-    return [_row(r) for r in rows]
+        cols += f", {curve} AS compression"
+    rows = conn.execute(text(
+        f"SELECT j.id, j.state, j.params, j.seq, j.result_checksum, {cols} FROM {source} "
+        f"WHERE j.sweep_id = :s ORDER BY j.seq, j.id, {'w.k' if pg else 'w.key'}"),
+        {"s": sweep_id})
+    names = list(rows.keys())
+    out, params = [], {}
+    for r in rows.all():
+        d = dict(zip(names, r))
+        p = d["params"]
+        if isinstance(p, str):  # parsed once per job
+            d["params"] = params.get(d["id"]) or params.setdefault(d["id"], json.loads(p))
+        out.append(d)
+    return out
+
+
+def sweep_results_mark(conn, sweep_id):
+    """(succeeded jobs, latest finish among them) of a sweep: a job that succeeded stays
+    so, so this pair changes exactly when the results of the sweep do (figure caches)."""
+    r = conn.execute(text("SELECT COUNT(*) AS n_done, MAX(finished_at) AS last_done FROM jobs "
+                          "WHERE sweep_id = :s AND state = 'succeeded'"),
+                     {"s": sweep_id}).one()
+    return int(r.n_done), float(r.last_done or 0.0)

@@ -20,43 +20,49 @@ NUMERIC = METRICS + ("n_warnings",)
 REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when varied
 
 
-def wetting_row(w):
-    """The summary's names of one wetting entry; breakage-only metrics are None on a
-    lubrication run, the fractal fit is None where no grain broke."""
-    frac = w.get("fractal_after") or {}
-    fit = w.get("fabric_fit_after") or {}
-    row = {k: w.get(k) for k in METRICS if k in w}
-    row.update(fractal_B=frac.get("B"), fractal_r2=frac.get("r2"), a_kn=fit.get("a_kn"),
-               b_kn=fit.get("b_kn"), c_kn=fit.get("c_kn"))
-    if w.get("kind") == "lubrication":
-        for k in BREAKAGE_ONLY:
-            row[k] = None
-    return row
+# what the database picks from each wetting entry (queue.sweep_result_rows), in order
+FIELDS = {"sigma_v_mpa": "sigma_v_mpa", "kind": "kind", "converged": "converged",
+          **{m: m for m in METRICS if m not in ("fractal_B", "fractal_r2", "a_kn", "b_kn",
+                                                 "c_kn")},
+          "fractal_B": "fractal_after.B", "fractal_r2": "fractal_after.r2",
+          "a_kn": "fabric_fit_after.a_kn", "b_kn": "fabric_fit_after.b_kn",
+          "c_kn": "fabric_fit_after.c_kn"}
+PATHS = tuple(FIELDS.values())
 
 
-def rows(jobs, varied):
-    """Tidy rows of lean job rows (queue.sweep_result_rows), in the sweep's order. A job
-    without results (queued, running, failed) has one row with null metrics."""
+def read(conn, sweep_id, varied, compression=False):
+    """(lean job rows, tidy rows) of a sweep."""
+    from . import queue
+
+    lean = queue.sweep_result_rows(conn, sweep_id, PATHS, compression=compression)
+    return lean, rows(lean, varied)
+
+
+def rows(lean, varied):
+    """Tidy rows of lean rows (queue.sweep_result_rows), in the sweep's order. A job
+    without results (queued, running, failed) has one row with null metrics;
+    breakage-only metrics are null on a lubrication run."""
+    names = list(FIELDS)
+    # one parse of every entry's values at once (C speed), not one per row
+    parsed = iter(json.loads("[" + ",".join(j["vals"] for j in lean if j.get("vals")) + "]"))
     out = []
-    for j in jobs:
-        head = {"job_id": j["id"], "state": j["state"]}
+    for j in lean:
         params = j.get("params") or {}
+        r = {"job_id": j["id"], "state": j["state"]}
         for p in varied:
-            head[p] = params.get(p)
-        wetting = j.get("wetting")
-        if isinstance(wetting, str):
-            wetting = json.loads(wetting)
-        n_warn = j.get("n_warnings")
-        if not wetting:
-            out.append({**head, "sigma_v_mpa": None, **dict.fromkeys(METRICS),
-                        "converged": None, "n_warnings": n_warn})
-            continue
-        for w in wetting:
-            r = {**head, "sigma_v_mpa": w.get("sigma_v_mpa"), **dict.fromkeys(METRICS)}
-            r.update(wetting_row(w))
-            r["converged"] = w.get("converged")
-            r["n_warnings"] = n_warn
-            out.append(r)
+            r[p] = params.get(p)
+        vals = j.get("vals")
+        w = dict(zip(names, next(parsed))) if vals else {}
+        r["sigma_v_mpa"] = w.get("sigma_v_mpa")
+        for m in METRICS:
+            r[m] = w.get(m)
+        if w.get("kind") == "lubrication":
+            for m in BREAKAGE_ONLY:
+                r[m] = None
+        c = w.get("converged")
+        r["converged"] = None if c is None else bool(c)
+        r["n_warnings"] = j.get("n_warnings") if vals else None
+        out.append(r)
     return out
 
 

@@ -277,6 +277,7 @@ def router(app, settings) -> APIRouter:
                 return not_found("sweep", sweep_id)
             sw = reads.sweep_out(conn, s)
             jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
+            _lean, tidy_rows = tidy.read(conn, sweep_id, sw["varied"])
         varied = sw["varied"]
         rows = table.sweep_rows(jobs, varied)
         notice = ""
@@ -310,7 +311,7 @@ def router(app, settings) -> APIRouter:
 </section>
 
 <h2>Trends</h2>
-{_trend_figures(sweep_id, jobs, varied)}
+{_trend_figures(sweep_id, tidy_rows, varied)}
 
 <h2>Summary</h2>
 {notice}
@@ -598,15 +599,11 @@ def _plain(v):
     return "—" if v is None else str(v)
 
 
-def _trend_figures(sweep_id, jobs, varied):
-    """The sweep's trend (and map) figures, from the tidy rows."""
+def _trend_figures(sweep_id, rows, varied):
+    """The sweep's trend (and map) figures, from its tidy rows."""
     from engine import sweep_plots
     from engine.plots import DPI, FIGSIZES
 
-    rows = tidy.rows([{"id": j["id"], "state": j["state"], "params": j["params"],
-                       "wetting": (json.loads(j["summary_json"])["wetting"]
-                                   if j.get("summary_json") else None)} for j in jobs],
-                     varied)
     names = [n for n in sweep_plots.plot_names(rows, varied)
              if n.startswith(("trend_", "map_"))]
     if not names:

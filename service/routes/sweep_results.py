@@ -1,9 +1,9 @@
 """/v1/sweeps/{id}/results (tidy rows, ?aggregate=, ?format=csv) and the sweep figures
 /v1/sweeps/{id}/plots[/{name}.{png|svg|pdf}]."""
 
-import hashlib
 import json
 import secrets
+import threading
 
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
@@ -19,8 +19,8 @@ def sweep_tidy(conn, sweep_id, compression=False):
     """(varied paths, lean job rows, tidy rows) of a sweep (404 without it)."""
     s = get_sweep_or_404(conn, sweep_id)
     varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
-    jobs = queue.sweep_result_rows(conn, sweep_id, compression=compression)
-    return varied, jobs, tidy.rows(jobs, varied)
+    jobs, rows = tidy.read(conn, sweep_id, varied, compression=compression)
+    return varied, jobs, rows
 
 
 def check_aggregate(aggregate, varied):
@@ -35,21 +35,52 @@ def curves_of(jobs):
     out = {}
     for j in jobs:
         c = j.get("compression")
-        if c:
+        if c and j["id"] not in out:
             out[j["id"]] = json.loads(c) if isinstance(c, str) else c
     return out
 
 
-def fingerprint(jobs):
-    """Changes whenever a job of the sweep gets (other) results: the figure cache key."""
-    h = hashlib.sha256()
-    for j in jobs:
-        h.update(f"{j['id']}:{j['state']}:{j['result_checksum']};".encode())
-    return h.hexdigest()[:24]
+def with_results(jobs):
+    return {j["id"]: None for j in jobs if j.get("vals")}
+
+
+class Memo:
+    """The last few tidy reads for figures, by (sweep, results mark): the figures of one
+    page load share one read."""
+
+    def __init__(self, size=4):
+        self.size, self.items, self.lock = size, {}, threading.Lock()
+
+    def get(self, key, make):
+        with self.lock:
+            if key in self.items:
+                return self.items[key]
+        value = make()
+        with self.lock:
+            self.items[key] = value
+            while len(self.items) > self.size:
+                self.items.pop(next(iter(self.items)))
+        return value
 
 
 def router(app, settings):
     r = APIRouter(prefix="/v1/sweeps/{sweep_id}", tags=["sweeps"])
+    memo = Memo()
+
+    def results_mark(sweep_id):
+        with db_of(app).read() as conn:
+            get_sweep_or_404(conn, sweep_id)
+            return queue.sweep_results_mark(conn, sweep_id)
+
+    def for_figures(sweep_id, overlay, mark=None):
+        """(varied, lean rows, tidy rows), shared by the figure requests of one state."""
+        mark = mark or results_mark(sweep_id)
+
+        def read():
+            with db_of(app).read() as conn:
+                return sweep_tidy(conn, sweep_id, compression=overlay)
+
+        return memo.get((sweep_id, *mark, overlay), read)
 
     @r.get("/results")
     def sweep_results(sweep_id: str, format: str = Query("json", pattern="^(json|csv)$"),
@@ -68,10 +99,8 @@ def router(app, settings):
     def sweep_plot_names(sweep_id: str):
         from engine import sweep_plots
 
-        with db_of(app).read() as conn:
-            varied, jobs, rows = sweep_tidy(conn, sweep_id)
-        with_curves = {j["id"]: None for j in jobs if j.get("wetting")}
-        return {"plots": sweep_plots.plot_names(rows, varied, with_curves)}
+        varied, jobs, rows = for_figures(sweep_id, overlay=False)
+        return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs))}
 
     @r.get("/plots/{filename}")
     def sweep_plot(sweep_id: str, filename: str):
@@ -82,15 +111,14 @@ def router(app, settings):
             raise HTTPException(404, f"no figure {filename!r}: ask for <name>.png, .svg "
                                      f"or .pdf (names at /v1/sweeps/{sweep_id}/plots)")
         overlay = name == "compression_overlay"
-        with db_of(app).read() as conn:
-            varied, jobs, rows = sweep_tidy(conn, sweep_id, compression=overlay)
-        curves = (curves_of(jobs) if overlay else
-                  {j["id"]: None for j in jobs if j.get("wetting")})
-        if name not in sweep_plots.plot_names(rows, varied, curves):
-            raise HTTPException(404, f"no figure {name!r} for sweep {sweep_id}")
-        cache = (settings.plots_dir / "sweeps" / sweep_id / fingerprint(jobs)
+        mark = results_mark(sweep_id)
+        cache = (settings.plots_dir / "sweeps" / sweep_id / "{}-{:.6f}".format(*mark)
                  / f"{name}.{fmt}")
         if not cache.exists():
+            varied, jobs, rows = for_figures(sweep_id, overlay, mark)
+            curves = curves_of(jobs) if overlay else with_results(jobs)
+            if name not in sweep_plots.plot_names(rows, varied, curves):
+                raise HTTPException(404, f"no figure {name!r} for sweep {sweep_id}")
             cache.parent.mkdir(parents=True, exist_ok=True)
             tmp = cache.with_suffix(f".{secrets.token_hex(4)}.tmp")
             tmp.write_bytes(sweep_plots.render(name, rows, varied, fmt, curves))
