@@ -120,7 +120,8 @@ def save(fig, fmt="png"):
     if fmt not in FORMATS:
         raise ValueError(f"unknown figure format {fmt!r}; use one of {', '.join(FORMATS)}")
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=DPI, metadata=_NO_DATE.get(fmt))
+    with matplotlib.rc_context({"svg.hashsalt": "wetdem"}):  # stable SVG element ids
+        fig.savefig(buf, format=fmt, dpi=DPI, metadata=_NO_DATE.get(fmt))
     return buf.getvalue()
 
 

@@ -211,8 +211,17 @@ def test_sweep_page_shows_the_summary_and_figures(live):
     csv = svc.get(href)
     assert csv.status_code == 200 and len(csv.text.strip().splitlines()) == 3
     srcs = assert_images_loaded(page, at_least=2)
-    assert sorted(srcs) == sorted(f"/v1/jobs/{j}/plots/compression.png"
-                                  for j in sweep["job_ids"])
+    assert sorted(s for s in srcs if s.startswith("/v1/jobs/")) == sorted(
+        f"/v1/jobs/{j}/plots/compression.png" for j in sweep["job_ids"])
+    # the trend figures above the table, loaded (replicate mean ± 95 % CI over the seeds)
+    trends = [s for s in srcs if s.startswith(f"/v1/sweeps/{sweep['id']}/plots/trend_")]
+    assert f"/v1/sweeps/{sweep['id']}/plots/trend_delta_e.png" in trends, srcs
+    assert page.locator("#trends img.trend").count() == len(trends) >= 3
+    widths = page.evaluate("Array.from(document.querySelectorAll('#trends img'))"
+                           ".map(i => i.naturalWidth)")
+    assert all(w == 660 for w in widths), widths
+    assert "95 % CI" in page.inner_text("#trends")
+    assert page.locator("#summary th", has_text="Flags").count() == 1
     # the job links
     assert page.locator(f'#summary a[href="/jobs/{sweep["job_ids"][1]}"]').count() == 1
     shot(page, "sweep")
@@ -221,6 +230,7 @@ def test_sweep_page_shows_the_summary_and_figures(live):
     page.wait_for_selector("#summary.aggregate")
     assert page.locator("#summary tbody tr").count() == 1
     assert "±" in page.inner_text("#summary tbody")
+    assert "mean ± 95 % CI half-width" in page.inner_text("#summary thead")
     page.close()
     watch.assert_clean()
 

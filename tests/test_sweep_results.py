@@ -1,0 +1,389 @@
+"""Tidy sweep results, their aggregate over replicates, the sweep figures, the wetting
+route and figure, and the pandas API — against a real service, a real worker and a real
+SQLite file, on a small sweep of a lubrication and a breakage experiment × three seeds.
+"""
+
+import csv
+import io
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from engine import plots, sweep_plots
+from engine.replicates import aggregate
+from engine.results import load
+from service.client import Client
+from service.tidy import METRICS, NUMERIC
+from service_harness import Service, tiny_spec
+
+pytestmark = pytest.mark.integration
+
+SEEDS = [1, 2, 3]
+BASE = tiny_spec(1, wet_at_mpa=[0.1, 0.2])
+OVERRIDES = [
+    {"label": "lubrication",
+     "protocol": {"wetting": {"kind": "lubrication", "friction": 0.3}}},
+    {"label": "breakage", "material": {"breakage": {"ref_strength_mpa": 10.0}},
+     "protocol": {"wetting": {"kind": "breakage", "ref_strength_mpa": 0.5}}},
+]
+VARIED = ["override", "specimen.seed"]
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    svc = Service(tmp_path_factory.mktemp("sweep_results")).start()
+    try:
+        r = svc.post("/v1/sweeps", {"name": "tidy", "base": BASE, "overrides": OVERRIDES,
+                                    "grid": {"specimen.seed": SEEDS}})
+        assert r.status_code == 201, r.text
+        s = r.json()
+        svc.start_worker(concurrency=2)
+        done = svc.wait_sweep(s["id"], timeout=900)
+        assert done["state"] == "succeeded", done
+        yield svc, s
+    finally:
+        svc.stop()
+
+
+def get(svc, path, **params):
+    r = svc.get(path, params=params)
+    assert r.status_code == 200, r.text
+    return r
+
+
+# ------------------------------------------------------------------ the tidy rows
+
+
+def test_tidy_rows_one_per_job_and_stress(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    assert len(rows) == 6 * 2
+    assert list(rows[0]) == ["job_id", "state", "override", "specimen.seed", "sigma_v_mpa",
+                             *METRICS, "converged", "n_warnings"]
+    assert [r["job_id"] for r in rows[::2]] == s["job_ids"]
+    assert [r["sigma_v_mpa"] for r in rows[:2]] == [0.1, 0.2]
+    # the override column holds the override's label; params by their dotted path
+    assert [r["override"] for r in rows[::2]] == ["lubrication"] * 3 + ["breakage"] * 3
+    assert [r["specimen.seed"] for r in rows[::2]] == SEEDS * 2
+    for r in rows:
+        assert r["state"] == "succeeded" and isinstance(r["converged"], bool)
+        assert isinstance(r["n_warnings"], int)
+        assert r["delta_e"] == pytest.approx(r["e_after"] - r["e_before"], abs=1e-12)
+        if r["override"] == "lubrication":
+            # breakage-only metrics are null on lubrication rows; no grain broke
+            assert r["n_breakage_events"] is None
+            assert r["fractal_B"] is None and r["fractal_r2"] is None
+            assert r["n_particles_after"] == r["n_particles_before"]
+        elif r["n_particles_after"] == r["n_particles_before"]:
+            assert r["n_breakage_events"] == 0 and r["fractal_B"] is None
+        else:
+            assert r["n_breakage_events"] > 0 and r["fractal_B"] > 0
+    assert any(r["fractal_B"] for r in rows)  # some grain broke somewhere
+
+
+def test_tidy_rows_match_each_job_summary(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    for r in rows:
+        summary = get(svc, f"/v1/jobs/{r['job_id']}/results").json()
+        (w,) = [w for w in summary["wetting"] if w["sigma_v_mpa"] == r["sigma_v_mpa"]]
+        for k in ("delta_e", "e_before", "k0_after", "vertical_strain", "k0_eq10_after"):
+            assert r[k] == w[k]
+        assert r["a_kn"] == w["fabric_fit_after"]["a_kn"]
+        assert r["n_warnings"] == len(summary["warnings"])
+        assert r["converged"] == w["converged"]
+        # summary hygiene: no fractal fit where no grain broke
+        assert (w["fractal_after"] is None) == (w["n_particles_after"] ==
+                                                 summary["compression"]["n_particles"][0])
+
+
+def test_csv_is_the_same_table(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    r = get(svc, f"/v1/sweeps/{s['id']}/results", format="csv")
+    assert r.headers["content-type"].startswith("text/csv")
+    table = list(csv.DictReader(io.StringIO(r.text)))
+    assert list(table[0]) == list(rows[0])
+    for a, b in zip(rows, table):
+        for k, v in a.items():
+            if v is None:
+                assert b[k] == ""
+            elif isinstance(v, float):
+                assert float(b[k]) == v  # repr: every digit survives
+            else:
+                assert b[k] == str(v)
+
+
+def independent(rows, metric):
+    """{(override, σ): (mean, std, n, lo, hi)} with numpy and scipy's t quantile."""
+    out = {}
+    for key in {(r["override"], r["sigma_v_mpa"]) for r in rows}:
+        v = np.array([r[metric] for r in rows if (r["override"], r["sigma_v_mpa"]) == key
+                      and r[metric] is not None], float)
+        if len(v) < 2:
+            out[key] = (v.mean() if len(v) else None, None, len(v), None, None)
+            continue
+        m, sd = v.mean(), v.std(ddof=1)
+        h = stats.t.ppf(0.975, len(v) - 1) * sd / math.sqrt(len(v))
+        out[key] = (m, sd, len(v), m - h, m + h)
+    return out
+
+
+def test_aggregate_against_an_independent_computation(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    agg = get(svc, f"/v1/sweeps/{s['id']}/results", aggregate="specimen.seed").json()
+    assert len(agg) == 2 * 2
+    for a in agg:
+        assert a["n_jobs"] == 3 and sorted(a["specimen.seed"]) == SEEDS
+        assert "job_id" not in a
+    for metric in NUMERIC:
+        ref = independent(rows, metric)
+        for a in agg:
+            mean, sd, n, lo, hi = ref[(a["override"], a["sigma_v_mpa"])]
+            assert a[f"{metric}_n"] == n
+            for got, want in ((a[f"{metric}_mean"], mean), (a[f"{metric}_std"], sd),
+                              (a[f"{metric}_ci95_low"], lo), (a[f"{metric}_ci95_high"], hi)):
+                if want is None:
+                    assert got is None, (metric, a)
+                else:
+                    assert got == pytest.approx(want, rel=1e-9, abs=1e-15), (metric, a)
+    # fractal_B of lubrication: no values, so no statistics at all
+    lub = [a for a in agg if a["override"] == "lubrication"]
+    assert all(a["fractal_B_n"] == 0 and a["fractal_B_mean"] is None for a in lub)
+
+
+def test_wide_summary_uses_the_same_quantile(sweep):
+    svc, s = sweep
+    agg = get(svc, f"/v1/sweeps/{s['id']}/results", aggregate="specimen.seed").json()
+    wide = get(svc, f"/v1/sweeps/{s['id']}/summary", aggregate="specimen.seed").json()
+    by = {(r["override"]): r for r in wide["rows"]}
+    for a in agg:
+        col = f"delta_e@{a['sigma_v_mpa']:g}MPa"
+        w = by[a["override"]]
+        assert w[f"{col}:ci95_high"] == pytest.approx(a["delta_e_ci95_high"], rel=1e-12)
+        assert w[f"{col}:ci95_low"] == pytest.approx(a["delta_e_ci95_low"], rel=1e-12)
+
+
+def test_bad_queries_name_the_field(sweep):
+    svc, s = sweep
+    r = svc.get(f"/v1/sweeps/{s['id']}/results", params={"aggregate": "material.friction"})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["query", "aggregate"]
+    assert "not varied" in r.json()["detail"][0]["msg"]
+    assert svc.get(f"/v1/sweeps/{s['id']}/results", params={"format": "xml"}).status_code \
+        == 422
+    assert svc.get("/v1/sweeps/snope/results").status_code == 404
+    assert svc.get("/v1/sweeps/snope/plots").status_code == 404
+    assert svc.get(f"/v1/sweeps/{s['id']}/plots/trend_delta_e.gif").status_code == 404
+    assert svc.get(f"/v1/sweeps/{s['id']}/plots/trend_nothing.png").status_code == 404
+
+
+@pytest.mark.parametrize("label, msg", [(7, "non-empty string"), ("", "non-empty string"),
+                                        ("lubrication", "another override")])
+def test_override_label_is_checked(sweep, label, msg):
+    svc, _ = sweep
+    over = [OVERRIDES[0], {**OVERRIDES[1], "label": label}]
+    r = svc.post("/v1/sweeps", {"name": "bad", "base": BASE, "overrides": over})
+    assert r.status_code == 422, r.text
+    (err,) = r.json()["detail"]
+    assert err["loc"] == ["body", "overrides", 1, "label"] and msg in err["msg"]
+
+
+# ------------------------------------------------------------------ the figures
+
+
+def test_sweep_figures_in_three_formats(sweep):
+    svc, s = sweep
+    names = get(svc, f"/v1/sweeps/{s['id']}/plots").json()["plots"]
+    assert names == ["trend_delta_e", "trend_vertical_strain", "trend_k0_after",
+                     "trend_n_particles_after", "trend_fractal_B", "compression_overlay",
+                     "map_delta_e", "map_vertical_strain", "map_k0_after",
+                     "map_n_particles_after", "map_fractal_B"]
+    magic = {"png": b"\x89PNG", "svg": b"<?xml", "pdf": b"%PDF"}
+    media = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
+    for name in ("trend_delta_e", "compression_overlay", "map_delta_e"):
+        for fmt in ("png", "svg", "pdf"):
+            r = get(svc, f"/v1/sweeps/{s['id']}/plots/{name}.{fmt}")
+            assert r.headers["content-type"].startswith(media[fmt])
+            assert r.content.startswith(magic[fmt]), (name, fmt)
+    # the same request again is served from the cache, byte for byte
+    a = get(svc, f"/v1/sweeps/{s['id']}/plots/trend_delta_e.png").content
+    assert get(svc, f"/v1/sweeps/{s['id']}/plots/trend_delta_e.png").content == a
+
+
+def test_trend_figure_draws_the_aggregate_numbers(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    agg = get(svc, f"/v1/sweeps/{s['id']}/results", aggregate="specimen.seed").json()
+    for metric in ("delta_e", "k0_after", "fractal_B"):
+        fig = sweep_plots.figure(f"trend_{metric}", rows, VARIED)
+        (ax,) = fig.axes
+        drawn = {}
+        for c in ax.containers:  # one ErrorbarContainer per line
+            line = c.lines[0]
+            halves = {}
+            for seg in c.lines[2][0].get_segments() if c.lines[2] else []:
+                if len(seg) != 2:  # no error bar (one value: no CI)
+                    continue
+                (x0, y0), (_x1, y1) = seg
+                halves[float(x0)] = (y1 - y0) / 2
+            drawn[c.get_label()] = [(float(x), float(y), halves.get(float(x)))
+                                    for x, y in zip(line.get_xdata(), line.get_ydata())]
+        for a in agg:
+            mean = a[f"{metric}_mean"]
+            if mean is None:
+                continue
+            pts = drawn[f"override={a['override']}"]
+            (x, y, half) = [p for p in pts if p[0] == a["sigma_v_mpa"]][0]
+            assert y == pytest.approx(mean, rel=1e-12)
+            if a[f"{metric}_ci95_high"] is None:  # one value: no error bar
+                assert half is None or math.isnan(half)
+            else:
+                assert half == pytest.approx(a[f"{metric}_ci95_high"] - mean, rel=1e-9)
+        assert "95 % CI" in ax.get_title()
+
+
+def test_figures_from_a_dataframe_equal_those_from_rows(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    with Client(svc.url) as c:
+        df = c.sweep_results(s["id"])
+        agg_df = c.sweep_results(s["id"], aggregate="specimen.seed")
+    assert list(df.columns) == list(rows[0]) and len(df) == len(rows)
+    assert df["delta_e"].tolist() == [r["delta_e"] for r in rows]
+    assert len(agg_df) == 4 and "delta_e_ci95_low" in agg_df.columns
+    a = plots.save(sweep_plots.figure("trend_delta_e", df, VARIED), "svg")
+    b = plots.save(sweep_plots.figure("trend_delta_e", rows, VARIED), "svg")
+    assert a == b
+
+
+# ------------------------------------------------------------------ the collapse
+
+
+def breakage_job(svc, s):
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    return next(r["job_id"] for r in rows if r["override"] == "breakage"
+                and r["n_breakage_events"])
+
+
+def test_wetting_route_on_a_breakage_job(sweep):
+    svc, s = sweep
+    jid = breakage_job(svc, s)
+    wet = get(svc, f"/v1/jobs/{jid}/results/wetting").json()["wetting"]
+    summary = get(svc, f"/v1/jobs/{jid}/results").json()
+    assert [w["sigma_v_mpa"] for w in wet] == [w["sigma_v_mpa"] for w in summary["wetting"]]
+    cols = ("step", "round", "e", "sigma_v_mpa", "sigma_h_mpa", "k0", "coordination",
+            "n_particles", "unbalanced")
+    for w, sw in zip(wet, summary["wetting"]):
+        series = w["series"]
+        assert tuple(series) == cols
+        n = len(series["step"])
+        assert n > 1 and all(len(series[k]) == n for k in cols)
+        assert series["step"] == sorted(series["step"])
+        assert series["round"] == sorted(series["round"])
+        assert series["round"][-1] == sw["breakage_rounds"] == w["breakage_rounds"]
+        assert series["e"][-1] == pytest.approx(sw["e_after"], abs=1e-12)
+        assert series["n_particles"][-1] == sw["n_particles_after"]
+        assert all(isinstance(v, int) for v in series["n_particles"])
+    broke = [w for w in wet if w["breakage_rounds"]]
+    assert broke and broke[0]["series"]["n_particles"][-1] > broke[0]["series"][
+        "n_particles"][0]
+
+
+def test_wetting_figure_and_job_figures_as_svg_and_pdf(sweep):
+    svc, s = sweep
+    jid = breakage_job(svc, s)
+    names = get(svc, f"/v1/jobs/{jid}/plots").json()["plots"]
+    assert {"wetting_0.100MPa", "wetting_0.200MPa"} <= set(names)
+    for fmt, magic in (("png", b"\x89PNG"), ("svg", b"<?xml"), ("pdf", b"%PDF")):
+        for name in ("wetting_0.200MPa", "compression"):
+            r = get(svc, f"/v1/jobs/{jid}/plots/{name}.{fmt}")
+            assert r.content.startswith(magic), (name, fmt)
+    assert svc.get(f"/v1/jobs/{jid}/plots/compression.bmp").status_code == 404
+    # the figure draws the series of the route, and marks every breakage round
+    res = load(_path(svc, jid))
+    wet = get(svc, f"/v1/jobs/{jid}/results/wetting").json()["wetting"]
+    w = [w for w in wet if w["breakage_rounds"]][0]
+    fig = plots.figure(res, f"wetting_{w['label']}")
+    ax_e, ax_n = fig.axes
+    assert list(ax_e.lines[0].get_ydata()) == w["series"]["e"]
+    assert list(ax_n.lines[0].get_ydata()) == w["series"]["n_particles"]
+    marks = [ln for ln in ax_e.lines[1:] if ln.get_linestyle() == "--"]
+    assert len(marks) == w["breakage_rounds"]
+    assert "breakage rounds" in ax_e.get_title()
+
+
+def _path(svc, jid):
+    """The job's results file, downloaded through the API."""
+    out = svc.data_dir / f"{jid}.h5"
+    if not out.exists():
+        out.write_bytes(get(svc, f"/v1/jobs/{jid}/hdf5").content)
+    return out
+
+
+# ------------------------------------------------------------------ pandas
+
+
+def test_results_file_as_dataframes(sweep):
+    svc, s = sweep
+    jid = breakage_job(svc, s)
+    res = load(_path(svc, jid))
+    comp = res.compression()
+    assert list(comp.columns)[:5] == ["target_mpa", "sigma_v_mpa", "sigma_h_mpa", "k0", "e"]
+    assert comp["e"].tolist() == res.summary["compression"]["e"]
+    wet = res.wetting(0.2)
+    assert wet["e"].iloc[-1] == pytest.approx(res.summary["wetting"][1]["e_after"])
+    assert res.wetting("0.200MPa").equals(wet)
+    p = res.particles("0.200MPa_after")
+    assert list(p.columns) == ["x", "y", "r", "vx", "vy", "omega"]
+    assert len(p) == res.summary["wetting"][1]["n_particles_after"]
+    c = res.contacts("0.200MPa_after")
+    assert list(c.columns) == ["i", "j", "fn", "ft", "nx", "ny"]
+    assert (c["i"] < len(p)).all() and (c["j"] < len(p)).all()
+    with pytest.raises(KeyError, match="available: 0.100MPa, 0.200MPa"):
+        res.wetting(0.3)
+    with pytest.raises(KeyError, match="no state"):
+        res.particles("nope")
+
+
+def test_engine_import_stays_light():
+    import subprocess
+    import sys
+
+    code = "import sys, engine, engine.results; print('pandas' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False"]
+
+
+# ------------------------------------------------------------------ replicates, alone
+
+
+def test_replicates_fold_against_numpy():
+    rng = np.random.default_rng(7)
+    rows = []
+    for a in ("x", "y"):
+        for seed in range(6):
+            for sv in (0.4, 0.8):
+                v = None if (a == "y" and seed < 5) else float(rng.normal())
+                rows.append({"job_id": f"{a}{seed}", "a": a, "seed": seed, "sigma_v_mpa": sv,
+                             "m": v})
+    rows.append({"job_id": "q", "a": "x", "seed": 9, "sigma_v_mpa": None, "m": None})
+    out = aggregate(rows, "seed", ["a", "seed"], ["m"])
+    assert [(o["a"], o["sigma_v_mpa"], o["n_jobs"]) for o in out] == [
+        ("x", 0.4, 6), ("x", 0.8, 6), ("y", 0.4, 6), ("y", 0.8, 6)]
+    for o in out:
+        v = np.array([r["m"] for r in rows if r["a"] == o["a"] and r["sigma_v_mpa"] ==
+                      o["sigma_v_mpa"] and r["m"] is not None])
+        assert o["m_n"] == len(v)
+        assert o["m_mean"] == pytest.approx(v.mean(), rel=1e-12)
+        if len(v) < 2:  # one value: a mean, no spread
+            assert o["m_std"] is None and o["m_ci95_low"] is None
+            continue
+        lo, hi = stats.t.interval(0.95, len(v) - 1, loc=v.mean(),
+                                  scale=v.std(ddof=1) / math.sqrt(len(v)))
+        assert o["m_std"] == pytest.approx(v.std(ddof=1), rel=1e-12)
+        assert (o["m_ci95_low"], o["m_ci95_high"]) == pytest.approx((lo, hi), rel=1e-12)
