@@ -752,7 +752,7 @@ def _quasi_static(summary):
     if n:
         flags.append(f"{n} warning{'s' if n != 1 else ''} (below)")
     stages = (summary.get("quasi_static") or {}).get("stages") or {}
-    flag_html = (f'<p class="flags" id="flags">' + " ".join(
+    flag_html = ('<p class="flags" id="flags">' + " ".join(
         f'<span class="warn">{esc(f)}</span>' for f in flags) + "</p>") if flags else ""
     if not stages:
         return flag_html

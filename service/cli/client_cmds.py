@@ -1,6 +1,9 @@
 """Client commands (httpx against --url): `submit`, `ls`, `show`, `wait`, `results`,
 `plot`, `download`, `cancel`, `retry`."""
 
+import csv
+import io
+import re
 import sys
 import time
 from pathlib import Path
@@ -14,7 +17,8 @@ from .common import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXI
 from .local import plot_local
 from .progress import Watch
 from .tables import (describe, pct, phase_key, print_summary, show_job, show_sweep,
-                     sweep_done, sweep_ok, sweep_progress, sweep_table, table, when)
+                     sweep_done, sweep_ok, sweep_progress, sweep_table, table, tidy_table,
+                     when)
 
 RESULT_KINDS = ("summary", "void-ratio", "stress-path", "gsd", "fractal", "fabric", "k0")
 ResultKind = Literal[RESULT_KINDS]
@@ -202,6 +206,9 @@ def results(
         "--what", help="what of a job's results")] = "summary",
     as_json: JsonOption = False,
     as_csv: Annotated[bool, typer.Option("--csv", help="a sweep's table as CSV")] = False,
+    tidy: Annotated[bool, typer.Option(
+        "--tidy", help="a sweep in the long format: one row per job and wetting stress "
+                       "(GET /v1/sweeps/ID/results)")] = False,
     aggregate: Annotated[str | None, typer.Option(
         help="a sweep: fold rows over this varied path (e.g. specimen.seed): mean, std, "
              "n, 95 % CI")] = None,
@@ -210,20 +217,31 @@ def results(
     """Print a job's results, or a sweep's summary table.
 
     A job: a table of the per-wetting-stress results, or --what KIND as JSON. A sweep:
-    one row per job (the varied parameters and key results), --csv for all columns.
+    one row per job (the varied parameters and key results), --csv for all columns;
+    --tidy for one row per job and wetting stress (with --aggregate, folded as the tidy
+    route does). On a terminal, a table too wide is shown with the columns that fit (Δe
+    always) and the others named, or one record per row; no number is ever cut.
     """
     k = kind(id_)
     if as_json and as_csv:
         err("error: give --json or --csv, not both")
         raise typer.Exit(EXIT_BAD_INPUT)
-    if k == "job" and (as_csv or aggregate):
-        err(f"error: --csv and --aggregate are for sweeps; {id_} is a job")
+    if k == "job" and (as_csv or aggregate or tidy):
+        err(f"error: --csv, --tidy and --aggregate are for sweeps; {id_} is a job")
         raise typer.Exit(EXIT_BAD_INPUT)
     if k == "sweep" and what != "summary":
         err(f"error: --what is for jobs; {id_} is a sweep (its summary has every job's "
             f"key results; --json for all of them)")
         raise typer.Exit(EXIT_BAD_INPUT)
     with connect(url) as c:
+        if k == "sweep" and tidy:
+            if as_csv:
+                typer.echo(c.sweep_results_csv(id_, aggregate), nl=False)
+            elif as_json:
+                print_json(c.sweep_rows(id_, aggregate))
+            else:
+                tidy_table(c.sweep_rows(id_, aggregate), id_, aggregate)
+            return
         if k == "sweep":
             if as_csv:
                 typer.echo(c.sweep_summary(id_, "csv", aggregate), nl=False)
@@ -247,14 +265,78 @@ def results(
         print_json(data)
 
 
-def _fetch_plots(c, job_id, out: Path):
+FORMATS = ("png", "svg", "pdf")
+
+
+def _formats(text):
+    fmts = [f.strip().lower() for f in text.split(",") if f.strip()]
+    bad = [f for f in fmts if f not in FORMATS]
+    if bad or not fmts:
+        raise typer.BadParameter(f"formats are a comma-separated choice of "
+                                 f"{', '.join(FORMATS)}; got {text!r}")
+    return fmts
+
+
+def _usable(name):
+    if not name or Path(name).name != name or name.startswith("."):
+        err(f"skipping a figure with an unusable name: {name!r}")
+        return False
+    return True
+
+
+def _fetch_plots(c, job_id, out: Path, formats=("png",)):
     for name in c.plot_names(job_id):
-        if not name or Path(name).name != name or name.startswith("."):
-            err(f"skipping a plot with an unusable name: {name!r}")
+        if not _usable(name):
             continue
-        path = out / f"{name}.png"
-        write_atomic(path, c.plot(job_id, name))
-        typer.echo(str(path))
+        for fmt in formats:
+            path = out / f"{name}.{fmt}"
+            write_atomic(path, c.plot(job_id, name, fmt))
+            typer.echo(str(path))
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]")
+
+
+def job_folder(job_id, params, varied):
+    """`<job_id>_<path>=<value>_…` with characters unsafe in file names replaced by -."""
+    parts = [job_id] + [f"{p}={_plain(params.get(p))}" for p in varied]
+    return _UNSAFE.sub("-", "_".join(parts))[:200]
+
+
+def _plain(v):
+    if isinstance(v, list):
+        return ",".join(_plain(x) for x in v)
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def _plot_sweep(c, sweep_id, out: Path, formats):
+    sweep = c.sweep(sweep_id)  # 404 for an unknown sweep
+    varied = sweep["varied"]
+    jobs = sorted(c.jobs(sweep=sweep_id, limit=100_000), key=lambda j: j["seq"])
+    done = [j for j in jobs if j["state"] == "succeeded"]
+    for j in jobs:
+        if j["state"] != "succeeded":
+            err(f"skipping job {j['id']}: {j['state']}")
+    if not done:
+        err(f"error: sweep {sweep_id} has no succeeded jobs")
+        raise typer.Exit(EXIT_FAILED)
+    for name in c.sweep_plot_names(sweep_id):  # the sweep's figures, at the top
+        if _usable(name):
+            for fmt in FORMATS:
+                path = out / f"{name}.{fmt}"
+                write_atomic(path, c.sweep_plot(sweep_id, name, fmt))
+                typer.echo(str(path))
+    index = io.StringIO()
+    w = csv.writer(index, lineterminator="\n")
+    w.writerow(["folder", "job_id", *varied])
+    for j in done:
+        folder = job_folder(j["id"], j["params"], varied)
+        w.writerow([folder, j["id"], *(_plain(j["params"].get(p)) for p in varied)])
+        _fetch_plots(c, j["id"], out / folder, formats)
+    write_atomic(out / "index.csv", index.getvalue().encode())
+    typer.echo(str(out / "index.csv"))
 
 
 @app.command()
@@ -262,32 +344,28 @@ def plot(
     id_or_file: Annotated[str, typer.Argument(
         metavar="ID_OR_FILE", help="a job or sweep ID of the service, or a local HDF5 "
                                    "results file of `wetdem run`")],
-    out: Annotated[Path, typer.Option("--out", help="directory for the PNG files")],
+    out: Annotated[Path, typer.Option("--out", help="directory for the figure files")],
+    formats: Annotated[str, typer.Option(
+        "--format", help="the job figures' formats, comma-separated: png, svg, pdf")]
+    = "png",
     url: UrlOption = None,
 ):
-    """Draw the paper's kinds of figures into a directory (PNG files).
+    """Draw the paper's kinds of figures into a directory.
 
     ID_OR_FILE is a local HDF5 results file of `wetdem run`, or a job ID (the service's
-    plots of it), or a sweep ID (the plots of each succeeded job, in OUT/<job_id>/).
+    plots of it), or a sweep ID: the sweep's figures (trend_*, compression_overlay,
+    map_*; PNG, SVG and PDF) at the top of OUT, each succeeded job's figures in
+    OUT/<job_id>_<parameters>/, and OUT/index.csv mapping the folders to the parameters.
     """
+    fmts = _formats(formats)
     if Path(id_or_file).exists() or not looks_like_id(id_or_file):
-        plot_local(Path(id_or_file), out)
+        plot_local(Path(id_or_file), out, fmts)
         return
     with connect(url) as c:
         if kind(id_or_file) == "job":
-            _fetch_plots(c, id_or_file, out)
+            _fetch_plots(c, id_or_file, out, fmts)
             return
-        c.sweep(id_or_file)  # 404 for an unknown sweep
-        jobs = c.jobs(sweep=id_or_file, limit=100_000)
-        done = [j for j in jobs if j["state"] == "succeeded"]
-        for j in sorted(jobs, key=lambda j: j["id"]):
-            if j["state"] != "succeeded":
-                err(f"skipping job {j['id']}: {j['state']}")
-        for j in done:
-            _fetch_plots(c, j["id"], out / j["id"])
-        if not done:
-            err(f"error: sweep {id_or_file} has no succeeded jobs")
-            raise typer.Exit(EXIT_FAILED)
+        _plot_sweep(c, id_or_file, out, fmts)
 
 
 @app.command()

@@ -127,7 +127,7 @@ def _sigterm_as_sigint():
         signal.signal(signal.SIGTERM, previous)
 
 
-def plot_local(results_file: Path, out: Path):
+def plot_local(results_file: Path, out: Path, formats=("png",)):
     """`wetdem plot FILE`: the figures of a local results file."""
     from engine import plots, results
 
@@ -139,7 +139,7 @@ def plot_local(results_file: Path, out: Path):
     except (OSError, KeyError) as exc:
         typer.echo(f"error: {results_file} is not a wetdem results file ({exc})", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
-    for path in plots.write_all(res, out):
+    for path in plots.write_all(res, out, formats):
         typer.echo(str(path))
 
 

@@ -6,8 +6,13 @@ import sys
 
 import typer
 
-WRAPPING = ("detail", "message", "params", "phase", "name")  # columns that may wrap
 HEADLINE = ("delta_e", "e_after", "k0_after", "fractal_B")  # sweep table columns
+
+
+def number(v):
+    """The one number format of the CLI: 4 significant digits, never fixed decimals
+    (−7.126e−08 stays −7.126e-08, −0.00571 stays −0.00571)."""
+    return f"{v:.4g}"
 
 
 def cell(v):
@@ -16,7 +21,7 @@ def cell(v):
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, float):
-        return f"{v:.4g}"
+        return number(v)
     if isinstance(v, (list, tuple)):
         return ";".join(cell(x) for x in v)
     if isinstance(v, dict):
@@ -24,28 +29,84 @@ def cell(v):
     return str(v)
 
 
-def table(columns, rows, title=None):
-    """A table on a terminal; tab-separated lines (header first) when piped."""
-    cells = [[cell(v) for v in r] for r in rows]
+def width():
+    """The terminal's width in characters (COLUMNS, else the terminal's, else 100)."""
+    import shutil
+
+    return shutil.get_terminal_size((100, 24)).columns
+
+
+GAP = 2  # spaces between columns
+
+
+def layout(columns, cells, limit, keep=(), prefer=()):
+    """How a table fits `limit` characters without cutting a cell: ("table", the
+    indices of the columns shown, the names left out) or ("records", all, []). The
+    first column and the `keep` columns (Δe) are never left out; if they alone do not
+    fit, one record per row (one field per line). The `prefer` columns are added before
+    the others while they fit."""
+    widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(columns)]
+
+    def total(idx):
+        return sum(widths[i] for i in idx) + GAP * max(len(idx) - 1, 0)
+
+    every = list(range(len(columns)))
+    if total(every) <= limit:
+        return "table", every, []
+    shown = [i for i in every if i == 0 or columns[i] in keep]
+    if total(shown) > limit:
+        return "records", every, []
+    order = [i for i in every if columns[i] in prefer] + every
+    for i in order:
+        if i not in shown and total(shown + [i]) <= limit:
+            shown.append(i)
+    shown.sort()
+    return "table", shown, [columns[i] for i in every if i not in shown]
+
+
+def keep_delta_e(columns):
+    return [c for c in columns if c.startswith(("delta_e", "Δe"))]
+
+
+def table(columns, rows, title=None, keep=None, prefer=()):
+    """A table on a terminal that never cuts a cell: all columns if they fit, else the
+    columns that fit (Δe always among them) and a line naming those left out, else one
+    record per row. Tab-separated lines (header first, every column) when piped."""
+    cells = [[cell(v).replace("\t", " ").replace("\n", " ") for v in r] for r in rows]
     if not sys.stdout.isatty():
         typer.echo("\t".join(columns))
         for r in cells:
-            typer.echo("\t".join(c.replace("\t", " ").replace("\n", " ") for c in r))
+            typer.echo("\t".join(r))
         return
-    from rich import box
-    from rich.console import Console
-    from rich.table import Table
-    from rich.text import Text
+    keep = keep_delta_e(columns) if keep is None else keep
+    limit = width()
+    how, shown, left = layout(columns, cells, limit, keep, prefer)
+    if title:
+        typer.echo(title)
+    if how == "records":
+        kw = max(len(c) for c in columns)
+        for k, r in enumerate(cells):
+            if k:
+                typer.echo("")
+            for c, v in zip(columns, r):
+                typer.echo(f"{c:<{kw}}  {v}")
+        return
+    numeric = [bool(rows) and all(isinstance(r[i], (int, float)) and not isinstance(
+        r[i], bool) for r in rows if r[i] is not None) for i in range(len(columns))]
+    widths = {i: max([len(columns[i])] + [len(r[i]) for r in cells]) for i in shown}
 
-    t = Table(title=title, box=box.SIMPLE_HEAD, title_justify="left")
-    for i, col in enumerate(columns):
-        numeric = all(isinstance(r[i], (int, float)) and not isinstance(r[i], bool)
-                      for r in rows if r[i] is not None) and rows
-        t.add_column(col, justify="right" if numeric else "left",
-                     no_wrap=col not in WRAPPING, overflow="fold")
+    def line(values):
+        return (" " * GAP).join(v.rjust(widths[i]) if numeric[i] else v.ljust(widths[i])
+                                for i, v in zip(shown, values)).rstrip()
+
+    typer.echo(line([columns[i] for i in shown]))
+    typer.echo(line(["-" * widths[i] for i in shown]))
     for r in cells:
-        t.add_row(*(Text(c) for c in r))  # Text: no markup in the service's strings
-    Console().print(t)
+        typer.echo(line([r[i] for i in shown]))
+    if left:
+        typer.echo(f"({len(left)} column{'s' if len(left) != 1 else ''} left out to fit "
+                   f"{limit} characters: {', '.join(left)}; widen the terminal, or use "
+                   f"--json or --csv)")
 
 
 def fields(pairs, title=None):
@@ -138,15 +199,43 @@ def sweep_table(summary):
             mean, lo, hi = r.get(k + ":mean"), r.get(k + ":ci95_low"), r.get(k + ":ci95_high")
             if mean is None:
                 return None
-            return f"{mean:.4g}" if lo is None else f"{mean:.4g} ± {(hi - lo) / 2:.2g}"
+            return number(mean) if lo is None else f"{number(mean)} ± {number((hi - lo) / 2)}"
 
-        table(plain + heads, [[r.get(k) for k in plain] + [mean_ci(r, k) for k in heads]
-                              for r in rows],
-              title=f"sweep {summary['sweep_id']}: mean ± 95 % CI")
+        table(plain + [f"{k} (± 95% CI)" for k in heads],
+              [[r.get(k) for k in plain] + [mean_ci(r, k) for k in heads] for r in rows],
+              prefer=plain, title=f"sweep {summary['sweep_id']}: mean ± 95 % CI half-width over the "
+                    f"folded replicates")
         return
     heads = [k for k in cols if "@" in k and k.split("@")[0] in HEADLINE]
     table(plain + heads, [[r.get(k) for k in plain + heads] for r in rows],
+          prefer=[k for k in plain if k not in ("state", "error")],
           title=f"sweep {summary['sweep_id']}")
+
+
+def tidy_table(rows, sweep_id, aggregate=None):
+    """The long format of a sweep: one row per (job, wetting stress); aggregated, one
+    row per (other parameters, σv) with each metric as mean ± 95 % CI half-width."""
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    if not aggregate:
+        ids = cols[2:cols.index("sigma_v_mpa") + 1] if "sigma_v_mpa" in cols else []
+        table(cols, [[r.get(k) for k in cols] for r in rows], prefer=ids,
+              title=f"sweep {sweep_id}: one row per job and wetting stress")
+        return
+    metrics = [k.removesuffix("_mean") for k in cols if k.endswith("_mean")]
+    stats = {f"{m}_{s}" for m in metrics for s in ("mean", "std", "n", "ci95_low",
+                                                  "ci95_high")}
+    plain = [k for k in cols if k not in stats]
+
+    def mean_ci(r, m):
+        mean, hi = r.get(f"{m}_mean"), r.get(f"{m}_ci95_high")
+        if mean is None:
+            return None
+        return number(mean) if hi is None else f"{number(mean)} ± {number(hi - mean)}"
+
+    table(plain + [f"{m} (± 95% CI)" for m in metrics],
+          [[r.get(k) for k in plain] + [mean_ci(r, m) for m in metrics] for r in rows],
+          prefer=[k for k in plain if k not in (aggregate, "converged")],
+          title=f"sweep {sweep_id}: mean ± 95 % CI half-width over {aggregate}")
 
 
 def show_job(job, n_events=10):
