@@ -387,3 +387,156 @@ def test_replicates_fold_against_numpy():
                                   scale=v.std(ddof=1) / math.sqrt(len(v)))
         assert o["m_std"] == pytest.approx(v.std(ddof=1), rel=1e-12)
         assert (o["m_ci95_low"], o["m_ci95_high"]) == pytest.approx((lo, hi), rel=1e-12)
+
+
+# ------------------------------------------------------------------ the terminal
+
+
+def in_pty(argv, cols, rows=60):
+    """Run argv with a pseudo-terminal of `cols` columns as stdin/stdout/stderr."""
+    import fcntl
+    import os
+    import select
+    import struct
+    import subprocess
+    import sys
+    import termios
+
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    p = subprocess.Popen([sys.executable, "-m", "service.cli", *argv], stdin=slave,
+                         stdout=slave, stderr=slave, env=env, close_fds=True)
+    os.close(slave)
+    out = b""
+    while True:
+        ready, _, _ = select.select([master], [], [], 120)
+        if not ready:
+            break
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    assert p.wait(60) == 0, out.decode()
+    os.close(master)
+    return out.decode().replace("\r\n", "\n")
+
+
+def parse_screen(text):
+    """[{header: cell text}] of a table (spans from its rule of dashes) or of records
+    ("field  value" lines, blank-line separated); the title line and the left-out note
+    are skipped."""
+    lines = [ln for ln in text.split("\n")]
+    rule = next((k for k, ln in enumerate(lines) if ln and set(ln) <= {"-", " "}), None)
+    if rule is not None:
+        spans = [(m.start(), m.end()) for m in __import__("re").finditer(r"-+", lines[rule])]
+        spans = [(a, spans[i + 1][0] - 2 if i + 1 < len(spans) else None)
+                 for i, (a, _b) in enumerate(spans)]
+        heads = [lines[rule - 1][a:b].strip() for a, b in spans]
+        out = []
+        for ln in lines[rule + 1:]:
+            if not ln.strip() or ln.startswith("("):
+                break
+            out.append({h: ln[a:b].strip() for h, (a, b) in zip(heads, spans)})
+        return out
+    out, rec = [], {}
+    for ln in lines[1:]:
+        if not ln.strip():
+            if rec:
+                out.append(rec)
+            rec = {}
+            continue
+        key, _, value = ln.partition("  ")
+        rec[key.strip()] = value.strip()
+    if rec:
+        out.append(rec)
+    return out
+
+
+@pytest.mark.parametrize("cols", [60, 80, 120])
+def test_terminal_tables_never_cut_a_number(sweep, cols):
+    from service.cli.tables import cell, number
+
+    svc, s = sweep
+    tidy_rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    agg = get(svc, f"/v1/sweeps/{s['id']}/results", aggregate="specimen.seed").json()
+    wide = get(svc, f"/v1/sweeps/{s['id']}/summary").json()["rows"]
+    url = ["--url", svc.url]
+    cases = [(["results", s["id"], "--tidy"], tidy_rows,
+              {k: k for k in tidy_rows[0]}, ["delta_e"]),
+             (["results", s["id"]], wide, {k: k for k in wide[0]},
+              ["delta_e@0.1MPa", "delta_e@0.2MPa"])]
+    for argv, truth, names, de_cols in cases:
+        text = in_pty(argv + url, cols)
+        body = [ln for ln in text.split("\n") if not ln.startswith(("(", "  "))]
+        assert all(len(ln) <= cols for ln in body), text  # nothing wraps, nothing cut
+        shown = parse_screen(text)
+        assert len(shown) == len(truth), text
+        for got, want in zip(shown, truth):
+            assert set(de_cols) <= set(got), (de_cols, text)  # Δe is never left out
+            for head, value in got.items():
+                assert value == cell(want[names[head]]), (head, value, text)
+            for c in de_cols:
+                assert float(got[c]) == pytest.approx(want[c], rel=5e-3)
+    # the aggregate: mean ± 95 % CI half-width, said in the header
+    text = in_pty(["results", s["id"], "--tidy", "--aggregate", "specimen.seed"] + url, cols)
+    assert "95 % CI" in text
+    shown = parse_screen(text)
+    assert len(shown) == len(agg)
+    for got, want in zip(shown, agg):
+        v = got["delta_e (± 95% CI)"]
+        mean, half = (float(x) for x in v.split(" ± "))
+        assert v == f"{number(want['delta_e_mean'])} ± " \
+                    f"{number(want['delta_e_ci95_high'] - want['delta_e_mean'])}"
+        assert mean == pytest.approx(want["delta_e_mean"], rel=5e-3)
+        assert half == pytest.approx(want["delta_e_ci95_high"] - want["delta_e_mean"],
+                                     rel=5e-3)
+
+
+def test_tidy_csv_and_json_from_the_cli(sweep):
+    import json
+    import subprocess
+    import sys
+
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+
+    def cli(*argv):
+        return subprocess.run([sys.executable, "-m", "service.cli", *argv, "--url", svc.url],
+                              capture_output=True, text=True, check=True).stdout
+
+    assert json.loads(cli("results", s["id"], "--tidy", "--json")) == rows
+    assert cli("results", s["id"], "--tidy", "--csv") == \
+        get(svc, f"/v1/sweeps/{s['id']}/results", format="csv").text
+    agg = json.loads(cli("results", s["id"], "--tidy", "--aggregate", "specimen.seed",
+                         "--json"))
+    assert agg == get(svc, f"/v1/sweeps/{s['id']}/results", aggregate="specimen.seed").json()
+    # without --tidy, --aggregate keeps its meaning: the wide table folded
+    wide = json.loads(cli("results", s["id"], "--aggregate", "specimen.seed", "--json"))
+    assert "rows" in wide and "delta_e@0.1MPa:mean" in wide["rows"][0]
+
+
+def test_plot_a_sweep_into_folders(sweep, tmp_path):
+    import subprocess
+    import sys
+
+    svc, s = sweep
+    out = tmp_path / "figs"
+    subprocess.run([sys.executable, "-m", "service.cli", "plot", s["id"], "--out", str(out),
+                    "--format", "png,svg", "--url", svc.url], capture_output=True, text=True,
+                   check=True)
+    names = get(svc, f"/v1/sweeps/{s['id']}/plots").json()["plots"]
+    for n in names:
+        for fmt in ("png", "svg", "pdf"):
+            assert (out / f"{n}.{fmt}").stat().st_size > 0
+    index = list(csv.DictReader(io.StringIO((out / "index.csv").read_text())))
+    assert [r["job_id"] for r in index] == s["job_ids"]
+    for r in index:
+        folder = out / r["folder"]
+        assert r["folder"] == f"{r['job_id']}_override={r['override']}_specimen.seed=" \
+                              f"{r['specimen.seed']}"
+        assert (folder / "compression.png").exists() and (folder / "compression.svg").exists()
+        assert not (folder / "compression.pdf").exists()

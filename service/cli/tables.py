@@ -104,9 +104,12 @@ def table(columns, rows, title=None, keep=None, prefer=()):
     for r in cells:
         typer.echo(line([r[i] for i in shown]))
     if left:
-        typer.echo(f"({len(left)} column{'s' if len(left) != 1 else ''} left out to fit "
-                   f"{limit} characters: {', '.join(left)}; widen the terminal, or use "
-                   f"--json or --csv)")
+        import textwrap
+
+        typer.echo(textwrap.fill(
+            f"({len(left)} column{'s' if len(left) != 1 else ''} left out to fit {limit} "
+            f"characters: {', '.join(left)}; widen the terminal, or use --json or --csv)",
+            width=max(limit, 20), break_long_words=False, break_on_hyphens=False))
 
 
 def fields(pairs, title=None):
