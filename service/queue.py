@@ -459,7 +459,8 @@ def sweep_result_rows(conn, sweep_id, fields, compression=False):
     "fractal_after.B"), picked by the database from the summary JSON (json_each /
     json_array_elements), so that Python parses a few numbers, not 8 KB per job. A job
     without results has one row with vals None. With compression, also the summary's
-    `compression` curve (JSON text)."""
+    `compression` curve (JSON text). Rows as the driver gives them (attribute access;
+    params and vals as JSON text, or params decoded by the PostgreSQL driver)."""
     for f in fields:
         if not all(part.isidentifier() for part in f.split(".")):
             raise ValueError(f"not a field path: {f!r}")
@@ -484,15 +485,7 @@ def sweep_result_rows(conn, sweep_id, fields, compression=False):
         f"SELECT j.id, j.state, j.params, j.seq, j.result_checksum, {cols} FROM {source} "
         f"WHERE j.sweep_id = :s ORDER BY j.seq, j.id, {'w.k' if pg else 'w.key'}"),
         {"s": sweep_id})
-    names = list(rows.keys())
-    out, params = [], {}
-    for r in rows.all():
-        d = dict(zip(names, r))
-        p = d["params"]
-        if isinstance(p, str):  # parsed once per job
-            d["params"] = params.get(d["id"]) or params.setdefault(d["id"], json.loads(p))
-        out.append(d)
-    return out
+    return rows.all()
 
 
 def sweep_results_mark(conn, sweep_id):

@@ -20,14 +20,13 @@ NUMERIC = METRICS + ("n_warnings",)
 REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when varied
 
 
-# what the database picks from each wetting entry (queue.sweep_result_rows), in order
-FIELDS = {"sigma_v_mpa": "sigma_v_mpa", "kind": "kind", "converged": "converged",
-          **{m: m for m in METRICS if m not in ("fractal_B", "fractal_r2", "a_kn", "b_kn",
-                                                 "c_kn")},
-          "fractal_B": "fractal_after.B", "fractal_r2": "fractal_after.r2",
-          "a_kn": "fabric_fit_after.a_kn", "b_kn": "fabric_fit_after.b_kn",
-          "c_kn": "fabric_fit_after.c_kn"}
-PATHS = tuple(FIELDS.values())
+# what the database picks from each wetting entry (queue.sweep_result_rows), in the
+# order of the tidy columns from sigma_v_mpa to converged, then kind
+_PATH = {"fractal_B": "fractal_after.B", "fractal_r2": "fractal_after.r2",
+         "a_kn": "fabric_fit_after.a_kn", "b_kn": "fabric_fit_after.b_kn",
+         "c_kn": "fabric_fit_after.c_kn"}
+PATHS = ("sigma_v_mpa", *(_PATH.get(m, m) for m in METRICS), "converged", "kind")
+_LUBRICATION_NULL = tuple(METRICS.index(m) + 1 for m in BREAKAGE_ONLY)
 
 
 def read(conn, sweep_id, varied, compression=False):
@@ -38,31 +37,40 @@ def read(conn, sweep_id, varied, compression=False):
     return lean, rows(lean, varied)
 
 
+def _all_json(texts):
+    """Parse many JSON texts in one call (C speed), not one call each."""
+    return json.loads("[" + ",".join(texts) + "]")
+
+
 def rows(lean, varied):
     """Tidy rows of lean rows (queue.sweep_result_rows), in the sweep's order. A job
     without results (queued, running, failed) has one row with null metrics;
     breakage-only metrics are null on a lubrication run."""
-    names = list(FIELDS)
-    # one parse of every entry's values at once (C speed), not one per row
-    parsed = iter(json.loads("[" + ",".join(j["vals"] for j in lean if j.get("vals")) + "]"))
+    names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
+    empty = [None] * (len(PATHS) - 1)
+    params = {}
+    texts = {}
+    for j in lean:
+        p = j.params
+        if isinstance(p, str):
+            texts.setdefault(j.id, p)
+        else:
+            params[j.id] = p or {}
+    params.update(zip(texts, _all_json(texts.values())))
+    vals = iter(_all_json([j.vals for j in lean if j.vals]))
     out = []
     for j in lean:
-        params = j.get("params") or {}
-        r = {"job_id": j["id"], "state": j["state"]}
-        for p in varied:
-            r[p] = params.get(p)
-        vals = j.get("vals")
-        w = dict(zip(names, next(parsed))) if vals else {}
-        r["sigma_v_mpa"] = w.get("sigma_v_mpa")
-        for m in METRICS:
-            r[m] = w.get(m)
-        if w.get("kind") == "lubrication":
-            for m in BREAKAGE_ONLY:
-                r[m] = None
-        c = w.get("converged")
-        r["converged"] = None if c is None else bool(c)
-        r["n_warnings"] = j.get("n_warnings") if vals else None
-        out.append(r)
+        pv = params[j.id] or {}
+        if j.vals:
+            v = next(vals)
+            if v[-1] == "lubrication":
+                for k in _LUBRICATION_NULL:
+                    v[k] = None
+            out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
+                                        *v[:-1], j.n_warnings])))
+        else:
+            out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
+                                        *empty, None])))
     return out
 
 

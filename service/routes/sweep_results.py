@@ -34,14 +34,14 @@ def curves_of(jobs):
     """{job_id: compression curve} of the jobs with results (for compression_overlay)."""
     out = {}
     for j in jobs:
-        c = j.get("compression")
-        if c and j["id"] not in out:
-            out[j["id"]] = json.loads(c) if isinstance(c, str) else c
+        c = j.compression
+        if c and j.id not in out:
+            out[j.id] = json.loads(c) if isinstance(c, str) else c
     return out
 
 
 def with_results(jobs):
-    return {j["id"]: None for j in jobs if j.get("vals")}
+    return {j.id: None for j in jobs if j.vals}
 
 
 class Memo:
