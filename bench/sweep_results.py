@@ -144,7 +144,9 @@ def bench(tmp, database_url, backend, n_jobs):
         dt, r = timed(svc, f"{base}/results", params={"aggregate": "specimen.seed"})
         print(f"  GET /results?aggregate=specimen.seed {dt:6.2f} s  {len(r.json())} rows "
               f"(target < 2 s)")
-        names = [n for n in svc.get(f"{base}/plots").json()["plots"] if n.startswith("trend_")]
+        dt, r = timed(svc, f"{base}/plots")
+        names = [n for n in r.json()["plots"] if n.startswith("trend_")]
+        print(f"  GET /plots (names; reads the rows)   {dt:6.2f} s")
         total = 0.0
         for n in names:
             dt, r = timed(svc, f"{base}/plots/{n}.png")
