@@ -18,7 +18,7 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Guard, JsonGuard
 from .reads import version as _version
-from .routes import docs, jobs, results, sweeps
+from .routes import docs, jobs, results, sweep_results, sweeps
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -125,6 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(schedule_routes.router(app, settings))
     app.include_router(sweeps.router(app, settings))
     app.include_router(results.router(app, settings))
+    app.include_router(sweep_results.router(app, settings))
     from . import login, web  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
 
     web.install(app, settings)

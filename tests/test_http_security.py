@@ -127,10 +127,14 @@ def test_wrong_logins_are_rate_limited_per_address(tmp_path):
                                  "WETDEM_LOGIN_WINDOW_S": "3"}).start()
     try:
         with httpx.Client(base_url=svc.url, timeout=30) as c:
+            start = time.monotonic()
             codes = [c.post("/login", content=b"token=wrong", headers=FORM).status_code
                      for _ in range(300)]
-            assert codes[:10] == [401] * 10
-            assert set(codes[10:]) == {429}
+            elapsed = time.monotonic() - start
+            assert codes[:11] == [401] * 10 + [429]
+            assert set(codes) == {401, 429}
+            # at most 10 failures let through per 3 s window, however slow the machine
+            assert codes.count(401) <= 10 * (1 + int(elapsed / 3))
             r = c.post("/login", content=f"token={TOKEN}".encode(), headers=FORM)
             assert r.status_code == 429            # even the right token, until it lapses
             wait = int(r.headers["retry-after"])

@@ -1,0 +1,128 @@
+"""/v1/sweeps/{id}/results (tidy rows, ?aggregate=, ?format=csv) and the sweep figures
+/v1/sweeps/{id}/plots[/{name}.{png|svg|pdf}]."""
+
+import json
+import secrets
+import threading
+
+from fastapi import APIRouter, HTTPException, Query
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+
+from .. import queue, tidy
+from ..reads import get_sweep_or_404
+from .common import db_of, unprocessable
+
+MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
+
+
+def sweep_tidy(conn, sweep_id, compression=False):
+    """(varied paths, lean job rows, tidy rows) of a sweep (404 without it)."""
+    s = get_sweep_or_404(conn, sweep_id)
+    varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
+    jobs, rows = tidy.read(conn, sweep_id, varied, compression=compression)
+    return varied, jobs, rows
+
+
+def check_aggregate(aggregate, varied):
+    if aggregate not in varied:
+        raise unprocessable([(["query", "aggregate"],
+                              f"{aggregate} is not varied in this sweep "
+                              f"(varied: {', '.join(varied) or 'nothing'})")])
+
+
+def curves_of(jobs):
+    """{job_id: compression curve} of the jobs with results (for compression_overlay)."""
+    out = {}
+    for j in jobs:
+        c = j.compression
+        if c and j.id not in out:
+            out[j.id] = json.loads(c) if isinstance(c, str) else c
+    return out
+
+
+def with_results(jobs):
+    return {j.id: None for j in jobs if j.vals}
+
+
+class Memo:
+    """The last few tidy reads for figures, by (sweep, results mark): the figures of one
+    page load share one read."""
+
+    def __init__(self, size=4):
+        self.size, self.items, self.lock = size, {}, threading.Lock()
+
+    def get(self, key, make):
+        with self.lock:
+            if key in self.items:
+                return self.items[key]
+        value = make()
+        with self.lock:
+            self.items[key] = value
+            while len(self.items) > self.size:
+                self.items.pop(next(iter(self.items)))
+        return value
+
+
+def router(app, settings):
+    r = APIRouter(prefix="/v1/sweeps/{sweep_id}", tags=["sweeps"])
+    memo = Memo()
+
+    def results_mark(sweep_id):
+        with db_of(app).read() as conn:
+            get_sweep_or_404(conn, sweep_id)
+            return queue.sweep_results_mark(conn, sweep_id)
+
+    def for_figures(sweep_id, overlay, mark=None):
+        """(varied, lean rows, tidy rows), shared by the figure requests of one state."""
+        mark = mark or results_mark(sweep_id)
+
+        def read():
+            with db_of(app).read() as conn:
+                return sweep_tidy(conn, sweep_id, compression=overlay)
+
+        return memo.get((sweep_id, *mark, overlay), read)
+
+    @r.get("/results")
+    def sweep_results(sweep_id: str, format: str = Query("json", pattern="^(json|csv)$"),
+                      aggregate: str | None = None):
+        with db_of(app).read() as conn:
+            varied, _jobs, rows = sweep_tidy(conn, sweep_id)
+        if aggregate is not None:
+            check_aggregate(aggregate, varied)
+            rows = tidy.aggregate(rows, aggregate, varied)
+        if format == "csv":
+            cols = None if aggregate else (["job_id", "state", *varied, *tidy.COLUMNS[2:]])
+            return PlainTextResponse(tidy.to_csv(rows, cols), media_type="text/csv")
+        return JSONResponse(rows)
+
+    @r.get("/plots")
+    def sweep_plot_names(sweep_id: str):
+        from engine import sweep_plots
+
+        varied, jobs, rows = for_figures(sweep_id, overlay=False)
+        return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs))}
+
+    @r.get("/plots/{filename}")
+    def sweep_plot(sweep_id: str, filename: str):
+        from engine import sweep_plots
+
+        name, _, fmt = filename.rpartition(".")
+        if fmt not in MEDIA or not name:
+            raise HTTPException(404, f"no figure {filename!r}: ask for <name>.png, .svg "
+                                     f"or .pdf (names at /v1/sweeps/{sweep_id}/plots)")
+        overlay = name == "compression_overlay"
+        mark = results_mark(sweep_id)
+        cache = (settings.plots_dir / "sweeps" / sweep_id / "{}-{:.6f}".format(*mark)
+                 / f"{name}.{fmt}")
+        if not cache.exists():
+            varied, jobs, rows = for_figures(sweep_id, overlay, mark)
+            curves = curves_of(jobs) if overlay else with_results(jobs)
+            if name not in sweep_plots.plot_names(rows, varied, curves):
+                raise HTTPException(404, f"no figure {name!r} for sweep {sweep_id}")
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(f".{secrets.token_hex(4)}.tmp")
+            tmp.write_bytes(sweep_plots.render(name, rows, varied, fmt, curves))
+            tmp.replace(cache)
+        return FileResponse(cache, media_type=MEDIA[fmt])
+
+    return r
