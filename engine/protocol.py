@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from . import breakage as brk
+from . import snapshots
 from .analysis import coordination, void_ratio, wall_stresses
 from .dynamics import advance, contacts, critical_dt, energy, wall_contacts, wall_forces
 from .equilibrium import NonFiniteState, check_finite, unbalanced_force_ratio
@@ -135,6 +136,7 @@ class Context:
         self.scene = None
         self.snapshots = {}       # label -> scene dict (dry states at wetting stresses)
         self.states = {}          # label -> scene dict (for /states in the results)
+        self.snapshot_dir = None  # where engine/snapshots.py keeps [output] snapshots
         self.records = {"compression": [], "reference_compression": [], "wetting": [],
                         "quasi_static": {}, "warnings": [], "steps": 0}
         self.wall_seconds = 0.0   # accumulated over earlier sessions of a resumed run
@@ -249,6 +251,8 @@ def settle(ctx, sub, material, target, curve=None):
             row.update(step=int(ctx.scene.steps), round=int(sub.get("round", 0)),
                        unbalanced=float(ratio))
             curve.append(row)
+        done = st["held"] >= eq.consecutive_checks or st["taken"] >= eq.max_steps
+        snapshots.at_check(ctx, material, sub.get("round", 0), last=done)
         if st["held"] >= eq.consecutive_checks:
             break
         ctx.report(f"σv {sv / MPA:.3f} MPa, unbalanced {ratio:.2e}, "

@@ -185,8 +185,9 @@ def _write_dict(group, d):
             group.create_dataset(key, data=np.asarray(value))
 
 
-def write(path, spec_json, summary, prov, records, states, analyses):
-    """Write the results file atomically (path.tmp, then rename)."""
+def write(path, spec_json, summary, prov, records, states, analyses, extend=None):
+    """Write the results file atomically (path.tmp, then rename); extend(f), if given,
+    adds its groups (the snapshots) to the open file before the rename."""
     path = os.fspath(path)
     tmp = path + ".tmp"
     with h5py.File(tmp, "w") as f:
@@ -227,6 +228,8 @@ def write(path, spec_json, summary, prov, records, states, analyses):
                       "mean_fn", "mean_abs_ft"):
                 g.attrs[k] = an[k]
             g.attrs["love_weber"] = np.asarray(an["love_weber"])
+        if extend is not None:
+            extend(f)
     os.replace(tmp, path)
 
 

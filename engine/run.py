@@ -3,7 +3,7 @@
 import os
 
 from . import budget as work_budget
-from . import results
+from . import results, snapshots
 from .protocol import Context, run_stages
 from .spec import Experiment, canonical_json, load_spec, spec_hash
 from .state_io import CheckpointError, set_aside
@@ -36,13 +36,16 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
     ctx = Context(spec, progress, checkpoint)
     if checkpoint is not None and os.path.exists(checkpoint):
         ctx = _resume(ctx, canon, checkpoint, on_event)
+    resumed = checkpoint is not None and os.path.exists(checkpoint)  # unreadable: set aside
+    snapshots.prepare(ctx, snapshots.directory(out_path, checkpoint), resumed)
     run_stages(ctx)
     analyses = {label: results.analyze_state(st) for label, st in ctx.states.items()}
     timing = {"wall_seconds": ctx.elapsed(), "steps": int(ctx.records["steps"])}
     summary = results.build_summary(digest, ctx.records, analyses, timing,
                                     spec.protocol.reference_curve)
     results.write(out_path, canon, summary, results.provenance(spec, digest, timing),
-                  ctx.records, ctx.states, analyses)
+                  ctx.records, ctx.states, analyses, extend=snapshots.copy_into(ctx))
+    snapshots.cleanup(ctx)
     if checkpoint is not None and os.path.exists(checkpoint):
         os.remove(checkpoint)
     if progress is not None:

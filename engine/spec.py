@@ -20,6 +20,8 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from . import particles_csv as pcsv
 from . import spec_limits as limits
 
+from .output_spec import Output
+
 __all__ = ["Experiment", "SpecError", "canonical_json", "load_spec", "spec_hash"]
 
 NonNegative = Annotated[float, Field(ge=0)]
@@ -188,6 +190,7 @@ class Experiment(_Strict):
     material: Material = Material()
     protocol: Protocol = Protocol()
     numerics: Numerics = Numerics()
+    output: Output = Output()  # output-only (engine/output_spec.py): hashed only when on
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -277,8 +280,11 @@ def load_spec(source):
 
 
 def canonical_json(experiment):
-    """Sorted keys, defaults filled in, no whitespace: the spec's identity."""
+    """Sorted keys, defaults filled in, no whitespace: the spec's identity. `output` is
+    left out when it records nothing, so such specs keep their hash."""
     data = experiment.model_dump(mode="json")
+    if not experiment.output.records():
+        data.pop("output", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
