@@ -38,6 +38,20 @@ def group_name(kind, sigma):
     return f"wet_{sigma / MPA:.3f}MPa" if kind == "wet" else kind
 
 
+def resolve(stage, sigma_mpa=None):
+    """The group of a stage given as the CLI and the API name it: ("wet", 1.2) →
+    wet_1.200MPa; ("compress" | "reference", None) → itself. ValueError otherwise."""
+    if stage == "wet":
+        if sigma_mpa is None:
+            raise ValueError("stage 'wet' needs sigma (the wetting stress in MPa)")
+        return group_name("wet", float(sigma_mpa) * MPA)
+    if stage in ("compress", "reference"):
+        if sigma_mpa is not None:
+            raise ValueError(f"stage {stage!r} takes no sigma (one group for the ramp)")
+        return stage
+    raise ValueError(f"stage must be compress, wet or reference, not {stage!r}")
+
+
 def directory(out_path, checkpoint_path):
     if checkpoint_path is not None:
         return Path(os.fspath(checkpoint_path) + ".snapshots")
@@ -157,18 +171,25 @@ def groups(path):
 
 def read(path, group):
     """The snapshots of one group in time order: a list of dicts with x, y, r, vx, vy,
-    omega, box, contacts{…}, wall_contacts{…} and the attributes (t, steps, check, round,
-    stable, sigma_v_mpa, e, n_particles)."""
+    omega, box, contacts{i, j, fn, ft}, wall_contacts{p, wall, fn, ft} and the
+    attributes (t, steps, check, round, stable, sigma_v_mpa, e, n_particles)."""
+    return list(iterate(path, group))
+
+
+def iterate(path, group, fields=None):
+    """The same, one snapshot at a time (only `fields` of them, if given)."""
     with h5py.File(os.fspath(path), "r") as f:
         if "snapshots" not in f or group not in f["snapshots"]:
-            raise KeyError(group)
+            raise KeyError(f"no snapshots {group!r} in {path}")
         g = f["snapshots"][group]
-        return [_read_frame(g[str(k)]) for k in range(len(g))]
+        for k in range(len(g)):
+            yield _read_frame(g[str(k)], fields)
 
 
-def _read_frame(g):
-    d = {k: g[k][()] for k in ARRAYS + ("box",)}
+def _read_frame(g, fields=None):
+    d = {k: g[k][()] for k in ARRAYS + ("box",) if fields is None or k in fields}
     for sub in ("contacts", "wall_contacts"):
-        d[sub] = {k: v[()] for k, v in g[sub].items()}
+        if fields is None or sub in fields:
+            d[sub] = {k: v[()] for k, v in g[sub].items()}
     d.update({k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()})
     return d

@@ -1,0 +1,171 @@
+"""Exports (ParaView .vtp/.pvd read back with VTK, LAMMPS dumps read back with a parser
+written against the LAMMPS `dump` documentation) and movies (frames counted with
+ffprobe and pillow), from a small breakage run with snapshots."""
+
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+import engine
+from engine import export, movie, results, snapshots
+
+SPEC = {
+    "specimen": {"radii_mm": [5.0, 4.0, 3.0], "fractions": [1, 1, 1], "count": 16,
+                 "width_mm": 30.0, "seed": 2},
+    "material": {"friction": 0.286, "breakage": {"ref_strength_mpa": 10.0}},
+    "protocol": {"wet_at_mpa": [0.6], "ramp_increment_mpa": 0.3,
+                 "wetting": {"kind": "breakage", "ref_strength_mpa": 1.0},
+                 "equilibrium": {"tolerance": 3e-3}},
+    "output": {"snapshot_every_checks": 60, "snapshot_stages": ["compress", "wet"]},
+}
+WET = "wet_0.600MPa"
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exports") / "brk.h5"
+    summary = engine.run(SPEC, out)
+    assert summary["wetting"][0]["n_breakage_events"] > 0
+    return out
+
+
+def read_vtp(path):
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    return reader.GetOutput(), vtk_to_numpy
+
+
+def test_vtk_export_reads_back(run, tmp_path):
+    written = export.export(run, tmp_path, "vtk")
+    assert set(export.series(run)) == {"states", "compress", WET}
+    for name in ("states", "compress", WET):
+        # Given the .pvd of a series, Then it lists every frame in time order
+        entries = ET.parse(tmp_path / f"{name}.pvd").getroot().find("Collection")
+        files = [d.get("file") for d in entries]
+        times = [float(d.get("timestep")) for d in entries]
+        frames = list(export.frames(run, name))
+        assert len(files) == len(frames) and times == sorted(times)
+        assert len(set(times)) == len(times)
+        if name != "states":
+            assert times == [f["t"] for f in frames]
+        contacts = [d.get("file") for d in
+                    ET.parse(tmp_path / f"{name}_contacts.pvd").getroot().find("Collection")]
+        assert len(contacts) == len(files)
+        for file, cfile, fr in zip(files, contacts, frames):
+            assert file in written and cfile in written
+            # each .vtp: one point per particle of that state, its radii, velocities
+            poly, to_np = read_vtp(tmp_path / file)
+            n = len(fr["r"])
+            assert poly.GetNumberOfPoints() == n and poly.GetNumberOfVerts() == n
+            pd = poly.GetPointData()
+            assert np.array_equal(to_np(pd.GetArray("radius")), fr["r"])
+            np.testing.assert_allclose(to_np(pd.GetArray("diameter_mm")), 2e3 * fr["r"])
+            v = to_np(pd.GetArray("velocity"))
+            assert v.shape == (n, 3)
+            assert np.array_equal(v[:, 0], fr["vx"]) and np.array_equal(v[:, 1], fr["vy"])
+            assert np.array_equal(to_np(pd.GetArray("omega")), fr["omega"])
+            xyz = to_np(poly.GetPoints().GetData())
+            assert np.array_equal(xyz[:, 0], fr["x"]) and not xyz[:, 2].any()
+            # the contact network: one line per contact between the two centres
+            lines, _ = read_vtp(tmp_path / cfile)
+            c = fr["contacts"]
+            assert lines.GetNumberOfLines() == len(c["i"])
+            assert np.array_equal(to_np(lines.GetCellData().GetArray("fn")), c["fn"])
+            assert np.array_equal(to_np(lines.GetCellData().GetArray("ft")), c["ft"])
+            conn = to_np(lines.GetLines().GetConnectivityArray()).reshape(-1, 2)
+            assert np.array_equal(conn[:, 0], c["i"]) and np.array_equal(conn[:, 1], c["j"])
+    # the named states are those of the results file, with their particle counts
+    res = results.load(run)
+    poly, _ = read_vtp(tmp_path / "states/0.600MPa_after.vtp")
+    assert poly.GetNumberOfPoints() == len(res.states["0.600MPa_after"]["r"]) > 16
+
+
+def parse_lammps_dump(text):
+    """Frames of a LAMMPS text dump (docs: `dump atom/custom` — ITEM: TIMESTEP, ITEM:
+    NUMBER OF ATOMS, ITEM: BOX BOUNDS with 3 lines of lo hi, ITEM: ATOMS <columns> with
+    one line per atom)."""
+    lines = text.splitlines()
+    frames, k = [], 0
+    while k < len(lines):
+        assert lines[k] == "ITEM: TIMESTEP"
+        step = int(lines[k + 1])
+        assert lines[k + 2] == "ITEM: NUMBER OF ATOMS"
+        n = int(lines[k + 3])
+        assert lines[k + 4].startswith("ITEM: BOX BOUNDS")
+        flags = lines[k + 4].split()[3:]
+        bounds = [tuple(map(float, lines[k + 5 + d].split())) for d in range(3)]
+        assert lines[k + 8].startswith("ITEM: ATOMS ")
+        columns = lines[k + 8].split()[2:]
+        rows = np.array([list(map(float, ln.split())) for ln in lines[k + 9:k + 9 + n]])
+        frames.append({"step": step, "n": n, "flags": flags, "bounds": bounds,
+                       "atoms": {c: rows[:, m] for m, c in enumerate(columns)}})
+        k += 9 + n
+    return frames
+
+
+def test_lammps_dump_reads_back(run, tmp_path):
+    written = export.export(run, tmp_path, "lammps-dump", only=[WET, "states"])
+    assert written == [f"{WET}.dump", "states.dump"]
+    for name in (WET, "states"):
+        frames = list(export.frames(run, name))
+        dump = parse_lammps_dump((tmp_path / f"{name}.dump").read_text())
+        assert len(dump) == len(frames)
+        for d, fr in zip(dump, frames):
+            assert d["step"] == fr["steps"] and d["n"] == len(fr["r"])
+            assert d["flags"] == ["ff", "ff", "pp"]
+            assert list(d["atoms"]) == ["id", "type", "x", "y", "z", "radius", "vx", "vy",
+                                        "vz"]
+            a = d["atoms"]
+            assert np.array_equal(a["id"], np.arange(1, d["n"] + 1))
+            assert np.array_equal(a["radius"], fr["r"])   # %.17g: exact round trip
+            assert np.array_equal(a["x"], fr["x"]) and np.array_equal(a["vy"], fr["vy"])
+            assert not a["z"].any() and not a["vz"].any()
+            (x0, x1), (y0, y1) = d["bounds"][0], d["bounds"][1]
+            assert (x0, x1, y0, y1) == tuple(float(v) for v in fr["box"])
+            assert a["x"].min() > x0 and a["y"].max() < y1
+
+
+def test_export_rejects_unknown_series_and_format(run, tmp_path):
+    with pytest.raises(KeyError, match="wet_9.000MPa"):
+        export.export(run, tmp_path, "vtk", only=["wet_9.000MPa"])
+    with pytest.raises(ValueError, match="format"):
+        export.export(run, tmp_path, "xyz")
+
+
+@pytest.mark.skipif(shutil.which("ffprobe") is None, reason="ffmpeg is not installed")
+def test_mp4_has_one_frame_per_snapshot(run, tmp_path):
+    out = tmp_path / "collapse.mp4"
+    seen = []
+    n = movie.render(run, out, WET, force_chains=True, progress=lambda d, t: seen.append(d))
+    assert n == snapshots.groups(run)[WET] and seen == list(range(1, n + 1))
+    probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams",
+                            "v:0", "-show_entries", "stream=nb_read_frames,codec_name",
+                            "-of", "default=noprint_wrappers=1", str(out)],
+                           capture_output=True, text=True, check=True).stdout
+    assert f"nb_read_frames={n}" in probe and "codec_name=h264" in probe
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_gif_has_one_frame_per_snapshot(run, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "compress.gif"
+    n = movie.render(run, out, "compress", color_by="speed")
+    with Image.open(out) as im:
+        assert im.n_frames == n == snapshots.groups(run)["compress"] > 1
+
+
+def test_movie_command_reports_errors(run, tmp_path):
+    err = tmp_path / "err.txt"
+    assert movie.main([str(run), "--stage", "wet", "--sigma", "0.9", "--out",
+                       str(tmp_path / "x.mp4"), "--error-file", str(err)]) == 1
+    assert "wet_0.900MPa" in err.read_text()
+    with pytest.raises(ValueError, match="needs sigma"):
+        snapshots.resolve("wet")
