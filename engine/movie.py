@@ -90,7 +90,7 @@ def render(path, out, group, color_by="size", force_chains=False, fps=12,
     into `out` (.mp4 or .gif), one frame per snapshot; returns the number of frames.
     progress(done, total) is called after each frame. Writes out.tmp<suffix>, renamed
     when complete."""
-    from matplotlib.collections import EllipseCollection, LineCollection
+    from matplotlib.collections import EllipseCollection
     from matplotlib.patches import Rectangle
 
     out = Path(out)

@@ -15,6 +15,7 @@ from . import metrics, queue, schedules, security
 from .db import Database
 from .reads import version as _version
 from .routes import jobs, results, sweeps
+from .routes import exports
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -100,6 +101,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(schedule_routes.router(app, settings))
     app.include_router(sweeps.router(app, settings))
     app.include_router(results.router(app, settings))
+    app.include_router(exports.router(app, settings))
     from . import web  # the HTML pages (/, /sweeps/…, /jobs/…, /login) and /static
 
     web.install(app, settings)

@@ -1,0 +1,147 @@
+"""The export and movie routes on a real service (uvicorn, a worker process, SQLite):
+zips that read back, movies rendered in a background process while the API answers,
+cached by result checksum, and the 4xx of bad queries."""
+
+import io
+import json
+import shutil
+import subprocess
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from service_harness import Service, tiny_spec
+from test_exports import parse_lammps_dump, read_vtp
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory):
+    s = Service(tmp_path_factory.mktemp("svc")).start()
+    snap = tiny_spec(1, wetting={"kind": "lubrication", "friction": 0.286})
+    snap["output"] = {"snapshot_every_checks": 5, "snapshot_stages": ["wet"]}
+    ids = []
+    for spec in (snap, tiny_spec(2)):
+        r = s.post("/v1/jobs", {"spec": spec})
+        assert r.status_code == 201, r.text
+        ids.append(r.json()["id"])
+    s.start_worker(concurrency=2, burst=True)
+    for jid in ids:
+        assert s.wait_job(jid, timeout=300)["state"] == "succeeded"
+    yield s, ids[0], ids[1]
+    s.stop()
+
+
+def test_vtk_and_lammps_exports_are_zips_that_read_back(svc, tmp_path):
+    s, jid, _ = svc
+    r = s.get(f"/v1/jobs/{jid}/export", params={"format": "vtk"})
+    assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
+    z = zipfile.ZipFile(io.BytesIO(r.content))
+    names = z.namelist()
+    assert f"{jid}/states.pvd" in names and f"{jid}/wet_0.100MPa.pvd" in names
+    z.extractall(tmp_path)
+    h5 = tmp_path / "r.h5"
+    h5.write_bytes(s.get(f"/v1/jobs/{jid}/hdf5").content)
+    from engine import snapshots
+
+    frames = snapshots.read(h5, "wet_0.100MPa")
+    vtps = sorted(n for n in names if n.startswith(f"{jid}/wet_0.100MPa/")
+                  and not n.endswith("_contacts.vtp"))
+    assert len(vtps) == len(frames) > 1
+    poly, to_np = read_vtp(tmp_path / vtps[-1])
+    assert np.array_equal(to_np(poly.GetPointData().GetArray("radius")), frames[-1]["r"])
+    # the same result again comes from the cache, byte for byte
+    assert s.get(f"/v1/jobs/{jid}/export", params={"format": "vtk"}).content == r.content
+    # one series, as a LAMMPS dump
+    r = s.get(f"/v1/jobs/{jid}/export",
+              params={"format": "lammps-dump", "stage": "wet", "sigma": 0.1})
+    assert r.status_code == 200
+    z = zipfile.ZipFile(io.BytesIO(r.content))
+    assert z.namelist() == [f"{jid}/wet_0.100MPa.dump"]
+    dump = parse_lammps_dump(z.read(f"{jid}/wet_0.100MPa.dump").decode())
+    assert [d["n"] for d in dump] == [len(f["r"]) for f in frames]
+
+
+@pytest.mark.parametrize("params, loc", [
+    ({"format": "xyz"}, ["query", "format"]),
+    ({"format": "vtk", "stage": "dry"}, ["query", "stage"]),
+    ({"format": "vtk", "stage": "wet"}, ["query", "sigma"]),
+    ({"format": "vtk", "sigma": 0.1}, ["query", "stage"]),
+    ({"format": "vtk", "stage": "wet", "sigma": -1}, ["query", "sigma"]),
+    ({"format": "vtk", "stage": "compress", "sigma": 0.1}, ["query", "sigma"]),
+])
+def test_bad_export_queries_name_the_field(svc, params, loc):
+    s, jid, _ = svc
+    r = s.get(f"/v1/jobs/{jid}/export", params=params)
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"] == loc
+
+
+def test_missing_snapshots_and_jobs_are_404(svc):
+    s, jid, plain = svc
+    r = s.get(f"/v1/jobs/{plain}/movie.mp4", params={"stage": "wet", "sigma": 0.1})
+    assert r.status_code == 404 and "snapshot_every_checks" in r.json()["detail"]
+    r = s.get(f"/v1/jobs/{jid}/movie.mp4", params={"stage": "wet", "sigma": 0.4})
+    assert r.status_code == 404 and "wet_0.100MPa" in r.json()["detail"]
+    assert s.get("/v1/jobs/jnope/export", params={"format": "vtk"}).status_code == 404
+    assert s.get(f"/v1/jobs/{jid}/movie.avi", params={"sigma": 0.1}).status_code == 422
+    r = s.get(f"/v1/jobs/{jid}/movie.mp4", params={"sigma": 0.1, "color_by": "mass"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "color_by"]
+
+
+def fetch_movie(s, url, params, timeout=240):
+    """Poll like a client: 202 + Retry-After until 200; the API answers meanwhile."""
+    first = s.get(url, params=params)
+    assert first.status_code == 202, first.text
+    assert first.headers["retry-after"] == "2" and first.json()["state"] == "rendering"
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        t0 = time.perf_counter()
+        assert s.get("/healthz").status_code == 200
+        assert time.perf_counter() - t0 < 2.0       # the render is not in this process
+        r = s.get(url, params=params)
+        if r.status_code == 200:
+            return r
+        assert r.status_code == 202, r.text
+        time.sleep(0.5)
+    raise TimeoutError(url)
+
+
+@pytest.mark.skipif(shutil.which("ffprobe") is None, reason="ffmpeg is not installed")
+def test_movie_is_rendered_in_the_background_and_cached(svc, tmp_path):
+    s, jid, _ = svc
+    params = {"stage": "wet", "sigma": 0.1, "force_chains": "true"}
+    url = f"/v1/jobs/{jid}/movie.mp4"
+    r = fetch_movie(s, url, params)
+    assert r.headers["content-type"] == "video/mp4"
+    out = tmp_path / "m.mp4"
+    out.write_bytes(r.content)
+    h5 = tmp_path / "r.h5"
+    h5.write_bytes(s.get(f"/v1/jobs/{jid}/hdf5").content)
+    from engine import snapshots
+
+    n = snapshots.groups(h5)["wet_0.100MPa"]
+    probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams",
+                            "v:0", "-show_entries", "stream=nb_read_frames", "-of",
+                            "json", str(out)], capture_output=True, text=True, check=True)
+    assert int(json.loads(probe.stdout)["streams"][0]["nb_read_frames"]) == n
+    # cached by the result's checksum: at once, the same bytes; HEAD says it is there
+    job = s.get(f"/v1/jobs/{jid}").json()
+    cached = list((s.data_dir / "movies" / job["result_checksum"]).glob("*.mp4"))
+    assert [p.name for p in cached] == ["wet_0.100MPa_size_chains.mp4"]
+    again = s.get(url, params=params)
+    assert again.status_code == 200 and again.content == r.content
+    assert s.client.head(url, params=params).status_code == 200
+
+
+def test_gif_movie(svc):
+    from PIL import Image
+
+    s, jid, _ = svc
+    r = fetch_movie(s, f"/v1/jobs/{jid}/movie.gif", {"stage": "wet", "sigma": 0.1})
+    assert r.headers["content-type"] == "image/gif"
+    with Image.open(io.BytesIO(r.content)) as im:
+        assert im.n_frames > 1
