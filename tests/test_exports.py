@@ -169,3 +169,24 @@ def test_movie_command_reports_errors(run, tmp_path):
     assert "wet_0.900MPa" in err.read_text()
     with pytest.raises(ValueError, match="needs sigma"):
         snapshots.resolve("wet")
+
+
+def test_cli_export_and_movie_of_a_local_file(run, tmp_path):
+    import sys
+
+    def wetdem(*args):
+        return subprocess.run([sys.executable, "-m", "service.cli", *args],
+                              capture_output=True, text=True, timeout=300)
+
+    p = wetdem("export", str(run), "--format", "lammps-dump", "--out", str(tmp_path / "d"))
+    assert p.returncode == 0, p.stderr
+    assert sorted(f.name for f in (tmp_path / "d").iterdir()) == [
+        "compress.dump", "states.dump", f"{WET}.dump"]
+    assert "100 %" in p.stderr                         # the progress (not a terminal)
+    p = wetdem("movie", str(run), "--stage", "compress", "--out", str(tmp_path / "c.gif"))
+    assert p.returncode == 0, p.stderr
+    assert "frames" in p.stderr and (tmp_path / "c.gif").exists()
+    p = wetdem("movie", str(run), "--stage", "wet", "--out", str(tmp_path / "c.gif"))
+    assert p.returncode == 2 and "needs sigma" in p.stderr
+    p = wetdem("movie", str(tmp_path / "nope.h5"), "--sigma", "1", "--out", "x.mp4")
+    assert p.returncode == 2 and "no such results file" in p.stderr

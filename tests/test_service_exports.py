@@ -145,3 +145,39 @@ def test_gif_movie(svc):
     assert r.headers["content-type"] == "image/gif"
     with Image.open(io.BytesIO(r.content)) as im:
         assert im.n_frames > 1
+
+
+# ---------------------------------------------------------------- the command line
+
+
+def wetdem(*args, url=None):
+    import sys
+
+    from service_harness import ROOT
+
+    cmd = [sys.executable, "-m", "service.cli", *args] + (["--url", url] if url else [])
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def test_cli_export_and_movie_of_a_job(svc, tmp_path):
+    s, jid, plain = svc
+    p = wetdem("export", jid, "--format", "vtk", "--out", str(tmp_path / "vtk"), url=s.url)
+    assert p.returncode == 0, p.stderr
+    assert str(tmp_path / "vtk" / "wet_0.100MPa.pvd") in p.stdout.split()
+    assert (tmp_path / "vtk" / "states" / "initial.vtp").exists()
+    p = wetdem("export", jid, "--format", "lammps-dump", "--stage", "wet", "--sigma", "0.1",
+               "--out", str(tmp_path / "lmp"), url=s.url)
+    assert p.returncode == 0, p.stderr
+    assert [f.name for f in (tmp_path / "lmp").iterdir()] == ["wet_0.100MPa.dump"]
+    p = wetdem("movie", jid, "--sigma", "0.1", "--color-by", "speed", "--out",
+               str(tmp_path / "m.gif"), url=s.url)
+    assert p.returncode == 0, p.stderr
+    from PIL import Image
+
+    with Image.open(tmp_path / "m.gif") as im:
+        assert im.n_frames > 1
+    # no snapshots in the other job: not found; a bad option: bad input
+    p = wetdem("movie", plain, "--sigma", "0.1", "--out", str(tmp_path / "x.gif"), url=s.url)
+    assert p.returncode == 4 and "snapshot_every_checks" in p.stderr
+    p = wetdem("export", jid, "--format", "xyz", "--out", str(tmp_path / "x"), url=s.url)
+    assert p.returncode == 2 and "--format" in p.stderr

@@ -2,8 +2,8 @@
 `run`, `plot FILE`, `version`), server.py (`serve`, `worker`, `up`), client_cmds.py
 (httpx against --url, default WETDEM_URL or http://127.0.0.1:8000: `submit`, `ls`,
 `show`, `wait`, `results`, `plot ID`, `download`, `cancel`, `retry`), schedules.py
-(`schedule …`); tables.py and progress.py render, common.py holds the shared options,
-the service connection and the exit statuses.
+(`schedule …`), viz.py (`export`, `movie`); tables.py and progress.py render, common.py
+holds the shared options, the service connection and the exit statuses.
 
 Progress and logs go to stderr, results to stdout (a table on a terminal, tab-separated
 lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
@@ -18,7 +18,7 @@ from typing import Annotated
 
 import typer
 
-from . import client_cmds, local, schedules, server
+from . import client_cmds, local, schedules, server, viz
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar
@@ -51,6 +51,7 @@ for part in (local.app, server.app, client_cmds.app, schedules.app):
 app.add_typer(local.app)
 app.add_typer(server.app)
 app.add_typer(client_cmds.app)
+app.add_typer(viz.app)
 app.add_typer(schedules.app, name="schedule")
 
 

@@ -1,0 +1,211 @@
+"""`wetdem export` and `wetdem movie`: a run's states and snapshots for ParaView and
+OVITO, and movies of its snapshots — from a local results file (engine.export,
+engine.movie, with a progress bar) or from a job of the service (its export and movie
+routes)."""
+
+import io
+import sys
+import time
+import zipfile
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import (EXIT_BAD_INPUT, EXIT_NOT_FOUND, EXIT_TIMEOUT, UrlOption, connect, err,
+                     looks_like_id)
+
+app = typer.Typer()
+
+StageOption = Annotated[str | None, typer.Option(
+    "--stage", help="a snapshot series: compress, wet (with --sigma) or reference")]
+SigmaOption = Annotated[float | None, typer.Option(
+    "--sigma", help="the wetting stress of --stage wet [MPa]")]
+
+
+class Bar:
+    """A progress bar on a terminal stderr (rich), else a line per 10 %."""
+
+    def __init__(self, what):
+        self.what, self.live, self.last = what, sys.stderr.isatty(), -1
+
+    def __enter__(self):
+        if self.live:
+            from rich.console import Console
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                       TimeElapsedColumn, TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn(self.what), BarColumn(), MofNCompleteColumn(),
+                                TimeElapsedColumn(), TimeRemainingColumn(),
+                                console=Console(stderr=True), transient=True)
+            self.bar.start()
+            self.task = self.bar.add_task(self.what, total=None)
+        return self
+
+    def __call__(self, done, total):
+        if self.live:
+            self.bar.update(self.task, completed=done, total=total)
+            return
+        tenth = int(10 * done / total) if total else 0
+        if tenth != self.last:
+            self.last = tenth
+            err(f"{self.what}: {done}/{total} ({100 * done / max(total, 1):.0f} %)")
+
+    def __exit__(self, *exc):
+        if self.live:
+            self.bar.stop()
+
+
+def _group(stage, sigma):
+    from engine import snapshots
+
+    if stage is None and sigma is None:
+        return None
+    try:
+        return snapshots.resolve(stage or "wet", sigma)
+    except ValueError as exc:
+        err(f"error: {exc}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _local(path):
+    """A local results file, or None if the argument is a job ID."""
+    p = Path(path)
+    if p.exists():
+        return p
+    if looks_like_id(path):
+        return None
+    err(f"error: no such results file: {path} (nor a job ID: those start with j)")
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+@app.command()
+def export(
+    job_or_file: Annotated[str, typer.Argument(
+        metavar="JOB_OR_FILE", help="a job ID of the service, or a local HDF5 results file")],
+    out: Annotated[Path, typer.Option("--out", help="the directory to write")],
+    format: Annotated[str, typer.Option(
+        "--format", help="vtk (ParaView: .vtp + .pvd) or lammps-dump (OVITO)")] = "vtk",
+    stage: StageOption = None,
+    sigma: SigmaOption = None,
+    url: UrlOption = None,
+):
+    """Write a run's states and snapshots for ParaView (vtk) or OVITO (lammps-dump).
+
+    vtk: OUT/<series>.pvd (open it in ParaView) with one .vtp per state or snapshot
+    (point data radius, velocity, omega, diameter_mm) and OUT/<series>_contacts.pvd (the
+    contact network as lines, cell data fn, ft). lammps-dump: OUT/<series>.dump. Series:
+    `states` and each snapshot group (compress, wet_<σ>MPa, reference); --stage/--sigma
+    pick one.
+    """
+    from engine import export as ex
+
+    if format not in ex.FORMATS:
+        err(f"error: --format must be one of {', '.join(ex.FORMATS)}, not {format!r}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    group = _group(stage, sigma)
+    path = _local(job_or_file)
+    if path is None:
+        params = {"format": format}
+        if group is not None:
+            params.update(stage=stage or "wet", **({"sigma": sigma} if sigma else {}))
+        with connect(url) as c:
+            err(f"exporting job {job_or_file} on the service …")
+            resp = c._send("GET", f"/v1/jobs/{job_or_file}/export", params=params)
+        prefix = f"{job_or_file}/"
+        with zipfile.ZipFile(io.BytesIO(resp.content)) as z:
+            names = [n for n in z.namelist() if n.startswith(prefix)]
+            for n in names:
+                target = out / n[len(prefix):]
+                target.parent.mkdir(parents=True, exist_ok=True)
+                target.write_bytes(z.read(n))
+        files = [n[len(prefix):] for n in names]
+    else:
+        try:
+            with Bar(f"export {format}") as bar:
+                files = ex.export(path, out, format, only=None if group is None else [group],
+                                  progress=bar)
+        except KeyError as exc:
+            err(f"error: {exc.args[0]}")
+            raise typer.Exit(EXIT_NOT_FOUND)
+    for f in files:
+        if f.endswith((".pvd", ".dump")):
+            typer.echo(str(out / f))
+    err(f"{len(files)} files in {out}")
+
+
+@app.command()
+def movie(
+    job_or_file: Annotated[str, typer.Argument(
+        metavar="JOB_OR_FILE", help="a job ID of the service, or a local HDF5 results file")],
+    out: Annotated[Path, typer.Option("--out", help="the movie to write: .mp4 or .gif")],
+    stage: Annotated[str, typer.Option(
+        "--stage", help="the snapshot series: compress, wet (with --sigma) or "
+                        "reference")] = "wet",
+    sigma: SigmaOption = None,
+    color_by: Annotated[str, typer.Option(
+        "--color-by", help="size (diameter), speed or omega")] = "size",
+    force_chains: Annotated[bool, typer.Option(
+        "--force-chains", help="draw the normal forces as lines")] = False,
+    fps: Annotated[int, typer.Option("--fps", min=1, max=120)] = 12,
+    timeout: Annotated[float, typer.Option(
+        "--timeout", help="how long to wait for the service's render [s]")] = 3600.0,
+    url: UrlOption = None,
+):
+    """Render a movie of a run's snapshots (one frame per snapshot).
+
+    The disks coloured by size or a chosen field, force chains optional, σv, e and the
+    particle count in the corner. MP4 needs ffmpeg; GIF needs only pillow. For a job of
+    the service, the service renders it (in the background, once per result) and this
+    waits for it.
+    """
+    from engine import movie as mv
+    from engine import snapshots
+
+    if out.suffix not in mv.FORMATS:
+        err(f"error: --out must end in .mp4 or .gif, not {out.name!r}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    if color_by not in mv.COLOR_BY:
+        err(f"error: --color-by must be one of {', '.join(mv.COLOR_BY)}, not {color_by!r}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    group = _group(stage, sigma)
+    path = _local(job_or_file)
+    if path is None:
+        _remote_movie(job_or_file, out, stage, sigma, color_by, force_chains, timeout, url)
+        return
+    have = snapshots.groups(path)
+    if group not in have:
+        err(f"error: {path} has no snapshots {group!r} (it has: "
+            f"{', '.join(have) or 'none: run with [output] snapshot_every_checks'})")
+        raise typer.Exit(EXIT_NOT_FOUND)
+    try:
+        with Bar(f"movie {group}") as bar:
+            n = mv.render(path, out, group, color_by, force_chains, fps, progress=bar)
+    except RuntimeError as exc:   # no ffmpeg
+        err(f"error: {exc}")
+        raise typer.Exit(EXIT_BAD_INPUT)
+    err(f"{n} frames")
+    typer.echo(str(out))
+
+
+def _remote_movie(job_id, out, stage, sigma, color_by, force_chains, timeout, url):
+    from .common import write_atomic
+
+    params = {"stage": stage, "color_by": color_by, "force_chains": str(force_chains).lower()}
+    if sigma is not None:
+        params["sigma"] = sigma
+    route = f"/v1/jobs/{job_id}/movie{out.suffix}"
+    deadline = time.monotonic() + timeout
+    with connect(url) as c:
+        while True:
+            resp = c._send("GET", route, params=params)
+            if resp.status_code == 200:
+                break
+            if time.monotonic() > deadline:
+                err(f"error: the movie was still rendering after {timeout:.0f} s")
+                raise typer.Exit(EXIT_TIMEOUT)
+            err("the service is rendering the movie …")
+            time.sleep(float(resp.headers.get("retry-after", 2)))
+    write_atomic(out, resp.content)
+    err(f"{len(resp.content)} bytes")
+    typer.echo(str(out))
