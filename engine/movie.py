@@ -58,12 +58,12 @@ def _figure(limits):
     pad = 0.03 * max(xmax - xmin, ymax - ymin)
     aspect = (ymax - ymin + 2 * pad) / (xmax - xmin + 2 * pad)
     # axes 75 % of the width (colour bar beside it); even pixel sizes for yuv420p
-    h_px = int(round(WIDTH_PX * 0.75 * aspect / 0.84 / 2)) * 2
+    h_px = int(round(WIDTH_PX * 0.72 * aspect / 0.81 / 2)) * 2
     h_px = max(240, min(h_px, 1600))
     fig = Figure(figsize=(WIDTH_PX / DPI, h_px / DPI), dpi=DPI)
     FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.1, 0.08, 0.72, 0.84))
-    cax = fig.add_axes((0.86, 0.08, 0.03, 0.84))
+    ax = fig.add_axes((0.1, 0.07, 0.72, 0.81))
+    cax = fig.add_axes((0.86, 0.07, 0.03, 0.81))
     ax.set_xlim(xmin - pad, xmax + pad)
     ax.set_ylim(ymin - pad, ymax + pad)
     ax.set_aspect("equal", adjustable="box")
@@ -106,11 +106,10 @@ def render(path, out, group, color_by="size", force_chains=False, fps=12,
     # the artists of one frame; the disks and chains are replaced at every frame
     box = Rectangle((0, 0), 1, 1, fill=False, ec="k", lw=1.2, zorder=4)
     ax.add_patch(box)
-    text = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left",
-                   fontsize=8, family="monospace", zorder=6,
-                   bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8, "lw": 0.5})
+    # σv, e, the particle count (and round, time) in the top left corner of the frame
+    text = fig.text(0.015, 0.99, "", va="top", ha="left", fontsize=8, family="monospace")
     title = group.replace("_", " ").replace("MPa", " MPa")
-    ax.set_title(f"{title} — {n} snapshots", fontsize=9)
+    ax.set_title(f"{title} — {n} snapshots", fontsize=9, loc="right")
     writer = _writer(out, fps)
     tmp = out.with_name(out.stem + ".tmp" + out.suffix)
     artists, bar = [], None
@@ -135,9 +134,9 @@ def render(path, out, group, color_by="size", force_chains=False, fps=12,
                 bar = fig.colorbar(disks, cax=cax, label=label)
             b = 1e3 * np.asarray(fr["box"], float)
             box.set_bounds(b[0], b[2], b[1] - b[0], b[3] - b[2])
-            text.set_text(f"σv {fr['sigma_v_mpa']:6.3f} MPa\ne  {fr['e']:8.4f}\n"
-                          f"N  {fr['n_particles']:8d}\nround {fr['round']:4d}\n"
-                          f"t {fr['t']:9.4f} s")
+            text.set_text(f"σv {fr['sigma_v_mpa']:.3f} MPa   e {fr['e']:.4f}\n"
+                          f"N {fr['n_particles']} particles   round {fr['round']}\n"
+                          f"t {fr['t']:.4f} s   check {fr['check']}")
             writer.grab_frame()
             if progress is not None:
                 progress(k + 1, n)

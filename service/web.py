@@ -23,6 +23,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from . import queue, reads, security, table
+from .movies_page import movies_section
 from .schemas import job_out
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -358,6 +359,7 @@ def router(app, settings) -> APIRouter:
                 try:
                     res = reads.load_results(job["result_path"], job["result_checksum"])
                     figures = _job_figures(job_id, res)
+                    figures += movies_section(job_id, job["result_path"], _version())
                 except Exception as exc:  # a damaged file: say so, keep the page
                     results_note = (f'<p class="error">The results file cannot be read: '
                                     f'{esc(exc)}</p>')

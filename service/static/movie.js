@@ -1,0 +1,78 @@
+/* wetdem job page: play the movies of a job's snapshots (service/movies_page.py).
+ *
+ * Each <video data-movie> asks its movie route with HEAD: 202 while the service renders
+ * it (ask again after Retry-After), 200 when it is there (then it plays). One movie at
+ * a time, so that opening a page starts at most one render. Browsers that cannot play
+ * H.264 get the GIF instead.
+ */
+(function () {
+  "use strict";
+
+  var videos = Array.prototype.slice.call(document.querySelectorAll("video[data-movie]"));
+
+  function stateOf(video) {
+    return video.parentNode.querySelector("[data-movie-state]");
+  }
+
+  function say(video, text, bad) {
+    var s = stateOf(video);
+    if (!s) return;
+    s.textContent = text;
+    s.className = bad ? "movie-state bad" : "movie-state";
+  }
+
+  function detail(url) {
+    return fetch(url, { credentials: "same-origin", cache: "no-store" })
+      .then(function (r) { return r.json(); })
+      .then(function (j) { return typeof j.detail === "string" ? j.detail : JSON.stringify(j.detail); })
+      .catch(function () { return "HTTP error"; });
+  }
+
+  function show(video, url, done) {
+    var mp4 = video.canPlayType('video/mp4; codecs="avc1.42E01E"') !== "";
+    if (mp4) {
+      video.src = url;
+      video.setAttribute("data-ready", "1");
+      video.play().catch(function () {});   // autoplay may be refused: controls remain
+    } else {
+      var img = document.createElement("img");
+      img.src = video.getAttribute("data-gif");
+      img.alt = "movie";
+      img.setAttribute("data-ready", "1");
+      video.parentNode.replaceChild(img, video);
+    }
+    done();
+  }
+
+  function load(video, done) {
+    var mp4 = video.canPlayType('video/mp4; codecs="avc1.42E01E"') !== "";
+    var url = mp4 ? video.getAttribute("data-movie") : video.getAttribute("data-gif");
+    fetch(url, { method: "HEAD", credentials: "same-origin", cache: "no-store" })
+      .then(function (r) {
+        if (r.status === 200) {
+          say(video, "");
+          show(video, url, done);
+        } else if (r.status === 202) {
+          say(video, "rendering …");
+          var wait = parseFloat(r.headers.get("Retry-After") || "2");
+          setTimeout(function () { load(video, done); }, 1000 * (wait > 0 ? wait : 2));
+        } else {
+          detail(url).then(function (d) {
+            say(video, "no movie: " + d, true);
+            done();
+          });
+        }
+      })
+      .catch(function () {
+        say(video, "the service cannot be reached", true);
+        done();
+      });
+  }
+
+  function next(k) {
+    if (k >= videos.length) return;
+    load(videos[k], function () { next(k + 1); });
+  }
+
+  next(0);
+})();
