@@ -181,6 +181,7 @@ class Context:
         if force or now - self._last_checkpoint >= self.spec.numerics.checkpoint_every_s:
             from .state_io import save_atomic
 
+            snapshots.flush(self)  # what the checkpoint counts is on disk first
             save_atomic(self.checkpoint_path, self.to_tree())
             self._last_checkpoint = time.perf_counter()
 

@@ -37,8 +37,13 @@ def plain(spec):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
+    """A run that writes its snapshots out every ~20 kB (many small files)."""
     out = tmp_path_factory.mktemp("snap") / "snap.h5"
-    return engine.run(SPEC, out), out
+    default, snapshots.FLUSH_BYTES = snapshots.FLUSH_BYTES, 20_000
+    try:
+        return engine.run(SPEC, out), out
+    finally:
+        snapshots.FLUSH_BYTES = default
 
 
 # ---------------------------------------------------------------- the spec section
@@ -171,10 +176,11 @@ def test_resumed_run_records_bitwise_the_same_snapshots(recorded, tmp_path, monk
     record = snapshots.at_check
 
     def killed_in_wetting(ctx, material, round_, last):
-        # Given a run stopped right after its 6th wetting snapshot was written, before
-        # the checkpoint that would count it
+        # Given a run killed right after its 6th wetting snapshot, before the next
+        # checkpoint (so what was buffered since the last one is lost)
         record(ctx, material, round_, last)
-        if ctx.stage[0] == "wet" and len(list(side.glob("wet*/*.h5"))) == 6:
+        counts = ctx.records.get("snapshots", {}).get("wet_0.200MPa", {})
+        if counts.get("taken") == 6:
             raise Interrupted("stopped by the test")
 
     monkeypatch.setattr(snapshots, "at_check", killed_in_wetting)
@@ -184,11 +190,16 @@ def test_resumed_run_records_bitwise_the_same_snapshots(recorded, tmp_path, monk
     assert ckpt.exists() and side.is_dir()
     from engine.state_io import load
 
-    tree = load(ckpt)
-    assert 0 < tree["records"]["snapshots"]["wet_0.200MPa"]["taken"] <= 5
+    taken = load(ckpt)["records"]["snapshots"]["wet_0.200MPa"]["taken"]
+    assert 0 < taken < 6
     wet = side / "wet_0.200MPa"
-    # and one more stale file, as if from a later check
-    shutil.copy(wet / "0.h5", wet / "9.h5")
+    on_disk = sum(k1 - k0 for k0, k1 in (map(int, f.stem.split("-"))
+                                         for f in wet.glob("*.h5")))
+    assert on_disk == taken
+    # and files as a kill after the checkpoint would leave: a flush, a half-written one
+    any_file = next(wet.glob("*.h5"))
+    shutil.copy(any_file, wet / f"{taken}-{taken + 3}.h5")
+    (wet / f"{taken + 3}-{taken + 4}.tmp").write_bytes(b"half")
     resumed_summary = engine.run(spec, tmp_path / "a.h5", checkpoint=ckpt)
     assert not ckpt.exists() and not side.exists()
     assert resumed_summary["wetting"][0]["e_after"] == recorded[0]["wetting"][0]["e_after"]

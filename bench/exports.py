@@ -1,0 +1,152 @@
+"""Snapshots, exports and movies of the breakage example: what they cost.
+
+    python bench/exports.py [--every 10] [--out DIR] [--frame docs/img/breakage_movie.png]
+
+Runs examples/paper_breakage.toml twice, without snapshots and with
+`[output] snapshot_every_checks = EVERY` (stages ["wet"]), and prints: both wall times
+and the overhead (also the time spent recording, measured inside the run, which the
+machine's load disturbs less), the number and size of the snapshots and of the results
+files; then the time to export the largest wetting stress for ParaView and OVITO, and to
+render its movie (MP4, force chains). With --frame, one frame of that movie late in the
+collapse is saved as a PNG (the README shows it).
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def mib(n):
+    return n / 2**20
+
+
+def tree_size(path):
+    return sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--spec", default=str(ROOT / "examples" / "paper_breakage.toml"),
+                    help="another breakage spec (for a quick trial)")
+    ap.add_argument("--out", default=str(ROOT / "bench-out" / "exports"))
+    ap.add_argument("--frame", default=None, help="save one movie frame here (PNG)")
+    ap.add_argument("--json", default=None, help="also write the figures as JSON here")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    import engine
+    from engine import export, movie, snapshots
+    from engine.spec import load_spec
+
+    base = load_spec(Path(args.spec)).model_dump()
+    with_snaps = {**base, "output": {"snapshot_every_checks": args.every,
+                                     "snapshot_stages": ["wet"]}}
+
+    # time spent recording, inside the run: the snapshot writes and the final copy
+    spent = {"record": 0.0, "copy": 0.0}
+    at_check, copy_into = snapshots.at_check, snapshots.copy_into
+
+    def timed_at_check(*a, **kw):
+        t = time.perf_counter()
+        try:
+            return at_check(*a, **kw)
+        finally:
+            spent["record"] += time.perf_counter() - t
+
+    def timed_copy_into(ctx):
+        extend = copy_into(ctx)
+
+        def run(f):
+            t = time.perf_counter()
+            extend(f)
+            spent["copy"] += time.perf_counter() - t
+        return run
+
+    snapshots.at_check, snapshots.copy_into = timed_at_check, timed_copy_into
+    runs = {}
+    for name, spec in (("without", base), ("with", with_snaps)):
+        path = out / f"breakage_{name}.h5"
+        print(f"running the breakage example {name} snapshots …", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        summary = engine.run(spec, path)
+        runs[name] = {"wall_s": time.perf_counter() - t0, "path": path,
+                      "run_s": summary["timing"]["wall_seconds"],
+                      "bytes": path.stat().st_size}
+    snapshots.at_check, snapshots.copy_into = at_check, copy_into
+
+    groups = snapshots.groups(runs["with"]["path"])
+    snap_bytes = runs["with"]["bytes"] - runs["without"]["bytes"]
+    n_snap = sum(groups.values())
+    top = sorted(groups, key=lambda g: float(g[4:-3]))[-1]
+
+    t0 = time.perf_counter()
+    export.export(runs["with"]["path"], out / "vtk", "vtk", only=[top])
+    t_vtk = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    export.export(runs["with"]["path"], out / "lammps", "lammps-dump", only=[top])
+    t_lmp = time.perf_counter() - t0
+    mp4 = out / f"{top}.mp4"
+    t0 = time.perf_counter()
+    frames = movie.render(runs["with"]["path"], mp4, top, force_chains=True)
+    t_movie = time.perf_counter() - t0
+
+    if args.frame:
+        # a frame late in the collapse: three quarters through the movie
+        Path(args.frame).parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(mp4), "-vf",
+                        f"select=eq(n\\,{int(0.75 * frames)})", "-vframes", "1",
+                        str(args.frame)], check=True)
+
+    w, s = runs["without"], runs["with"]
+    figures = {
+        "every_checks": args.every,
+        "wall_without_s": round(w["wall_s"], 1), "wall_with_s": round(s["wall_s"], 1),
+        "overhead_percent": round(100 * (s["wall_s"] - w["wall_s"]) / w["wall_s"], 1),
+        "recording_s": round(spent["record"] + spent["copy"], 1),
+        "recording_percent_of_run": round(
+            100 * (spent["record"] + spent["copy"]) / s["wall_s"], 1),
+        "snapshots": groups, "snapshots_total": n_snap,
+        "results_without_mib": round(mib(w["bytes"]), 1),
+        "results_with_mib": round(mib(s["bytes"]), 1),
+        "snapshots_mib": round(mib(snap_bytes), 1),
+        "kib_per_snapshot": round(snap_bytes / max(n_snap, 1) / 1024, 1),
+        "export_group": top, "export_vtk_s": round(t_vtk, 1),
+        "export_vtk_mib": round(mib(tree_size(out / "vtk")), 1),
+        "export_lammps_s": round(t_lmp, 1),
+        "export_lammps_mib": round(mib(tree_size(out / "lammps")), 1),
+        "movie_frames": frames, "movie_s": round(t_movie, 1),
+        "movie_s_per_frame": round(t_movie / frames, 3),
+        "movie_mib": round(mib(mp4.stat().st_size), 1),
+    }
+    print(f"breakage example, snapshot_every_checks = {args.every} (stages: wet)")
+    print(f"  run without snapshots      {w['wall_s']:8.1f} s   results "
+          f"{mib(w['bytes']):7.1f} MiB")
+    print(f"  run with snapshots         {s['wall_s']:8.1f} s   results "
+          f"{mib(s['bytes']):7.1f} MiB   overhead {figures['overhead_percent']:+.1f} %")
+    print(f"  time spent recording       {figures['recording_s']:8.1f} s   "
+          f"({figures['recording_percent_of_run']:.1f} % of the run)")
+    print(f"  snapshots                  {n_snap:8d}     {mib(snap_bytes):7.1f} MiB "
+          f"({figures['kib_per_snapshot']:.0f} KiB each): "
+          + ", ".join(f"{g} {n}" for g, n in groups.items()))
+    print(f"  export {top} vtk         {t_vtk:8.1f} s   {figures['export_vtk_mib']:7.1f} MiB")
+    print(f"  export {top} lammps-dump {t_lmp:8.1f} s   "
+          f"{figures['export_lammps_mib']:7.1f} MiB")
+    print(f"  movie {top} (mp4, force chains) {frames} frames in {t_movie:.1f} s "
+          f"({figures['movie_s_per_frame']:.3f} s/frame), {figures['movie_mib']:.1f} MiB")
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    sys.exit(main())
