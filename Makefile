@@ -26,6 +26,7 @@ bench: setup
 	$(BIN)/python bench/engine_throughput.py
 	$(BIN)/python bench/paper.py
 	$(BIN)/python bench/service_load.py
+	$(BIN)/python bench/exports.py --frame docs/img/breakage_movie.png
 
 clean:
 	rm -rf $(VENV) wetdem-data

@@ -22,6 +22,11 @@ ENV PYTHONUNBUFFERED=1 \
 # CPU compiles once (~15 s) on its first job. Generic code ran 20-35 % slower here.
 # ENV NUMBA_CPU_NAME=generic
 
+# ffmpeg: the MP4 movies of /v1/jobs/{id}/movie.mp4 (GIFs need only pillow)
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends ffmpeg \
+ && rm -rf /var/lib/apt/lists/*
+
 # the installable project only (pyproject needs README.md for its metadata)
 COPY pyproject.toml README.md /tmp/src/
 COPY engine /tmp/src/engine

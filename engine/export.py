@@ -223,3 +223,28 @@ def _lammps_series(out_dir, name, frs, tick):
             f.write(lammps_frame(fr))
             tick()
     return f"{name}.dump"
+
+
+def main(argv=None):
+    """python -m engine.export RESULTS --format vtk|lammps-dump --out DIR [--only S …]"""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m engine.export", description=__doc__.split(
+        "\n\n")[0])
+    p.add_argument("results", type=Path)
+    p.add_argument("--format", default="vtk", choices=FORMATS)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--only", action="append", default=None, help="a series (repeatable)")
+    a = p.parse_args(argv)
+    try:
+        files = export(a.results, a.out, a.format, only=a.only)
+    except (KeyError, ValueError, OSError) as exc:
+        print(f"error: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+        return 1
+    print("\n".join(files))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -41,6 +41,7 @@ class Settings(BaseSettings):
                                                 "time passes this fails")
     worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' job "
                                                           "processes (the API stays responsive)")
+    max_renders: int = Field(2, ge=1, description="movie renders running at once")
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
     api_token: str | None = Field(None, description="required on a non-loopback bind; "
                                                     "then every request but /healthz needs it")

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture(scope="module")
 def svc(tmp_path_factory):
-    s = Service(tmp_path_factory.mktemp("svc")).start()
+    s = Service(tmp_path_factory.mktemp("svc"), env={"WETDEM_MAX_RENDERS": "1"}).start()
     snap = tiny_spec(1, wetting={"kind": "lubrication", "friction": 0.286})
     snap["output"] = {"snapshot_every_checks": 5, "snapshot_stages": ["wet"]}
     ids = []
@@ -135,6 +135,28 @@ def test_movie_is_rendered_in_the_background_and_cached(svc, tmp_path):
     again = s.get(url, params=params)
     assert again.status_code == 200 and again.content == r.content
     assert s.client.head(url, params=params).status_code == 200
+
+
+def test_renders_beyond_the_limit_wait_their_turn(svc):
+    # Given WETDEM_MAX_RENDERS=1 and two movies asked for at once
+    s, jid, _ = svc
+    url = f"/v1/jobs/{jid}/movie.mp4"
+    a = s.get(url, params={"sigma": 0.1, "color_by": "omega"})
+    b = s.get(url, params={"sigma": 0.1, "color_by": "speed"})
+    # Then the first renders, the second waits (202 too), and both arrive in turn
+    assert (a.status_code, a.json()["state"]) == (202, "rendering")
+    assert (b.status_code, b.json()["state"]) == (202, "queued")
+    deadline = time.time() + 240
+    pending = {"omega", "speed"}
+    while pending and time.time() < deadline:
+        for field in sorted(pending):
+            r = s.get(url, params={"sigma": 0.1, "color_by": field})
+            assert r.status_code in (200, 202), r.text
+            if r.status_code == 200:
+                assert r.content[4:8] == b"ftyp"          # an MP4 container
+                pending.discard(field)
+        time.sleep(0.5)
+    assert not pending
 
 
 def test_gif_movie(svc):

@@ -1,10 +1,13 @@
 """/v1/jobs/{id}/export (ParaView/OVITO files as a zip) and /v1/jobs/{id}/movie.{mp4|gif}.
 
 Both are cached by the result's checksum under the data directory (`exports/`,
-`movies/`), so a result is exported or rendered once. A movie is rendered outside the
+`movies/`), so a result is exported or rendered once, and both run in child processes:
+an export is `python -m engine.export …`, which the request waits for (the serving
+process only zips its files). A movie is rendered outside the
 request-serving process: the first request starts `python -m engine.movie …` in the
 background and answers 202 with Retry-After; later requests answer 202 while it renders
-and 200 with the file once it is there. A `.rendering` marker (created exclusively, with
+and 200 with the file once it is there (at most WETDEM_MAX_RENDERS renders run at once;
+further movies wait, 202 too). A `.rendering` marker (created exclusively, with
 the renderer's pid) keeps several requests, or several service processes, from starting
 the same render twice; a renderer that died without a movie is started again.
 """
@@ -27,6 +30,7 @@ from ..reads import get_job_or_404
 from .common import db_of, unprocessable
 
 RETRY_AFTER_S = 2
+EXPORT_TIMEOUT_S = 3600
 
 
 def _group(stage, sigma):
@@ -87,8 +91,6 @@ def router(app, settings):
                                                description="wetting stress [MPa]")):
         """The job's states and snapshots as ParaView (.vtp + .pvd) or LAMMPS dump files,
         zipped; `stage` (and `sigma` for wet) limits it to one snapshot series."""
-        from engine import export
-
         group = _group(stage, sigma)
         job, path = result_of(job_id, group)
         name = f"{format}_{group or 'all'}.zip"
@@ -96,8 +98,16 @@ def router(app, settings):
         if not cache.exists():
             cache.parent.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=cache.parent) as tmp:
-                files = export.export(path, Path(tmp) / "files", format,
-                                      only=None if group is None else [group])
+                # in a child process: this one only waits (and zips), so it keeps serving
+                cmd = [sys.executable, "-m", "engine.export", str(path), "--format", format,
+                       "--out", str(Path(tmp) / "files")]
+                if group is not None:
+                    cmd += ["--only", group]
+                done = subprocess.run(cmd, capture_output=True, text=True,
+                                      stdin=subprocess.DEVNULL, timeout=EXPORT_TIMEOUT_S)
+                if done.returncode != 0:
+                    raise HTTPException(500, f"the export failed: {done.stderr.strip()}")
+                files = done.stdout.split()
                 part = Path(tmp) / name
                 with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
                     for f in files:
@@ -144,6 +154,8 @@ def router(app, settings):
             if out.exists():
                 return done()
             marker.unlink(missing_ok=True)  # the renderer died without a movie
+        if _renders(movies_dir) >= settings.max_renders:
+            return _rendering(job_id, group, queued=True)
         try:
             fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:           # another request started it just now
@@ -166,9 +178,24 @@ def router(app, settings):
     return r
 
 
-def _rendering(job_id, group):
+def _renders(movies_dir):
+    """Movie renders running now (live .rendering markers of movies not yet written)."""
+    n = 0
+    for m in movies_dir.glob("*/*.rendering"):
+        if m.with_suffix("").exists():   # written: the renderer is only exiting
+            m.unlink(missing_ok=True)
+            continue
+        try:
+            n += _alive(int(json.loads(m.read_text())["pid"]))
+        except (ValueError, KeyError, OSError):
+            continue
+    return n
+
+
+def _rendering(job_id, group, queued=False):
+    what = "waits for a free renderer" if queued else "is being rendered"
     return JSONResponse(status_code=202, headers={"Retry-After": str(RETRY_AFTER_S)},
-                        content={"state": "rendering", "job": job_id, "group": group,
-                                 "detail": f"the movie is being rendered; ask again in "
-                                           f"{RETRY_AFTER_S} s"})
+                        content={"state": "queued" if queued else "rendering", "job": job_id,
+                                 "group": group, "detail": f"the movie {what}; ask again "
+                                                           f"in {RETRY_AFTER_S} s"})
 
