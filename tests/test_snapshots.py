@@ -170,18 +170,20 @@ def test_recording_changes_no_number(recorded, tmp_path):
 def test_resumed_run_records_bitwise_the_same_snapshots(recorded, tmp_path, monkeypatch):
     _, out = recorded
     spec = copy.deepcopy(SPEC)
-    spec["numerics"] = {"checkpoint_every_s": 0.001}   # a checkpoint at about every check
     ckpt = tmp_path / "run.ckpt"
     side = Path(str(ckpt) + ".snapshots")
     record = snapshots.at_check
 
     def killed_in_wetting(ctx, material, round_, last):
-        # Given a run killed right after its 6th wetting snapshot, before the next
-        # checkpoint (so what was buffered since the last one is lost)
+        # Given a run that checkpoints after every check (as checkpoint_every_s does on
+        # a slow machine), killed right after its 6th wetting snapshot, before the
+        # checkpoint that would count it (so that snapshot is lost with the process)
         record(ctx, material, round_, last)
         counts = ctx.records.get("snapshots", {}).get("wet_0.200MPa", {})
         if counts.get("taken") == 6:
             raise Interrupted("stopped by the test")
+        if not last:   # the check that ends a settling is followed by no checkpoint
+            ctx.maybe_checkpoint(force=True)
 
     monkeypatch.setattr(snapshots, "at_check", killed_in_wetting)
     with pytest.raises(Interrupted):
@@ -191,7 +193,7 @@ def test_resumed_run_records_bitwise_the_same_snapshots(recorded, tmp_path, monk
     from engine.state_io import load
 
     taken = load(ckpt)["records"]["snapshots"]["wet_0.200MPa"]["taken"]
-    assert 0 < taken < 6
+    assert taken == 5
     wet = side / "wet_0.200MPa"
     on_disk = sum(k1 - k0 for k0, k1 in (map(int, f.stem.split("-"))
                                          for f in wet.glob("*.h5")))
