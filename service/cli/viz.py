@@ -98,6 +98,8 @@ def export(
     `states` and each snapshot group (compress, wet_<σ>MPa, reference); --stage/--sigma
     pick one.
     """
+    import httpx
+
     from engine import export as ex
 
     if format not in ex.FORMATS:
@@ -111,7 +113,9 @@ def export(
             params.update(stage=stage or "wet", **({"sigma": sigma} if sigma else {}))
         with connect(url) as c:
             err(f"exporting job {job_or_file} on the service …")
-            resp = c._send("GET", f"/v1/jobs/{job_or_file}/export", params=params)
+            # the service writes a large export while the request waits
+            resp = c._send("GET", f"/v1/jobs/{job_or_file}/export", params=params,
+                           timeout=httpx.Timeout(3600.0, connect=5.0))
         prefix = f"{job_or_file}/"
         with zipfile.ZipFile(io.BytesIO(resp.content)) as z:
             names = [n for n in z.namelist() if n.startswith(prefix)]
