@@ -39,6 +39,21 @@ def unbalanced_force_ratio(scene, material, trim_fraction=0.01):
     return float(net.mean()) / mean_contact, untrimmed
 
 
+def inertial_number(scene, density, sigma):
+    """Inertial number I = ε̇·d̄·√(ρ/σ) [-] from the specimen's own motion (docs/model.md §7).
+
+    ε̇ = 2·v̄/H with v̄ the mean translational speed of the disks and H the box height:
+    a uniform vertical strain rate ε̇ moves the disks at ε̇·y, whose mean is ε̇·H/2, and
+    random motion counts too. σ [Pa] is the stress the specimen is held at (the servo
+    target), not the platen's reading, which is 0 while a collapse leaves it off contact;
+    d̄ = mean diameter. Returns 0 for an empty scene or σ ≤ 0."""
+    if scene.n == 0 or not sigma > 0:
+        return 0.0
+    height = scene.box[3] - scene.box[2]
+    rate = 2.0 * float(np.mean(np.hypot(scene.vx, scene.vy))) / height
+    return rate * 2.0 * float(np.mean(scene.r)) * float(np.sqrt(density / sigma))
+
+
 @dataclass
 class Settled:
     steps: int           # steps taken

@@ -22,14 +22,20 @@ import numpy as np
 from . import breakage as brk
 from .analysis import coordination, void_ratio, wall_stresses
 from .dynamics import advance, contacts, critical_dt, energy, wall_contacts, wall_forces
-from .equilibrium import unbalanced_force_ratio
+from .equilibrium import inertial_number, unbalanced_force_ratio
 from .material import Material, Servo
 from .specimen import dense_packing, load_csv, spatial_sort
 from .state_io import scene_from_dict, scene_to_dict
 
 MPA = 1e6
 MM = 1e-3
-GENERATION_STRESS_FRACTION = 0.5  # the specimen is compacted to half the first level
+# The specimen is prepared with fixed settings, so that the ramp increment and the
+# equilibrium tolerance can be varied on the same specimen (docs/model.md §8): compacted
+# to 0.025 MPa (half the first level if that is lower), settled with the protocol's
+# tolerance but never tighter than 1e-3.
+PREPARATION_STRESS = 25_000.0  # Pa
+PREPARATION_TOLERANCE = 1e-3
+GENERATION_STRESS_FRACTION = 0.5
 MAX_BREAKAGE_ROUNDS = 100_000
 
 
@@ -104,9 +110,11 @@ def make_specimen(spec, material):
         return scene
     return dense_packing([r * MM for r in s.radii_mm], s.fractions, s.count,
                          s.width_mm * MM, material, seed=s.seed,
-                         sigma_v=GENERATION_STRESS_FRACTION * first,
-                         tolerance=spec.protocol.equilibrium.tolerance,
-                         max_steps=spec.protocol.equilibrium.max_steps)
+                         sigma_v=min(PREPARATION_STRESS, GENERATION_STRESS_FRACTION * first),
+                         tolerance=max(spec.protocol.equilibrium.tolerance,
+                                       PREPARATION_TOLERANCE),
+                         max_steps=spec.protocol.equilibrium.max_steps,
+                         compaction_friction=s.compaction_friction)
 
 
 # ---------------------------------------------------------------- observations
@@ -203,16 +211,15 @@ class Context:
 # ---------------------------------------------------------------- equilibrium
 
 
-def _quasi_static(ctx, material, top_before, steps, dt):
-    """Kinetic-to-elastic energy ratio and inertial number at a check (physics.md §3a)."""
+def _quasi_static(ctx, material, target):
+    """Kinetic-to-elastic energy ratio and inertial number at a check (docs/model.md §7):
+    I from the disks' own motion at the servo target, so a collapse that leaves the
+    platen off contact is counted."""
     s = ctx.scene
     e = energy(s, material)
     ke = e["kinetic"] + e["rotational"]
     ratio = ke / e["elastic"] if e["elastic"] > 0 else 0.0
-    sv = wall_forces(s, material)[3] / s.width
-    rate = abs(s.box[3] - top_before) / (s.height * steps * dt)
-    inertial = rate * 2.0 * float(np.mean(s.r)) * math.sqrt(material.density / sv) \
-        if sv > 0 else 0.0
+    inertial = inertial_number(s, material.density, target)
     kind, sigma, _ = ctx.stage
     key = {"compress": "compression", "reference": "reference_compression"}.get(
         kind, f"wetting_{_label(sigma)}" if kind == "wet" else kind)
@@ -231,7 +238,6 @@ def settle(ctx, sub, material, target, curve=None):
     while st["taken"] < eq.max_steps:
         k = min(eq.check_interval_steps, eq.max_steps - st["taken"])
         dt = ctx.dt(material)
-        top = ctx.scene.box[3]
         advance(ctx.scene, material, k, dt=dt, servo=servo)
         st["taken"] += k
         ctx.records["steps"] += k
@@ -239,7 +245,7 @@ def settle(ctx, sub, material, target, curve=None):
         sv = wall_forces(ctx.scene, material)[3] / ctx.scene.width
         ok = ratio < eq.tolerance and abs(sv - target) <= eq.stress_tolerance * target
         st["held"] = st["held"] + 1 if ok else 0
-        _quasi_static(ctx, material, top, k, dt)
+        _quasi_static(ctx, material, target)
         if curve is not None:
             row = observe(ctx.scene, material)
             row.update(step=int(ctx.scene.steps), round=int(sub.get("round", 0)),

@@ -34,8 +34,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .analysis import (fabric_fits, fractal_fit, gsd, k0_eq10, love_weber_stress,
-                       polar_histogram, void_ratio, wall_stresses)
+from .analysis import (fabric_fits, fractal_fit, gsd, k0_eq10, k0_eq10_abs,
+                       love_weber_stress, polar_histogram, void_ratio, wall_stresses)
 
 CURVE_COLUMNS = ("target_mpa", "sigma_v_mpa", "sigma_h_mpa", "k0", "e", "coordination",
                  "n_particles", "steps", "breakage_events")
@@ -62,8 +62,9 @@ def analyze_state(state):
     frac = fractal_fit(state["r"])
     return {
         "fabric": fab, "gsd": gsd(state["r"]), "fractal": frac,
-        "a": fits["a"], "b": fits["b"], "c": fits["c"],
+        "a": fits["a"], "b": fits["b"], "c": fits["c"], "c_abs": fits["c_abs"],
         "k0_eq10": k0_eq10(fits["a"], fits["b"], fits["c"]),
+        "k0_eq10_abs": k0_eq10_abs(fits["a"], fits["b"], fits["c_abs"]),
         "k0_walls": k0, "sigma_v": sv, "sigma_h": sh, "love_weber": lw,
         "e": void_ratio(state["r"], width, height),
         "mean_fn": float(np.mean(c["fn"])) if len(c["fn"]) else float("nan"),
@@ -120,11 +121,14 @@ def build_summary(spec_hash, records, analyses, timing, reference_curve):
             "mean_abs_ft_before_kn": _kn(before["mean_abs_ft"]),
             "mean_abs_ft_after_kn": _kn(after["mean_abs_ft"]),
             "fabric_fit_after": {"a_kn": _kn(after["a"]), "b_kn": _kn(after["b"]),
-                                 "c_kn": _kn(after["c"])},
+                                 "c_kn": _kn(after["c"]), "c_abs_kn": _kn(after["c_abs"])},
             "fabric_fit_before": {"a_kn": _kn(before["a"]), "b_kn": _kn(before["b"]),
-                                  "c_kn": _kn(before["c"])},
+                                  "c_kn": _kn(before["c"]),
+                                  "c_abs_kn": _kn(before["c_abs"])},
             "k0_eq10_after": after["k0_eq10"],
             "k0_eq10_before": before["k0_eq10"],
+            "k0_eq10_abs_after": after["k0_eq10_abs"],
+            "k0_eq10_abs_before": before["k0_eq10_abs"],
             "fractal_after": {"A": frac["A"], "B": frac["B"], "r2": frac["r2"],
                               "cutoff_mm": frac["cutoff_mm"], "points": frac["points"]},
             "vertical_strain": (before["height"] - after["height"]) / before["height"],

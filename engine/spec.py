@@ -36,6 +36,9 @@ class Specimen(_Strict):
     width_mm: Annotated[float, Field(gt=0, le=1e5)] | None = None
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] | None = None
     particles_csv: str | None = None
+    # μ while the packing is compacted (None: the material's); absent from the canonical
+    # JSON when unset, so older specs keep their hashes
+    compaction_friction: Annotated[float, Field(ge=0, le=100)] | None = None
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -45,6 +48,9 @@ class Specimen(_Strict):
             if given:
                 raise ValueError(f"give either particles_csv or {', '.join(five)}, not both "
                                  f"(also given: {', '.join(given)})")
+            if self.compaction_friction is not None:
+                raise ValueError("compaction_friction is for a generated packing, not "
+                                 "particles_csv")
             return self
         missing = [f for f in five if getattr(self, f) is None]
         if missing:
@@ -204,6 +210,8 @@ def load_spec(source):
 def canonical_json(experiment):
     """Sorted keys, defaults filled in, no whitespace: the spec's identity."""
     data = experiment.model_dump(mode="json")
+    if data["specimen"].get("compaction_friction") is None:
+        data["specimen"].pop("compaction_friction", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 

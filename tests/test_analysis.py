@@ -9,12 +9,14 @@ import pytest
 from engine.analysis import (
     contact_angles,
     fabric_fits,
+    fit_abs_tangential_rose,
     fit_normal_ellipse,
     fit_tangential_rose,
     fractal_fit,
     gsd,
     k0_eq9_quadrature,
     k0_eq10,
+    k0_eq10_abs,
     love_weber_stress,
     polar_histogram,
 )
@@ -87,10 +89,48 @@ def _synthetic_contacts(a, b, c, n, seed, noise=0.1):
 def test_fabric_fits_recover_abc(a, b, c):
     nx, ny, fn, ft = _synthetic_contacts(a, b, c, 400_000, seed=1)
     fit = fabric_fits(nx, ny, fn, ft)
-    assert set(fit) == {"a", "b", "c"}
+    assert set(fit) == {"a", "b", "c", "c_abs"}
     assert fit["a"] == pytest.approx(a, rel=5e-3)
     assert fit["b"] == pytest.approx(b, rel=5e-3)
     assert fit["c"] == pytest.approx(c, rel=2e-2)
+
+
+@pytest.mark.parametrize("c", [0.96e3, 2.5e3])
+def test_abs_fit_recovers_c_when_shear_signs_cancel(c):
+    # |Ft| follows |c sin 2θ| but each contact's sign is random: the signed fit of eq. (6)
+    # sees ~0, the |Ft| fit (the paper's rose) recovers c
+    rng = np.random.default_rng(7)
+    n = 200_000
+    th = rng.uniform(0.0, 2 * np.pi, n)
+    mag = np.abs(c * np.sin(2 * th)) * (1 + 0.1 * rng.standard_normal(n))
+    ft = np.where(rng.random(n) < 0.5, -1.0, 1.0) * np.abs(mag)
+    fn = np.full(n, 5e3)
+    fit = fabric_fits(np.cos(th), np.sin(th), fn, ft)
+    assert fit["c_abs"] == pytest.approx(c, rel=1e-2)
+    assert abs(fit["c"]) < 0.02 * c
+    h = polar_histogram(np.cos(th), np.sin(th), fn, ft)
+    # bin [40°, 50°): the mean of |sin 2θ| over it is sin(10°)/(10° in rad) = 0.99493
+    assert h["mean_abs_ft"][4] == pytest.approx(c * 0.99493, rel=1e-2)
+    assert np.all(h["mean_abs_ft"] >= np.abs(h["mean_ft"]))
+
+
+def test_abs_fit_equals_signed_fit_when_signs_agree():
+    # one-signed shear (the signed eq. 6 data): both fits give the same |c|
+    nx, ny, fn, ft = _synthetic_contacts(4.5e3, 9.0e3, -0.8e3, 200_000, seed=3, noise=0.0)
+    fit = fabric_fits(nx, ny, fn, ft)
+    assert fit["c"] == pytest.approx(-0.8e3, rel=1e-2)
+    assert fit["c_abs"] == pytest.approx(0.8e3, rel=1e-2)
+    th = np.deg2rad(np.arange(5.0, 180.0, 10.0))
+    exact = np.abs(1.5 * np.sin(2 * th))
+    assert fit_abs_tangential_rose(th, exact) == pytest.approx(1.5, rel=1e-12)
+    assert np.isnan(fit_abs_tangential_rose(th, np.full(th.size, np.nan)))
+
+
+def test_eq10_abs_uses_the_magnitude():
+    # the paper's pair: a, b, c = 4.5, 9.0, 0.96 kN -> 0.6686 whatever the sign given
+    assert k0_eq10_abs(4.5e3, 9.0e3, 0.96e3) == pytest.approx(0.668649, abs=1e-6)
+    assert k0_eq10_abs(4.5e3, 9.0e3, -0.96e3) == pytest.approx(0.668649, abs=1e-6)
+    assert k0_eq10(4.5e3, 9.0e3, -0.96e3) > 0.8
 
 
 def test_fits_on_exact_bin_values():

@@ -1,4 +1,4 @@
-"""Contact fabric and force polar analysis, eqs (5)–(6) (physics.md §0, §5.1).
+"""Contact fabric and force polar analysis, eqs (5)–(6) (docs/model.md §1, §5).
 
 Conventions: n = (nx, ny) unit contact normal, θ = atan2(ny, nx) folded to [0, π)
 (θ = 90° is a vertical contact); t = n rotated +90°; the force on the second body is
@@ -12,6 +12,7 @@ __all__ = [
     "polar_histogram",
     "fit_normal_ellipse",
     "fit_tangential_rose",
+    "fit_abs_tangential_rose",
     "fabric_fits",
 ]
 
@@ -33,7 +34,8 @@ def polar_histogram(nx, ny, fn, ft, bin_deg=10.0):
       "count"     contacts per bin [-] (int),
       "density"   f(θ_k) = N_k/(N_total·Δθ) [1/rad] (∫₀^π f dθ = 1; uniform = 1/π),
       "mean_fn"   mean normal force F̄n(θ_k) [N], NaN for empty bins (eq. 5 data),
-      "mean_ft"   mean SIGNED tangential force F̄t(θ_k) [N], NaN for empty bins (eq. 6 data).
+      "mean_ft"   mean SIGNED tangential force F̄t(θ_k) [N], NaN for empty bins (eq. 6 data),
+      "mean_abs_ft" mean |Ft| per bin [N], NaN for empty bins (the paper's rose plots).
     bin_deg must divide 180."""
     nbins = int(round(180.0 / bin_deg))
     if nbins < 1 or abs(nbins * bin_deg - 180.0) > 1e-9 * 180.0:
@@ -48,10 +50,12 @@ def polar_histogram(nx, ny, fn, ft, bin_deg=10.0):
     count = np.bincount(k, minlength=nbins)
     sum_fn = np.bincount(k, weights=fn, minlength=nbins)
     sum_ft = np.bincount(k, weights=ft, minlength=nbins)
+    sum_aft = np.bincount(k, weights=np.abs(ft), minlength=nbins)
     ntot = int(count.sum())
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_fn = np.where(count > 0, sum_fn / count, np.nan)
         mean_ft = np.where(count > 0, sum_ft / count, np.nan)
+        mean_abs_ft = np.where(count > 0, sum_aft / count, np.nan)
     density = count / (ntot * dth) if ntot > 0 else np.zeros(nbins)
     return {
         "theta_deg": (np.arange(nbins) + 0.5) * (180.0 / nbins),
@@ -59,6 +63,7 @@ def polar_histogram(nx, ny, fn, ft, bin_deg=10.0):
         "density": density,
         "mean_fn": mean_fn,
         "mean_ft": mean_ft,
+        "mean_abs_ft": mean_abs_ft,
     }
 
 
@@ -97,8 +102,21 @@ def fit_tangential_rose(theta_rad, mean_ft, weights=None):
     return float(np.sum(w * f * s) / den) if den > 0 else float("nan")
 
 
+def fit_abs_tangential_rose(theta_rad, mean_abs_ft, weights=None):
+    """Fit the magnitude form of eq. (6), mean |Ft|(θ) = |c sin 2θ|; returns c ≥ 0 [N].
+
+    The paper's force roses plot |Ft|, so its c is read from them: per-bin means of |Ft|
+    fitted by weighted least squares, c = Σ w |F̄t| |sin2θ| / Σ w sin²2θ. Unlike the
+    signed fit it does not vanish when shear forces of both signs share a bin."""
+    th, f, w = _valid(theta_rad, mean_abs_ft, weights)
+    s = np.abs(np.sin(2.0 * th))
+    den = float(np.sum(w * s * s))
+    return float(np.sum(w * np.abs(f) * s) / den) if den > 0 else float("nan")
+
+
 def fabric_fits(nx, ny, fn, ft, bin_deg=10.0):
-    """a, b, c [N] of eqs (5)–(6) from contact arrays (physics.md §5.1).
+    """a, b, c [N] of eqs (5)–(6) from contact arrays (docs/model.md §5), and c_abs [N],
+    the fit of per-bin mean |Ft| to |c sin 2θ| (fit_abs_tangential_rose).
 
     The contacts are binned with polar_histogram (fn > 0 only) and the fits are done on
     the bin means at the bin centres, each bin weighted by its contact count N_k (so a
@@ -110,4 +128,5 @@ def fabric_fits(nx, ny, fn, ft, bin_deg=10.0):
     w = h["count"].astype(float)
     a, b = fit_normal_ellipse(th, h["mean_fn"], w)
     c = fit_tangential_rose(th, h["mean_ft"], w)
-    return {"a": a, "b": b, "c": c}
+    c_abs = fit_abs_tangential_rose(th, h["mean_abs_ft"], w)
+    return {"a": a, "b": b, "c": c, "c_abs": c_abs}

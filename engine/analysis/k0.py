@@ -1,8 +1,8 @@
-"""Earth pressure coefficient at rest from the force polar fits, eqs (9)–(10) (physics.md §5.2–§5.3)."""
+"""Earth pressure coefficient at rest from the force polar fits, eqs (9)–(10) (docs/model.md §5)."""
 
 import numpy as np
 
-__all__ = ["k0_eq10", "k0_eq9_quadrature"]
+__all__ = ["k0_eq10", "k0_eq10_abs", "k0_eq9_quadrature"]
 
 # c_k = (2k)! / (4^k (k!)^2 (2k+1)): arcsin(z)/z = Σ c_k z^(2k), arcsinh(z)/z = Σ c_k (−z²)^k
 _C = np.array([1.0, 1 / 6, 3 / 40, 5 / 112, 35 / 1152, 63 / 2816, 231 / 13312, 143 / 10240])
@@ -31,7 +31,7 @@ def k0_eq10(a, b, c):
     num = x + arcsinh(√(x²−1))/√(x²−1) − 4y/3, den = 1 + x²·arcsin(√(x²−1)/x)/√(x²−1) + 4y/3
     for x > 1 (arccsc(x/√(x²−1)) = arcsin(√(x²−1)/x)); for x < 1 the analytic continuation
     num = x + arcsin(√(1−x²))/√(1−x²) − 4y/3, den = 1 + x²·arcsinh(√(1−x²)/x)/√(1−x²) + 4y/3;
-    x = 1 gives (3−2y)/(3+2y) (physics.md §5.3). Both are written as num = x + S(x²−1),
+    x = 1 gives (3−2y)/(3+2y) (docs/model.md §5). Both are written as num = x + S(x²−1),
     den = 1 + x·S(−(x²−1)/x²) with S evaluated by its power series near 0, so x → 1 is
     smooth. Accepts scalars or broadcastable arrays."""
     a, b, c = (np.asarray(v, float) for v in (a, b, c))
@@ -42,6 +42,15 @@ def k0_eq10(a, b, c):
     den = 1.0 + x * _s(-u / (x * x)) + 4.0 * y / 3.0
     k = num / den
     return float(k) if k.ndim == 0 else k
+
+
+def k0_eq10_abs(a, b, c_abs):
+    """K0 [-] by eq. (10) with the |Ft|-based c (fabric.fit_abs_tangential_rose).
+
+    The magnitude fit loses the sign of c; it is taken positive, the sign of K0 loading
+    under a vertical major stress (docs/model.md §5), which lowers K0 (the −4y/3, +4y/3
+    terms). The paper's c = 0.96 kN is such a magnitude."""
+    return k0_eq10(a, b, np.abs(np.asarray(c_abs, float)))
 
 
 def _simpson(fx, h):
