@@ -1,6 +1,14 @@
 """Reproduce the paper: run both examples and compare, stress by stress, with its numbers.
 
     python bench/paper.py [--out DIR] [--json FILE]
+    python bench/paper.py --replicates [--sensitivity] [--workers 2] [--json FILE]
+
+With --replicates it starts `wetdem up` (two workers) on a temporary data directory,
+submits examples/paper_replicates.toml (and, with --sensitivity, every
+examples/sensitivity_*.toml after it, reusing the stored replicate results), waits, and
+prints the README's tables: mean ± 95 % CI half-width over the seeds (Student's t,
+scipy.stats.t) and a verdict per claim of the paper (bench/paper_report.py,
+bench/sensitivity_report.py), then its run time.
 
 Runs examples/paper_lubrication.toml and examples/paper_breakage.toml (sequentially, one
 thread each), writes their results files to DIR (default bench-out/), and prints Δe,
@@ -36,7 +44,20 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "bench-out"))
     ap.add_argument("--json", default=None, help="also write the table as JSON here")
+    ap.add_argument("--replicates", action="store_true",
+                    help="run examples/paper_replicates.toml through the service")
+    ap.add_argument("--sensitivity", action="store_true",
+                    help="with --replicates: the examples/sensitivity_*.toml sweeps too")
+    ap.add_argument("--replicates-file", default=str(ROOT / "examples" /
+                                                     "paper_replicates.toml"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--from-json", default=None,
+                    help="print the tables from a --json file of an earlier run")
+    ap.add_argument("--data-dir", default=None,
+                    help="keep the service's data here (default: a temporary directory)")
     args = ap.parse_args()
+    if args.replicates:
+        return replicates_main(args)
     os.makedirs(args.out, exist_ok=True)
 
     import engine
@@ -106,5 +127,42 @@ def main():
                                                "quasi_static": qs}, indent=2))
 
 
+def replicates_main(args):
+    sys.path.insert(0, str(ROOT / "bench"))
+    from paper_report import replicate_report
+    from replicates import run_campaign
+
+    t0 = time.perf_counter()
+    files = [Path(args.replicates_file)]
+    if args.sensitivity:
+        files += sorted((ROOT / "examples").glob("sensitivity_*.toml"))
+    if args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        results, wall = saved["results"], saved["wall_seconds"]
+        files = [Path(f) for f in results]
+    else:
+        results = run_campaign(files, workers=args.workers, data_dir=args.data_dir)
+        wall = time.perf_counter() - t0
+        if args.json:
+            Path(args.json).write_text(json.dumps({"results": results,
+                                                   "wall_seconds": wall}, indent=1))
+    rep = results[str(files[0])]
+    failed = [j for jobs in results.values() for j in jobs if j["state"] != "succeeded"]
+    print(f"## Replicates ({Path(files[0]).name}, {len(rep)} jobs)\n")
+    print(replicate_report(rep))
+    if args.sensitivity:
+        from sensitivity_report import sensitivity_report
+
+        print("\n## Sensitivity\n")
+        print(sensitivity_report(rep, {f: j for f, j in results.items() if f != str(files[0])}))
+    for j in failed:
+        print(f"job {j['id']} {j['state']}: {j['error']}")
+    cpu = sum(j["seconds"] or 0 for jobs in results.values() for j in jobs
+              if j["reused_from"] is None)
+    print(f"\nrun time: {wall:.0f} s wall with {args.workers} workers; the jobs ran "
+          f"{cpu:.0f} s in total ({cpu / 3600:.2f} worker-hours)")
+    return 1 if failed else 0
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
