@@ -50,6 +50,8 @@ def main():
                     help="with --replicates: the examples/sensitivity_*.toml sweeps too")
     ap.add_argument("--replicates-file", default=str(ROOT / "examples" /
                                                      "paper_replicates.toml"))
+    ap.add_argument("--sensitivity-files", nargs="*", default=None,
+                    help="these sweep files instead of examples/sensitivity_*.toml")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--from-json", default=None,
                     help="print the tables from a --json file of an earlier run")
@@ -135,7 +137,8 @@ def replicates_main(args):
     t0 = time.perf_counter()
     files = [Path(args.replicates_file)]
     if args.sensitivity:
-        files += sorted((ROOT / "examples").glob("sensitivity_*.toml"))
+        files += [Path(f) for f in args.sensitivity_files] if args.sensitivity_files else \
+            sorted((ROOT / "examples").glob("sensitivity_*.toml"))
     if args.from_json:
         saved = json.loads(Path(args.from_json).read_text())
         results, wall = saved["results"], saved["wall_seconds"]

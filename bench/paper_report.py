@@ -232,7 +232,10 @@ def replicate_report(jobs):
         for s in STRESSES:
             de = ", ".join(f"{v:+.4f}" for v in column(g, s, "delta_e") if v is not None)
             k0 = ", ".join(f"{a:.2f}→{b:.2f}" for a, b in
-                           zip(column(g, s, "k0_before"), column(g, s, "k0_after")))
+                           zip(column(g, s, "k0_before"), column(g, s, "k0_after"))
+                           if a is not None and b is not None)
+            if not de:
+                continue
             per_seed_lines.append(f"- {name} {s} MPa: Δe per seed {de}; K0 {k0}")
         if g["seconds"]:
             per_seed_lines.append(f"- {name}: {len(g['seconds'])} jobs run, "

@@ -285,20 +285,25 @@ def per_seed(job):
         stage = s["quasi_static"]["stages"].get(f"wetting_{label}", {})
         q["max_inertial_number"] = stage.get("max_inertial_number")
         q["loading_breakage_events"] = sum(s["compression"]["breakage_events"])
+        q["events_per_grain"] = w["n_breakage_events"] / w["n_particles_before"]
+        q["n_ratio"] = w["n_particles_after"] / w["n_particles_before"]
         out[sig] = q
     return out
 
 
 def group_jobs(jobs):
-    """{(experiment, override index): {seed: per_seed}} of the succeeded jobs."""
+    """{(experiment, sweep axes but the seed): group} of the succeeded jobs; a group holds
+    one spec (of its first seed), {seed: per_seed}, run times and spec hashes."""
     groups = {}
     for j in jobs:
         if j["state"] != "succeeded":
             continue
         kind = j["spec"]["protocol"]["wetting"]["kind"]
-        key = (kind, j["params"].get("override", 0))
+        axes = tuple(sorted((k, json.dumps(v)) for k, v in j["params"].items()
+                            if k != "specimen.seed"))
+        key = (kind, axes)
         groups.setdefault(key, {"spec": j["spec"], "seeds": {}, "seconds": [],
-                                "hashes": set()})
+                                "hashes": set(), "params": j["params"]})
         groups[key]["seeds"][j["spec"]["specimen"]["seed"]] = per_seed(j)
         groups[key]["hashes"].add(j["spec_hash"])
         if j["reused_from"] is None and j["seconds"] is not None:
