@@ -70,6 +70,33 @@ def breakage_table(g):
     return _table(head, rows)
 
 
+def threshold_table(g):
+    head = ["σv [MPa]", "n", "grains meeting eqs. 2–4 at Tr = 1 MPa in the dry state",
+            "of", "largest Tr that breaks a grain there [MPa]", "max over seeds",
+            "events", "particles after"]
+    rows = []
+    for s in STRESSES:
+        tr = [v for v in column(g, s, "tr_max_breaking_mpa") if v is not None]
+        rows.append([f"{s}", str(len(tr)), fmt_ci(column(g, s, "n_meeting_first"), 1),
+                     fmt_ci(column(g, s, "n_particles_before"), 0),
+                     fmt_ci(tr, 2), f"{max(tr):.2f}" if tr else "—",
+                     fmt_ci(column(g, s, "n_breakage_events"), 0),
+                     fmt_ci(column(g, s, "n_particles_after"), 0)])
+    return _table(head, rows)
+
+
+def fractal_table(g):
+    head = ["σv [MPa]", "n", "B as implemented (d ≥ D, each size ≥ 0.5 mm)",
+            "strict N(d > D)", "10 log-spaced D from 0.5 mm", "cutoff 1 mm", "r²"]
+    rows = []
+    for s in STRESSES:
+        rows.append([f"{s}", str(ci(column(g, s, "B_as_implemented"))[2])]
+                    + [fmt_ci(column(g, s, k), 2) for k in
+                       ("B_as_implemented", "B_strict", "B_log_grid", "B_cutoff_1mm")]
+                    + ["—"])
+    return _table(head[:-1], [r[:-1] for r in rows])
+
+
 def _v(claims, claim, verdict):
     claims.append((claim, *verdict))
 
@@ -221,7 +248,13 @@ def replicate_report(jobs):
                   lubrication_table(lub), ""]
     if brk is not None:
         lines += [f"Breakage (Tr 10 → 1 MPa), seeds {sorted(brk['seeds'])}:", "",
-                  breakage_table(brk), ""]
+                  breakage_table(brk), "",
+                  "Breakage threshold, from the dry state before wetting (GET "
+                  "/v1/jobs/{id}/hdf5; eqs. 2–4 on its contacts):", "",
+                  threshold_table(brk), "",
+                  "Fractal B of eq. 11 after breakage, fitted four ways to the same "
+                  "grains (GET /v1/jobs/{id}/results/fractal):", "",
+                  fractal_table(brk), ""]
     lines += ["Verdicts (reproduced: the CI excludes the opposite; not reproduced: the CI "
               "excludes the paper's value or direction; seed-dependent: neither):", "",
               _table(["claim of the paper", "verdict", "evidence"], verdicts(lub, brk)), ""]

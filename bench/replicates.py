@@ -168,7 +168,34 @@ class Service:
             if j["state"] == "succeeded":
                 rec["summary"] = self.get(f"/v1/jobs/{j['id']}/results")
                 rec["fabric"] = self.get(f"/v1/jobs/{j['id']}/results/fabric")
+                rec["fractal"] = self.get(f"/v1/jobs/{j['id']}/results/fractal")
+                if detail["spec"]["protocol"]["wetting"]["kind"] == "breakage":
+                    rec["threshold"] = self._threshold(j["id"], detail["spec"])
             out.append(rec)
+        return out
+
+    def _threshold(self, job_id, spec):
+        """Per wetting stress, from the dry state before wetting (the results file,
+        GET /v1/jobs/{id}/hdf5): how many grains meet eqs. 2-4 at the wet strength, and
+        the wet strength Tr below which none would."""
+        from engine.results import load
+
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "r.h5"
+            with self.client.stream("GET", f"/v1/jobs/{job_id}/hdf5") as resp:
+                resp.raise_for_status()
+                with open(path, "wb") as f:
+                    for chunk in resp.iter_bytes():
+                        f.write(chunk)
+            res = load(path)
+        brk = spec["material"]["breakage"]
+        tr_wet = spec["protocol"]["wetting"]["ref_strength_mpa"]
+        out = {}
+        for label, st in res.states.items():
+            if label.endswith("_before"):
+                out[label.removesuffix("_before")] = breakage_margin(
+                    st, brk["a"], brk["b"], brk["ref_radius_mm"], brk["min_radius_mm"],
+                    tr_wet)
         return out
 
     def stop(self):
@@ -191,6 +218,51 @@ def _duration(job):
         return (b - a).total_seconds()
     except (TypeError, ValueError, KeyError):
         return None
+
+
+def breakage_margin(state, a, b, ref_radius_mm, min_radius_mm, tr_mpa):
+    """Eqs. (2)-(4) on a stored state (docs/model.md section 3): the number of disks that
+    meet the criterion at the strength tr_mpa, and the largest Tr [MPa] that still
+    breaks one, T·(R/Rr)^b maximised over the disks with Nc >= 2 and R >= the minimum."""
+    c, w = state["contacts"], state["wall_contacts"]
+    n = len(state["r"])
+    p = np.concatenate([c["i"], c["j"], w["p"]]).astype(np.int64)
+    fn = np.concatenate([c["fn"], c["fn"], w["fn"]])
+    p, fn = p[fn > 0], fn[fn > 0]
+    nc = np.bincount(p, minlength=n)
+    f1 = np.zeros(n)
+    np.maximum.at(f1, p, fn)
+    r = np.asarray(state["r"], float)
+    t = np.where(nc >= 2, (2.0 / np.maximum(nc, 1)) ** a, 0.0) * f1 / (np.pi * 1.0 * r)
+    ok = (nc >= 2) & (r >= min_radius_mm * 1e-3 * (1 - 1e-6))
+    need = t * (r / (ref_radius_mm * 1e-3)) ** b / 1e6  # Tr [MPa] at which T = T_cr
+    return {"n_meeting": int(np.sum(ok & (need >= tr_mpa))),
+            "tr_max_breaking_mpa": float(need[ok].max()) if ok.any() else 0.0,
+            "n_grains": int(n)}
+
+
+def fractal_variants(points):
+    """B of eq. (11) fitted four ways to the (D [mm], N(d >= D)) points of the summary's
+    fit: as implemented (one point per distinct size >= 0.5 mm), the strict N(d > D),
+    ten log-spaced diameters from 0.5 mm to the largest, and a 1 mm cutoff."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    if len(pts) < 2:
+        return {}
+    d, nge = pts[:, 0], pts[:, 1]
+
+    def slope(x, y):
+        keep = y > 0
+        if keep.sum() < 2:
+            return float("nan")
+        return float(-np.polyfit(np.log10(x[keep]), np.log10(y[keep]), 1)[0])
+
+    strict = np.r_[nge[1:], 0.0]  # N(d > D_k) = N(d >= D_{k+1})
+    grid = np.logspace(np.log10(0.5), np.log10(d.max()), 10)
+    k = np.searchsorted(d, grid * (1 - 1e-9))
+    ngrid = np.where(k < d.size, nge[np.minimum(k, d.size - 1)], 0.0)
+    big = d >= 1.0 * (1 - 1e-6)
+    return {"B_as_implemented": slope(d, nge), "B_strict": slope(d, strict),
+            "B_log_grid": slope(grid, ngrid), "B_cutoff_1mm": slope(d[big], nge[big])}
 
 
 def run_campaign(files, workers=2, data_dir=None, keep=False):
@@ -282,6 +354,13 @@ def per_seed(job):
             va, aa = _fabric_measures(fab[f"{label}_after"])
             q.update(vert_before=vb, vert_after=va, dvert=va - vb, aniso_before=ab,
                      aniso_after=aa, daniso=aa - ab)
+        frac = job.get("fractal", {}).get(f"{label}_after")
+        if frac:
+            q.update(fractal_variants(frac["points"]))
+        thr = job.get("threshold", {}).get(label)
+        if thr:
+            q["n_meeting_first"] = thr["n_meeting"]
+            q["tr_max_breaking_mpa"] = thr["tr_max_breaking_mpa"]
         stage = s["quasi_static"]["stages"].get(f"wetting_{label}", {})
         q["max_inertial_number"] = stage.get("max_inertial_number")
         q["loading_breakage_events"] = sum(s["compression"]["breakage_events"])
