@@ -69,6 +69,9 @@ class Specimen(_Strict):
     def geometry(self):
         """(n, rmin, rmax, width, height) [mm] of the initial specimen's box."""
         return self._geometry
+    # μ while the packing is compacted (None: the material's); absent from the canonical
+    # JSON when unset, so older specs keep their hashes
+    compaction_friction: Annotated[float, Field(ge=0, le=100)] | None = None
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -78,6 +81,9 @@ class Specimen(_Strict):
             if given:
                 raise ValueError(f"give either particles_csv or {', '.join(five)}, not both "
                                  f"(also given: {', '.join(given)})")
+            if self.compaction_friction is not None:
+                raise ValueError("compaction_friction is for a generated packing, not "
+                                 "particles_csv")
             try:
                 rows = pcsv.parse(self.particles_csv)
             except pcsv.CsvError as exc:
@@ -285,6 +291,8 @@ def canonical_json(experiment):
     data = experiment.model_dump(mode="json")
     if not experiment.output.records():
         data.pop("output", None)
+    if data["specimen"].get("compaction_friction") is None:
+        data["specimen"].pop("compaction_friction", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
