@@ -66,8 +66,10 @@ def example_hashes():
 def test_example_hashes_are_those_of_main_before_the_output_section():
     # Given the hashes of every examples/*.toml spec computed on main before [output]
     golden = json.loads((ROOT / "tests/golden/spec_hashes.json").read_text())["hashes"]
-    # Then the same specs (output absent = off) hash the same
-    assert example_hashes() == golden
+    # Then the same specs (output absent = off) hash the same (examples added since are
+    # not in the golden file)
+    now = example_hashes()
+    assert {name: now.get(name) for name in golden} == golden
 
 
 def test_output_is_hashed_only_when_it_records():
