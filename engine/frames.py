@@ -4,13 +4,21 @@ view is asked for, so that `import engine` stays light."""
 
 import numpy as np
 
+COUNTS = ("n_particles", "steps", "breakage_events", "step", "round", "i", "j")
+
 
 def _frame(columns, order=()):
     """DataFrame of named arrays, the names in `order` first (HDF5 sorts them)."""
     import pandas as pd
 
     names = [k for k in order if k in columns] + [k for k in columns if k not in order]
-    return pd.DataFrame({k: np.asarray(columns[k]).ravel() for k in names})
+    data = {}
+    for k in names:
+        v = np.asarray(columns[k]).ravel()
+        if k in COUNTS and v.dtype.kind == "f" and np.all(np.isfinite(v)):
+            v = v.astype(np.int64)  # counts are stored as floats in the curves
+        data[k] = v
+    return pd.DataFrame(data)
 
 
 def _pick(group, what, key, available):

@@ -177,8 +177,9 @@ def _trend(rows, params, metric):
         ax.text(0.01, 0.99, f"{len(groups)} parameter combinations", transform=ax.transAxes,
                 va="top", fontsize=8)
     short, ylabel = LABELS.get(metric, (metric, metric))
-    n_rep = max((a.get(f"{metric}_n") or 0 for a in agg), default=0)
-    note = (f"mean ± 95 % CI half-width over {rep} (n ≤ {n_rep})" if rep else
+    ns = sorted({a.get(f"{metric}_n") or 0 for a in agg}) or [0]
+    n_text = f"n = {ns[0]}" if len(ns) == 1 else f"n = {ns[0]}–{ns[-1]}"
+    note = (f"mean ± 95 % CI half-width over {rep} ({n_text})" if rep else
             "one job per point (no replicates varied)")
     ax.set_title(f"{short} vs σv\n{note}", fontsize=10)
     ax.set_xlabel("wetting stress σv [MPa]")

@@ -66,11 +66,23 @@ def test_fixture_breaks_grains(brk):
 def test_breakage_plot_names(brk):
     names = plots.plot_names(brk)
     assert names == [
-        "compression", "stress_path", "fabric_0.300MPa", "forces_0.300MPa", "gsd",
-        "fractal", "specimen_initial", "specimen_0.300MPa_before",
+        "compression", "stress_path", "fabric_0.300MPa", "forces_0.300MPa",
+        "wetting_0.300MPa", "gsd", "fractal", "specimen_initial", "specimen_0.300MPa_before",
         "specimen_0.300MPa_after", "forcechains_initial", "forcechains_0.300MPa_before",
         "forcechains_0.300MPa_after"]
     assert plots.plot_names(brk) == names  # stable
+
+
+def test_figures_as_svg_and_pdf_and_write_all_formats(brk, tmp_path):
+    assert plots.render(brk, "wetting_0.300MPa", "svg").startswith(b"<?xml")
+    assert plots.render(brk, "compression", "pdf").startswith(b"%PDF")
+    # no date inside: the same results give the same bytes
+    assert plots.render(brk, "compression", "svg") == plots.render(brk, "compression", "svg")
+    with pytest.raises(ValueError, match="unknown figure format"):
+        plots.render(brk, "compression", "gif")
+    paths = plots.write_all(brk, tmp_path, formats=("png", "pdf"))
+    assert {p.suffix for p in paths} == {".png", ".pdf"}
+    assert len(paths) == 2 * len(plots.plot_names(brk))
 
 
 def test_every_breakage_plot_renders(brk):
