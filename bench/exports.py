@@ -39,12 +39,16 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "bench-out" / "exports"))
     ap.add_argument("--frame", default=None, help="save one movie frame here (PNG)")
     ap.add_argument("--json", default=None, help="also write the figures as JSON here")
+    ap.add_argument("--no-baseline", action="store_true",
+                    help="skip the run without snapshots (the overhead is then the time "
+                         "spent recording only)")
+    ap.add_argument("--no-movie", action="store_true", help="skip the exports and the movie")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
     import engine
-    from engine import export, movie, snapshots
+    from engine import snapshots
     from engine.spec import load_spec
 
     base = load_spec(Path(args.spec)).model_dump()
@@ -73,7 +77,9 @@ def main():
 
     snapshots.at_check, snapshots.copy_into = timed_at_check, timed_copy_into
     runs = {}
-    for name, spec in (("without", base), ("with", with_snaps)):
+    todo = [("with", with_snaps)] if args.no_baseline else [("without", base),
+                                                             ("with", with_snaps)]
+    for name, spec in todo:
         path = out / f"breakage_{name}.h5"
         print(f"running the breakage example {name} snapshots …", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
@@ -84,67 +90,88 @@ def main():
     snapshots.at_check, snapshots.copy_into = at_check, copy_into
 
     groups = snapshots.groups(runs["with"]["path"])
-    snap_bytes = runs["with"]["bytes"] - runs["without"]["bytes"]
+    snap_bytes = _stored_bytes(runs["with"]["path"])
     n_snap = sum(groups.values())
-    top = sorted(groups, key=lambda g: float(g[4:-3]))[-1]
-
-    t0 = time.perf_counter()
-    export.export(runs["with"]["path"], out / "vtk", "vtk", only=[top])
-    t_vtk = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    export.export(runs["with"]["path"], out / "lammps", "lammps-dump", only=[top])
-    t_lmp = time.perf_counter() - t0
-    mp4 = out / f"{top}.mp4"
-    t0 = time.perf_counter()
-    frames = movie.render(runs["with"]["path"], mp4, top, force_chains=True)
-    t_movie = time.perf_counter() - t0
-
-    if args.frame:
-        # a frame late in the collapse: three quarters through the movie
-        Path(args.frame).parent.mkdir(parents=True, exist_ok=True)
-        subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(mp4), "-vf",
-                        f"select=eq(n\\,{int(0.75 * frames)})", "-vframes", "1",
-                        str(args.frame)], check=True)
-
-    w, s = runs["without"], runs["with"]
-    figures = {
-        "every_checks": args.every,
-        "wall_without_s": round(w["wall_s"], 1), "wall_with_s": round(s["wall_s"], 1),
-        "overhead_percent": round(100 * (s["wall_s"] - w["wall_s"]) / w["wall_s"], 1),
-        "recording_s": round(spent["record"] + spent["copy"], 1),
-        "recording_percent_of_run": round(
-            100 * (spent["record"] + spent["copy"]) / s["wall_s"], 1),
-        "snapshots": groups, "snapshots_total": n_snap,
-        "results_without_mib": round(mib(w["bytes"]), 1),
-        "results_with_mib": round(mib(s["bytes"]), 1),
-        "snapshots_mib": round(mib(snap_bytes), 1),
-        "kib_per_snapshot": round(snap_bytes / max(n_snap, 1) / 1024, 1),
-        "export_group": top, "export_vtk_s": round(t_vtk, 1),
-        "export_vtk_mib": round(mib(tree_size(out / "vtk")), 1),
-        "export_lammps_s": round(t_lmp, 1),
-        "export_lammps_mib": round(mib(tree_size(out / "lammps")), 1),
-        "movie_frames": frames, "movie_s": round(t_movie, 1),
-        "movie_s_per_frame": round(t_movie / frames, 3),
-        "movie_mib": round(mib(mp4.stat().st_size), 1),
-    }
+    s = runs["with"]
+    rec = spent["record"] + spent["copy"]
+    figures = {"every_checks": args.every, "wall_with_s": round(s["wall_s"], 1),
+               "recording_s": round(rec, 1),
+               "recording_percent_of_run": round(100 * rec / s["wall_s"], 1),
+               "snapshots": groups, "snapshots_total": n_snap,
+               "results_with_mib": round(mib(s["bytes"]), 1),
+               "snapshots_mib": round(mib(snap_bytes), 1),
+               "kib_per_snapshot": round(snap_bytes / max(n_snap, 1) / 1024, 1)}
     print(f"breakage example, snapshot_every_checks = {args.every} (stages: wet)")
-    print(f"  run without snapshots      {w['wall_s']:8.1f} s   results "
-          f"{mib(w['bytes']):7.1f} MiB")
+    if "without" in runs:
+        w = runs["without"]
+        figures.update(wall_without_s=round(w["wall_s"], 1),
+                       overhead_percent=round(100 * (s["wall_s"] - w["wall_s"]) / w["wall_s"],
+                                              1),
+                       results_without_mib=round(mib(w["bytes"]), 1))
+        print(f"  run without snapshots      {w['wall_s']:8.1f} s   results "
+              f"{mib(w['bytes']):7.1f} MiB")
     print(f"  run with snapshots         {s['wall_s']:8.1f} s   results "
-          f"{mib(s['bytes']):7.1f} MiB   overhead {figures['overhead_percent']:+.1f} %")
-    print(f"  time spent recording       {figures['recording_s']:8.1f} s   "
+          f"{mib(s['bytes']):7.1f} MiB" + (f"   overhead {figures['overhead_percent']:+.1f} %"
+                                          if "without" in runs else ""))
+    print(f"  time spent recording       {rec:8.1f} s   "
           f"({figures['recording_percent_of_run']:.1f} % of the run)")
     print(f"  snapshots                  {n_snap:8d}     {mib(snap_bytes):7.1f} MiB "
           f"({figures['kib_per_snapshot']:.0f} KiB each): "
           + ", ".join(f"{g} {n}" for g, n in groups.items()))
-    print(f"  export {top} vtk         {t_vtk:8.1f} s   {figures['export_vtk_mib']:7.1f} MiB")
-    print(f"  export {top} lammps-dump {t_lmp:8.1f} s   "
-          f"{figures['export_lammps_mib']:7.1f} MiB")
-    print(f"  movie {top} (mp4, force chains) {frames} frames in {t_movie:.1f} s "
-          f"({figures['movie_s_per_frame']:.3f} s/frame), {figures['movie_mib']:.1f} MiB")
+    if not args.no_movie:
+        figures.update(_exports_and_movie(runs["with"]["path"], groups, out, args.frame))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1))
     return 0
+
+
+def _stored_bytes(path):
+    """Bytes of the datasets under /snapshots."""
+    import h5py
+
+    total = [0]
+
+    def visit(_, obj):
+        if isinstance(obj, h5py.Dataset):
+            total[0] += obj.id.get_storage_size()
+
+    with h5py.File(path, "r") as f:
+        f["snapshots"].visititems(visit)
+    return total[0]
+
+
+def _exports_and_movie(path, groups, out, frame_png):
+    from engine import export, movie
+
+    top = sorted(groups, key=lambda g: float(g[4:-3]))[-1]
+    t0 = time.perf_counter()
+    export.export(path, out / "vtk", "vtk", only=[top])
+    t_vtk = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    export.export(path, out / "lammps", "lammps-dump", only=[top])
+    t_lmp = time.perf_counter() - t0
+    mp4 = out / f"{top}.mp4"
+    t0 = time.perf_counter()
+    frames = movie.render(path, mp4, top, force_chains=True)
+    t_movie = time.perf_counter() - t0
+    if frame_png:
+        # a frame late in the collapse: three quarters through the movie
+        Path(frame_png).parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["ffmpeg", "-v", "error", "-y", "-i", str(mp4), "-vf",
+                        f"select=eq(n\\,{int(0.75 * frames)})", "-vframes", "1",
+                        str(frame_png)], check=True)
+    fig = {"export_group": top, "export_vtk_s": round(t_vtk, 1),
+           "export_vtk_mib": round(mib(tree_size(out / "vtk")), 1),
+           "export_lammps_s": round(t_lmp, 1),
+           "export_lammps_mib": round(mib(tree_size(out / "lammps")), 1),
+           "movie_frames": frames, "movie_s": round(t_movie, 1),
+           "movie_s_per_frame": round(t_movie / frames, 3),
+           "movie_mib": round(mib(mp4.stat().st_size), 1)}
+    print(f"  export {top} vtk         {t_vtk:8.1f} s   {fig['export_vtk_mib']:7.1f} MiB")
+    print(f"  export {top} lammps-dump {t_lmp:8.1f} s   {fig['export_lammps_mib']:7.1f} MiB")
+    print(f"  movie {top} (mp4, force chains) {frames} frames in {t_movie:.1f} s "
+          f"({fig['movie_s_per_frame']:.3f} s/frame), {fig['movie_mib']:.1f} MiB")
+    return fig
 
 
 if __name__ == "__main__":

@@ -8,9 +8,9 @@ round). Groups: `compress`, `reference`, `wet_<σ>MPa` (`wet_1.200MPa`); a snaps
 tables (HDF5 compound datasets, one row per disk or contact; h5py reads a column as
 `g["particles"]["x"]`): `particles` (x, y, r, vx, vy, omega [SI]), `contacts` (i, j,
 fn, ft [N]) and `wall_contacts` (p, wall, fn, ft) — normals follow from the centres —
-and attributes box, t, steps, check, round, stable, sigma_v_mpa, e, n_particles. Large
-tables are gzip-compressed (lossless). Three tables rather than a dataset per column
-keep a snapshot's cost low.
+and attributes box, t, steps, check, round, stable, sigma_v_mpa, e, n_particles. Three
+tables rather than a dataset per column, uncompressed (gzip saved 16 % of the size of the
+breakage example's snapshots at four times the writing time), keep a snapshot's cost low.
 
 While the run goes on, snapshots are buffered and written out (`flush`) before every
 checkpoint and when the buffer is full: one HDF5 file per flush and group, `<k0>-<k1>.h5`,
@@ -37,8 +37,6 @@ PARTICLES = np.dtype([(k, "<f8") for k in ARRAYS])
 CONTACTS = np.dtype([("i", "<i4"), ("j", "<i4"), ("fn", "<f8"), ("ft", "<f8")])
 WALL_CONTACTS = np.dtype([("p", "<i4"), ("wall", "i1"), ("fn", "<f8"), ("ft", "<f8")])
 TABLES = {"particles": PARTICLES, "contacts": CONTACTS, "wall_contacts": WALL_CONTACTS}
-FILTERS = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
-COMPRESS_FROM = 256  # rows
 FLUSH_BYTES = 64 * 2**20  # buffered snapshots written out beyond this
 
 
@@ -176,8 +174,7 @@ def flush(ctx):
 
 
 def _dataset(group, name, data):
-    """Compressed when large; small tables stay contiguous (a chunk index costs more)."""
-    group.create_dataset(name, data=data, **(FILTERS if data.size >= COMPRESS_FROM else {}))
+    group.create_dataset(name, data=data)
 
 
 def copy_into(ctx):
@@ -194,7 +191,7 @@ def copy_into(ctx):
             files = sorted((_span(p), p) for p in (ctx.snapshot_dir / group).glob("*.h5"))
             for (k0, k1), p in files:
                 with h5py.File(p, "r") as src:
-                    for k in range(k0, k1):   # compressed chunks are copied as they are
+                    for k in range(k0, k1):
                         g.copy(src[str(k)], g, name=str(k))
             if len(g) != c["taken"]:
                 raise RuntimeError(f"snapshots {group}: {len(g)} on disk, {c['taken']} "
