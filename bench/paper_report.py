@@ -158,7 +158,7 @@ def verdicts(lub, brk):
         _v(out, "breakage: the vertical strain grows with σv, 0.8 → 1.2 MPa",
            direction_verdict(paired(brk, 0.8, 1.2, "vertical_strain"), +1,
                              "strain(1.2) − strain(0.8)"))
-        for s in (0.8, 1.2):
+        for s in STRESSES:
             _v(out, f"breakage raises σh at {s} MPa",
                direction_verdict(column(brk, s, "dsigma_h_mpa"), +1, "σh after − before"))
         _v(out, "more particles at 1.2 than at 0.8 MPa",
