@@ -62,10 +62,6 @@ def plan(spec):
     return stages
 
 
-STAGE_WEIGHT = {"generate": 1.0, "compress": 1.0, "wet": 4.0, "reference_start": 0.1,
-                "reference": 1.0}
-
-
 def dry_material(spec):
     m = spec.material
     return Material(kn=m.kn_n_per_m, kt=m.kt_n_per_m, friction=m.friction,
@@ -127,6 +123,7 @@ class Context:
     """The mutable state of one run (plain data; the stage functions act on it)."""
 
     def __init__(self, spec, progress, checkpoint_path):
+        """progress(ctx, message, force) hears from the stage functions."""
         self.spec = spec
         self.progress = progress
         self.checkpoint_path = checkpoint_path
@@ -140,7 +137,6 @@ class Context:
         self.wall_seconds = 0.0   # accumulated over earlier sessions of a resumed run
         self._t0 = time.perf_counter()
         self._last_checkpoint = time.perf_counter()
-        self._last_progress = 0.0
 
     # -- stage bookkeeping
     @property
@@ -160,13 +156,9 @@ class Context:
         return self.spec.numerics.dt_safety * critical_dt(self.scene, material)
 
     def report(self, message, force=False):
-        now = time.perf_counter()
-        if self.progress is None or (not force and now - self._last_progress < 0.5):
-            return
-        self._last_progress = now
-        total = sum(STAGE_WEIGHT[k] for k, _, _ in self.stages)
-        done = sum(STAGE_WEIGHT[k] for k, _, _ in self.stages[: self.cursor["stage"]])
-        self.progress(min(done / total, 1.0), self.stage[2], message)
+        """Tell the run's progress tracker (engine/progress.py) where this stage is."""
+        if self.progress is not None:
+            self.progress(self, message, force)
 
     def elapsed(self):
         return self.wall_seconds + time.perf_counter() - self._t0
@@ -357,25 +349,23 @@ def stage_reference_start(ctx, sub):
     ctx.scene = scene_from_dict(ctx.snapshots["initial"])
 
 
-def run_stages(ctx):
-    """Run (or resume) every stage from the cursor on."""
-    while ctx.cursor["stage"] < len(ctx.stages):
-        kind, sigma, label = ctx.stage
-        sub = ctx.cursor["sub"]
-        ctx.report(label, force=True)
-        try:
-            if kind == "generate":
-                stage_generate(ctx, sub)
-            elif kind == "compress":
-                stage_compress(ctx, sub, sigma, "compression")
-            elif kind == "wet":
-                stage_wet(ctx, sub, sigma)
-            elif kind == "reference_start":
-                stage_reference_start(ctx, sub)
-            elif kind == "reference":
-                stage_compress(ctx, sub, sigma, "reference_compression")
-        except NonFiniteState as exc:  # fail at once, naming the stage
-            raise NonFiniteState(f"stage '{label}': {exc}") from None
-        ctx.cursor = {"stage": ctx.cursor["stage"] + 1, "sub": {}}
-        ctx.maybe_checkpoint(force=True)
-
+def run_stage(ctx):
+    """Run (or resume) the stage at the cursor; the caller moves the cursor on
+    (engine/stage_runner.py runs the plan: in order, from a stage cache, or in parallel
+    branches)."""
+    kind, sigma, label = ctx.stage
+    sub = ctx.cursor["sub"]
+    ctx.report(label, force=True)
+    try:
+        if kind == "generate":
+            stage_generate(ctx, sub)
+        elif kind == "compress":
+            stage_compress(ctx, sub, sigma, "compression")
+        elif kind == "wet":
+            stage_wet(ctx, sub, sigma)
+        elif kind == "reference_start":
+            stage_reference_start(ctx, sub)
+        elif kind == "reference":
+            stage_compress(ctx, sub, sigma, "reference_compression")
+    except NonFiniteState as exc:  # fail at once, naming the stage
+        raise NonFiniteState(f"stage '{label}': {exc}") from None

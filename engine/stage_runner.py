@@ -1,0 +1,265 @@
+"""Running a plan stage by stage: each stage from its input state, from a stage cache, or
+in parallel branches (engine/branches.py); the outputs merged in plan order.
+
+A stage's output is {"scene": the state it leaves (not for wetting stages, which nothing
+continues), "records": what it added to the run's records, "states": the named states it
+recorded}. Merged in plan order these give exactly the records and states of one run
+through the stages, so a run that takes some outputs from the cache, or computes its
+branches in other processes, writes the same results.
+
+Checkpoints: the run's checkpoint file holds the finished stages' outputs ("done") and,
+while a stage runs in this process, that stage's own position (the Context tree, with
+its cursor); a stage running in a branch process keeps its position in `<checkpoint>.s<k>`.
+"""
+
+import os
+import time
+
+from .protocol import Context, plan, run_stage
+from .spec import canonical_json
+from .stage_cache import decode, encode
+from .stage_keys import cacheable, parents, stage_keys
+from .state_io import CheckpointError, save_atomic, scene_from_dict, scene_to_dict, set_aside
+from .state_io import load as load_tree
+
+EMPTY_RECORDS = ("compression", "reference_compression", "wetting", "warnings")
+
+
+class StageContext(Context):
+    """A Context that runs one stage and reports to a callback (index, steps, n, ...)."""
+
+    def __init__(self, spec, index, on_progress, checkpoint_path, outer=None):
+        super().__init__(spec, None, checkpoint_path)
+        self.cursor = {"stage": index, "sub": {}}
+        self.on_progress = on_progress
+        self.outer = outer
+        self._announced = False
+
+    def report(self, message, force=False):
+        if self.on_progress is None:
+            return
+        kind, _, label = self.stage
+        if not self._announced:
+            self._announced = True
+            message = "generating specimen" if kind == "generate" else f"{label}: starting"
+        n = self.scene.n if self.scene is not None else 0
+        self.on_progress(self.cursor["stage"], int(self.records["steps"]), int(n), label,
+                         message, force)
+
+    def to_tree(self):
+        tree = super().to_tree()
+        if self.outer is not None:
+            tree.update(self.outer())
+        return tree
+
+
+def start_stage(ctx, parent_out):
+    """Put a stage's input state (its parent's output) into a fresh stage context."""
+    kind, sigma, _ = ctx.stage
+    if parent_out is None:
+        return
+    if kind in ("compress", "reference"):
+        ctx.scene = scene_from_dict(parent_out["scene"])
+    elif kind == "wet":
+        from .protocol import _label
+
+        ctx.snapshots[_label(sigma)] = parent_out["scene"]
+    elif kind == "reference_start":
+        ctx.snapshots["initial"] = parent_out["scene"]
+
+
+def compute_stage(spec, index, parent_out, on_progress=None, checkpoint_path=None,
+                  resume=None, outer=None):
+    """Run stage `index` of plan(spec) from its parent's output (or from `resume`, a
+    checkpointed position in it); return its output."""
+    ctx = StageContext(spec, index, on_progress, checkpoint_path, outer)
+    if resume is not None:
+        ctx.restore(resume)
+    else:
+        start_stage(ctx, parent_out)
+    run_stage(ctx)
+    out = {"records": ctx.records, "states": ctx.states}
+    if ctx.stage[0] != "wet":
+        out["scene"] = scene_to_dict(ctx.scene)
+    if ctx.on_progress is not None:
+        ctx.on_progress(index, int(ctx.records["steps"]), int(ctx.scene.n), ctx.stage[2],
+                        None, True)
+    return out
+
+
+def merge(outputs):
+    """The run's records and states from its stage outputs in plan order."""
+    records = {k: [] for k in EMPTY_RECORDS}
+    records.update(quasi_static={}, steps=0)
+    states = {}
+    for out in outputs:
+        r = out["records"]
+        for k in EMPTY_RECORDS:
+            records[k] += list(r.get(k, []))
+        for key, q in r.get("quasi_static", {}).items():
+            m = records["quasi_static"].setdefault(key, {})
+            for f, v in q.items():
+                m[f] = max(m[f], v) if f in m else v
+        records["steps"] += int(r.get("steps", 0))
+        states.update(out.get("states", {}))
+    return records, states
+
+
+def kernels_compiled():
+    from .kernels import stepper
+
+    return bool(stepper.run_steps.signatures)
+
+
+def warm_up(spec):
+    """Compile (or load from numba's disk cache) the kernels on two disks, so that the
+    phase "compiling kernels" is what takes the time, not the first stage's first step."""
+    from .dynamics import advance
+    from .material import Servo
+    from .protocol import dry_material
+    from .scene import Scene
+
+    s = Scene([0.01, 0.0205], [0.01, 0.01], [0.005, 0.005], box=(0, 0.04, 0, 0.04))
+    advance(s, dry_material(spec), 2, servo=Servo(1e5))
+
+
+class PlanRun:
+    """One run of plan(spec): what is done, what comes from the cache, what is left."""
+
+    def __init__(self, spec, checkpoint=None, stage_cache=None, on_corrupt=None):
+        self.spec = spec
+        self.canon = canonical_json(spec)
+        self.stages = plan(spec)
+        self.parents = parents(self.stages)
+        self.keys = stage_keys(spec)
+        self.store = stage_cache
+        self.checkpoint = None if checkpoint is None else os.fspath(checkpoint)
+        self.outputs = {}
+        self.reused = []
+        self.computed = []
+        self.resume = {}          # stage index -> checkpointed position inside it
+        self.wall_before = 0.0
+        self._t0 = time.perf_counter()
+        self.on_corrupt = on_corrupt
+        try:
+            self._load_checkpoint()
+        except CheckpointError as exc:   # unreadable: set aside, start from the beginning
+            self._set_aside(self.checkpoint, exc)
+        self._load_cache()
+
+    # -- where we start
+    def _set_aside(self, path, exc):
+        self.outputs, self.computed, self.reused, self.resume = {}, [], [], {}
+        self.wall_before = 0.0
+        moved = set_aside(path)
+        if self.on_corrupt is not None:
+            self.on_corrupt({"path": os.fspath(path), "moved_to": moved, "error": str(exc)})
+
+    def _load_checkpoint(self):
+        if self.checkpoint is None or not os.path.exists(self.checkpoint):
+            return
+        tree = load_tree(self.checkpoint)
+        if not isinstance(tree.get("spec"), str):
+            raise CheckpointError(f"{self.checkpoint} has no spec: not a wetdem checkpoint")
+        if tree["spec"] != self.canon:
+            raise ValueError(f"checkpoint {self.checkpoint} belongs to another spec")
+        if "done" not in tree:
+            return  # a checkpoint of an older layout: start over
+        try:
+            self.wall_before = float(tree.get("run_wall_seconds", 0.0))
+            self.outputs = {int(k): v for k, v in tree["done"].items()}
+            self.computed = [int(k) for k in tree.get("computed", [])]
+            self.reused = list(tree.get("reused", []))
+            if "cursor" in tree and tree["cursor"]["stage"] not in self.outputs:
+                self.resume[int(tree["cursor"]["stage"])] = tree
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise CheckpointError(f"{self.checkpoint} is incomplete: "
+                                  f"{type(exc).__name__}: {exc}") from exc
+        for k in range(len(self.stages)):
+            part = self.branch_checkpoint(k)
+            if part is not None and k not in self.outputs and os.path.exists(part):
+                try:
+                    self.resume[k] = load_tree(part)
+                except CheckpointError:
+                    set_aside(part)   # that branch starts its stage again
+
+    def _load_cache(self):
+        if self.store is None:
+            return
+        for k, key in enumerate(self.keys):
+            if k in self.outputs or k in self.resume or not cacheable(self.spec,
+                                                                       self.stages[k]):
+                continue
+            data = self.store.get(key)
+            if data is None:
+                continue
+            try:
+                out = decode(data)
+            except (OSError, ValueError, KeyError):
+                continue
+            if "records" in out and (self.stages[k][0] == "wet" or "scene" in out):
+                self.outputs[k] = out
+                self.reused.append(key)
+
+    def todo(self):
+        return [k for k in range(len(self.stages)) if k not in self.outputs]
+
+    def branch_checkpoint(self, k):
+        return None if self.checkpoint is None else f"{self.checkpoint}.s{k}"
+
+    # -- bookkeeping as stages finish
+    def finished(self, k, out):
+        self.outputs[k] = out
+        self.computed.append(k)
+        if self.store is not None and cacheable(self.spec, self.stages[k]):
+            self.store.put(self.keys[k], encode(out))
+        self._drop_unneeded_scenes()
+        self.save_checkpoint()
+        part = self.branch_checkpoint(k)
+        if part is not None and os.path.exists(part):
+            os.remove(part)
+        self.resume.pop(k, None)
+
+    def _drop_unneeded_scenes(self):
+        for p, out in self.outputs.items():
+            if "scene" in out and all(c in self.outputs for c, q in enumerate(self.parents)
+                                      if q == p):
+                del out["scene"]
+
+    def elapsed(self):
+        return self.wall_before + time.perf_counter() - self._t0
+
+    def checkpoint_tree(self):
+        return {"spec": self.canon, "run_wall_seconds": self.elapsed(),
+                "done": {str(k): v for k, v in self.outputs.items()},
+                "computed": list(self.computed), "reused": list(self.reused)}
+
+    def save_checkpoint(self):
+        if self.checkpoint is not None:
+            save_atomic(self.checkpoint, self.checkpoint_tree())
+
+    def cleanup(self):
+        if self.checkpoint is None:
+            return
+        for path in [self.checkpoint] + [self.branch_checkpoint(k)
+                                         for k in range(len(self.stages))]:
+            if os.path.exists(path):
+                os.remove(path)
+
+    # -- the result
+    def merged(self):
+        return merge(self.outputs[k] for k in range(len(self.stages)))
+
+    def steps_computed(self):
+        return sum(int(self.outputs[k]["records"].get("steps", 0)) for k in self.computed)
+
+
+def run_serial(run, tracker):
+    """Compute every stage left, in plan order, in this process."""
+    for k in run.todo():
+        parent = run.parents[k]
+        out = compute_stage(run.spec, k, None if parent is None else run.outputs[parent],
+                            on_progress=tracker.update_from_stage,
+                            checkpoint_path=run.checkpoint, resume=run.resume.get(k),
+                            outer=run.checkpoint_tree)
+        run.finished(k, out)
