@@ -78,6 +78,23 @@ def test_run_writes_results_prints_summary_and_plots(tmp_path):
     assert all((tmp_path / "figs" / n).stat().st_size > 1000 for n in names)
 
 
+def test_run_with_a_stage_cache_reuses_every_stage(tmp_path):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    cache = tmp_path / "stages"
+    runs = []
+    for name in ("a.h5", "b.h5"):
+        p = wetdem("run", str(spec), "-o", str(tmp_path / name), "--json", "--cache",
+                   str(cache), "--branches", "2")
+        assert p.returncode == 0, p.stderr
+        runs.append(json.loads(p.stdout))
+    first, second = (r.pop("timing") for r in runs)
+    assert runs[0] == runs[1]
+    assert first["steps_computed"] == first["steps"] and not first["reused_stages"]
+    assert second["steps_computed"] == 0 and second["steps"] == first["steps"]
+    assert sorted(second["reused_stages"]) == sorted(p.name for p in cache.iterdir())
+
+
 def test_run_rejects_a_bad_spec_naming_the_field(tmp_path):
     spec = tmp_path / "bad.toml"
     spec.write_text(TINY.replace("friction = 0.5", "friction = -0.5\nfrction = 1"))

@@ -77,6 +77,15 @@ def run(
     checkpoint: Annotated[Path | None, typer.Option(
         help="checkpoint file: resume from it if present (default: OUT.ckpt)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+    cache: Annotated[Path | None, typer.Option(
+        "--cache", help="stage cache directory: reuse the stage states stored there, "
+                        "store every stage computed")] = None,
+    cache_bytes: Annotated[int, typer.Option(
+        "--cache-bytes", min=1, help="size cap of --cache (least recently used entries "
+                                     "go first)")] = 10 * 1024 ** 3,
+    branches: Annotated[int, typer.Option(
+        "--branches", min=1, help="processes for the independent branches (wetting "
+                                  "stresses, reference curve)")] = 1,
 ):
     """Run one experiment locally: compression, wetting, analysis; write OUT (HDF5)."""
     import engine
@@ -93,9 +102,15 @@ def run(
     out.parent.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint if checkpoint is not None else out.with_name(out.name + ".ckpt")
     try:
+        store = None
+        if cache is not None:
+            from engine.stage_cache import DirStageStore
+
+            store = DirStageStore(cache, max_bytes=cache_bytes)
         with _sigterm_as_sigint():
             summary = engine.run(experiment, out, progress=progress_printer(),
-                                 checkpoint=ckpt)
+                                 checkpoint=ckpt, stage_cache=store,
+                                 branch_workers=branches)
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
