@@ -88,6 +88,32 @@ def _end(proc):
     proc.join()
 
 
+def _ready_part(run, tracker, pending, seg):
+    """The part of pending chain `seg` to start now, taken out of `pending`: None while
+    its input state is missing or another job computes its first stage; stages another
+    job put in the store meanwhile are taken from it, and the chain is cut before the
+    first stage another job computes (that part stays pending)."""
+    i = pending.index(seg)
+    while seg:
+        p = run.parents[seg[0]]
+        if p is not None and p not in run.outputs:
+            return None
+        status = run.lease_or_wait(seg[0], tracker, block=False)
+        if status == "wait":
+            return None
+        if status == "compute":
+            break
+        seg = seg[1:]
+        pending[i] = seg
+    if not seg:
+        pending.pop(i)
+        return None
+    held = run.held_by_others()
+    cut = next((j for j, k in enumerate(seg) if j and run.keys[k] in held), len(seg))
+    pending[i:i + 1] = [seg[cut:]] if cut < len(seg) else []
+    return seg[:cut]
+
+
 def run_parallel(run, tracker, workers):
     """Compute every stage left with up to `workers` branch processes."""
     mp = multiprocessing.get_context("spawn")
@@ -98,9 +124,10 @@ def run_parallel(run, tracker, workers):
             for seg in list(pending):
                 if len(running) >= workers:
                     break
-                p = run.parents[seg[0]]
-                if p is not None and p not in run.outputs:
+                seg = _ready_part(run, tracker, pending, seg)
+                if seg is None:
                     continue
+                p = run.parents[seg[0]]
                 parent_out = None if p is None else run.outputs[p]
                 mine, theirs = mp.Pipe(duplex=False)
                 ckpts = {k: run.branch_checkpoint(k) for k in seg
@@ -113,7 +140,9 @@ def run_parallel(run, tracker, workers):
                 proc.start()
                 theirs.close()
                 running[mine] = (proc, seg)
-                pending.remove(seg)
+            if not running:
+                time.sleep(0.5)   # every chain left waits for another job's stage
+                continue
             for conn in wait(list(running), timeout=0.5):
                 proc, seg = running[conn]
                 try:

@@ -141,6 +141,10 @@ class Tracker:
         else:
             self.update(index, steps, n, phase, message, force)
 
+    def skip(self, index):
+        """Stage `index` came from elsewhere (another job put it in the stage cache)."""
+        self.stages.pop(index, None)
+
     def finish(self, index, steps, n):
         self.update(index, steps, n, force=False)
         st = self.stages.get(index)

@@ -22,6 +22,7 @@ from .stage_keys import cacheable, parents, stage_keys
 from .state_io import CheckpointError, save_atomic, scene_from_dict, scene_to_dict, set_aside
 from .state_io import load as load_tree
 
+LEASE_POLL_S = 1.0
 EMPTY_RECORDS = ("compression", "reference_compression", "wetting", "warnings")
 
 
@@ -204,6 +205,55 @@ class PlanRun:
     def todo(self):
         return [k for k in range(len(self.stages)) if k not in self.outputs]
 
+    # -- stages other jobs compute (a store with leases: StageLeases)
+    def take_cached(self, k):
+        """Stage k's output from the store, if it is there now (another job put it)."""
+        if self.store is None or not cacheable(self.spec, self.stages[k]):
+            return False
+        data = self.store.get(self.keys[k])
+        if data is None:
+            return False
+        try:
+            out = decode(data)
+        except (OSError, ValueError, KeyError):
+            return False
+        self.outputs[k] = out
+        self.reused.append(self.keys[k])
+        return True
+
+    def held_by_others(self):
+        """key → holder for the stages left that another job is computing now; leases
+        every other stage left for this run (a store without leases: {})."""
+        lease = getattr(self.store, "lease", None)
+        if lease is None:
+            return {}
+        keys = [self.keys[k] for k in self.todo() if cacheable(self.spec, self.stages[k])]
+        return dict(lease(keys)) if keys else {}
+
+    def lease_or_wait(self, k, tracker, block=True):
+        """Before computing stage k: "compute" (this run holds its lease, or the store
+        has no leases), "done" (another job's output for it arrived in the store), or,
+        unless block, "wait" (another job is computing it)."""
+        if getattr(self.store, "lease", None) is None or not cacheable(
+                self.spec, self.stages[k]):
+            return "compute"
+        announced = False
+        while True:
+            held = self.held_by_others()
+            if self.take_cached(k):
+                tracker.skip(k)
+                return "done"
+            if self.keys[k] not in held:
+                return "compute"
+            label = self.stages[k][2]
+            tracker.emit(f"waiting for {label}",
+                         f"{label} is being computed by {held[self.keys[k]]}",
+                         force=not announced)
+            if not block:
+                return "wait"
+            announced = True
+            time.sleep(LEASE_POLL_S)
+
     def branch_checkpoint(self, k):
         return None if self.checkpoint is None else f"{self.checkpoint}.s{k}"
 
@@ -257,6 +307,8 @@ class PlanRun:
 def run_serial(run, tracker):
     """Compute every stage left, in plan order, in this process."""
     for k in run.todo():
+        if k in run.outputs or run.lease_or_wait(k, tracker) == "done":
+            continue
         parent = run.parents[k]
         out = compute_stage(run.spec, k, None if parent is None else run.outputs[parent],
                             on_progress=tracker.update_from_stage,

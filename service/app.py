@@ -20,7 +20,8 @@ from .routes.sweeps import create_sweep_in
 from .settings import Settings
 
 class Sweeper(threading.Thread):
-    """Requeues jobs whose lease expired (and fails those past the attempt limit)."""
+    """Requeues jobs whose lease expired (and fails those past the attempt limit);
+    settles jobs attached to a finished twin (queue.settle_attached)."""
 
     def __init__(self, db, every):
         super().__init__(name="wetdem-sweeper", daemon=True)
@@ -32,6 +33,7 @@ class Sweeper(threading.Thread):
             try:
                 with self.db.write() as conn:
                     queue.requeue_expired(conn, actor="service")
+                    queue.settle_attached(conn, actor="service")
             except Exception:  # the database may be briefly unavailable; try again
                 pass
 

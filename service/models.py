@@ -73,12 +73,24 @@ class Job(Base):
     result_checksum: Mapped[str | None] = mapped_column(String(64), nullable=True)
     summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     reused_from: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    force: Mapped[bool] = mapped_column(Boolean, default=False)  # runs without the caches
 
     __table_args__ = (
         Index("ix_jobs_claim", "state", "priority", "created_at"),
         Index("ix_jobs_sweep", "sweep_id"),
         Index("ix_jobs_reuse", "spec_hash", "engine_version", "state"),
     )
+
+
+class StageLease(Base):
+    """A stage state (engine/stage_keys.py) a running job is computing: valid while that
+    job's lease (lease_token, expiry) is, so a dead worker's stages pass to a waiter."""
+
+    __tablename__ = "stage_leases"
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    job_id: Mapped[str] = mapped_column(String(32), index=True)
+    lease_token: Mapped[str] = mapped_column(String(64))
+    leased_at: Mapped[float] = mapped_column(Float)
 
 
 class JobEvent(Base):

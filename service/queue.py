@@ -97,9 +97,12 @@ def reusable_results(conn, hashes):
 def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
     """Insert jobs: dicts with spec_hash, spec_json, priority, params. A job whose
     (spec hash, engine version) already succeeded is created succeeded, sharing that
-    result (`reused_from`), unless force. Returns the new job rows."""
+    result (`reused_from`), unless force; one whose twin is queued or running (or
+    earlier in this batch) is created queued and attached to it (`reused_from`,
+    settle_attached), unless force. Returns the new job rows."""
     store_experiments(conn, [(j["spec_hash"], j["spec_json"]) for j in jobs])
     reuse = {} if force else reusable_results(conn, [j["spec_hash"] for j in jobs])
+    inflight = {} if force else inflight_jobs(conn, [j["spec_hash"] for j in jobs])
     now = time.time()
     rows, events = [], []
     for seq, j in enumerate(jobs):
@@ -111,22 +114,30 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
                "seq": seq, "created_at": now, "state": QUEUED, "progress": 0.0,
                "finished_at": None, "result_path": None, "result_checksum": None,
                "summary_json": None, "reused_from": None, "phase": None}
+        twin = None if prev is not None else inflight.get(j["spec_hash"])
+        row["force"] = bool(force)
         if prev is not None:
             row.update(state=SUCCEEDED, progress=1.0, finished_at=now,
                        result_path=prev.result_path, result_checksum=prev.result_checksum,
                        summary_json=prev.summary_json, reused_from=prev.id, phase="reused")
+        elif twin is not None:
+            row.update(reused_from=twin, phase=f"waiting for job {twin} (the same spec)")
+        elif not force:
+            inflight[j["spec_hash"]] = jid
         rows.append(row)
         events.append({"j": jid, "at": now, "actor": actor,
-                       "event": "reused" if prev is not None else "queued",
+                       "event": "reused" if prev is not None else
+                       "attached" if twin is not None else "queued",
                        "detail": json.dumps({"from": prev.id} if prev is not None else
+                                            {"to": twin} if twin is not None else
                                             {"force": bool(force)})})
     conn.execute(text(
         "INSERT INTO jobs (id, sweep_id, spec_hash, engine_version, state, priority, "
         "attempts, max_attempts, progress, phase, params, seq, created_at, finished_at, "
-        "result_path, result_checksum, summary_json, reused_from) VALUES (:id, :sweep_id, "
-        ":spec_hash, :engine_version, :state, :priority, 0, :max_attempts, :progress, "
-        ":phase, :params, :seq, :created_at, :finished_at, :result_path, "
-        ":result_checksum, :summary_json, :reused_from)"), rows)
+        "result_path, result_checksum, summary_json, reused_from, force) VALUES (:id, "
+        ":sweep_id, :spec_hash, :engine_version, :state, :priority, 0, :max_attempts, "
+        ":progress, :phase, :params, :seq, :created_at, :finished_at, :result_path, "
+        ":result_checksum, :summary_json, :reused_from, :force)"), rows)
     conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
                       "VALUES (:j, :at, :actor, :event, :detail)"), events)
     return rows
@@ -144,6 +155,7 @@ def claim(conn, worker, lease_seconds, now=None):
     pick = ("SELECT id FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
             "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "
             "AND lease_expires_at < :now)) AND attempts < max_attempts "
+            "AND reused_from IS NULL "
             "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
     sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
             "lease_expires_at = :exp, heartbeat_at = :now, attempts = attempts + 1, "
@@ -449,3 +461,119 @@ def sweep_counts(conn, sweep_id):
         counts[r.state] = r.n
         progress += float(r.p or 0.0) if r.state not in FINISHED else float(r.n)
     return counts, progress
+
+
+# ------------------------------------------------------------------ stage cache, in flight
+#
+# A stage lease says that a running job computes a stage state (engine/stage_keys.py)
+# now; it is valid while that job's own lease is (state running, same lease token, not
+# expired), so a job cancelled, finished or whose worker died holds none: the next job
+# that asks for the stage takes it over. A job submitted while a job with the same spec
+# and engine is queued or running attaches to it (queued, `reused_from` = that job,
+# not claimable) and finishes with its result; if that job fails or is cancelled, the
+# attached job is detached and runs on its own (`settle_attached`).
+
+_LEASE_VALID = ("EXISTS (SELECT 1 FROM jobs j WHERE j.id = stage_leases.job_id "
+                "AND j.lease_token = stage_leases.lease_token AND j.state = 'running' "
+                "AND j.lease_expires_at >= :now)")
+
+
+def lease_stages(conn, job_id, token, keys, now=None):
+    """Job `job_id` (holding lease `token`) leases each of `keys` that no running job
+    computes now. Returns key → id of the job that holds it, for the keys held by
+    another job."""
+    now = time.time() if now is None else now
+    keys = sorted(set(keys))
+    mine = conn.execute(text(
+        "SELECT 1 FROM jobs WHERE id = :id AND lease_token = :tok AND state = 'running'"),
+        {"id": job_id, "tok": token}).fetchone() is not None
+    held = {}
+    for k in range(0, len(keys), 400):
+        chunk = keys[k:k + 400]
+        params = {f"k{i}": key for i, key in enumerate(chunk)}
+        marks = ", ".join(f":k{i}" for i in range(len(chunk)))
+        conn.execute(text(f"DELETE FROM stage_leases WHERE key IN ({marks}) "
+                          f"AND NOT {_LEASE_VALID}"), {"now": now, **params})
+        if mine:
+            conn.execute(text(
+                "INSERT INTO stage_leases (key, job_id, lease_token, leased_at) "
+                "VALUES (:key, :id, :tok, :now) ON CONFLICT (key) DO NOTHING"),
+                [{"key": key, "id": job_id, "tok": token, "now": now} for key in chunk])
+        rows = conn.execute(text(
+            f"SELECT key, job_id FROM stage_leases WHERE key IN ({marks}) "
+            f"AND NOT (job_id = :id AND lease_token = :tok)"),
+            {"id": job_id, "tok": token, **params}).fetchall()
+        held.update({r.key: r.job_id for r in rows})
+    return held
+
+
+def stage_leases(conn, job_id=None):
+    """The valid stage leases: key → job id (of one job, if given)."""
+    rows = conn.execute(text(f"SELECT key, job_id FROM stage_leases WHERE {_LEASE_VALID}"
+                             + (" AND job_id = :id" if job_id else "")),
+                        {"now": time.time(), "id": job_id}).fetchall()
+    return {r.key: r.job_id for r in rows}
+
+
+def job_force(conn, job_id):
+    """True if the job was submitted with force (it bypasses the stage cache too)."""
+    return bool(conn.execute(text("SELECT force FROM jobs WHERE id = :id"),
+                             {"id": job_id}).scalar())
+
+
+def inflight_jobs(conn, hashes):
+    """spec_hash → the oldest queued or running job of this engine (not itself
+    attached to another)."""
+    out = {}
+    hashes = sorted(set(hashes))
+    for k in range(0, len(hashes), 400):
+        chunk = hashes[k:k + 400]
+        params = {f"h{i}": h for i, h in enumerate(chunk)}
+        marks = ", ".join(f":h{i}" for i in range(len(chunk)))
+        rows = conn.execute(text(
+            f"SELECT id, spec_hash FROM jobs WHERE state IN ('queued', 'running') "
+            f"AND engine_version = :v AND reused_from IS NULL AND spec_hash IN ({marks}) "
+            f"ORDER BY created_at, seq, id"), {"v": ENGINE_VERSION, **params}).fetchall()
+        for r in rows:
+            out.setdefault(r.spec_hash, r.id)
+    return out
+
+
+def settle_attached(conn, actor="service", now=None):
+    """Attached jobs whose job finished: succeeded with its result, or (it failed, was
+    cancelled or is gone) detached to run on their own; the others follow its progress.
+    Also drops stage leases that are void. Returns (succeeded ids, detached ids)."""
+    now = time.time() if now is None else now
+    rows = conn.execute(text(
+        "SELECT a.id, a.reused_from, s.state, s.result_path, s.result_checksum, "
+        "s.summary_json FROM jobs a LEFT JOIN jobs s ON s.id = a.reused_from "
+        "WHERE a.state = 'queued' AND a.reused_from IS NOT NULL "
+        "AND (s.id IS NULL OR s.state IN ('succeeded', 'failed', 'cancelled'))")).fetchall()
+    done, detached = [], []
+    for r in rows:
+        if r.state == SUCCEEDED:
+            ok = conn.execute(text(
+                "UPDATE jobs SET state = 'succeeded', progress = 1.0, phase = 'reused', "
+                "message = NULL, finished_at = :now, result_path = :p, "
+                "result_checksum = :c, summary_json = :s "
+                "WHERE id = :id AND state = 'queued' RETURNING id"),
+                {"now": now, "p": r.result_path, "c": r.result_checksum,
+                 "s": r.summary_json, "id": r.id}).fetchone()
+            if ok is not None:
+                _event(conn, r.id, actor, "reused", {"from": r.reused_from}, at=now)
+                done.append(r.id)
+        else:
+            ok = conn.execute(text(
+                "UPDATE jobs SET reused_from = NULL, phase = NULL, message = NULL, "
+                "progress = 0.0 WHERE id = :id AND state = 'queued' RETURNING id"),
+                {"id": r.id}).fetchone()
+            if ok is not None:
+                _event(conn, r.id, actor, "detached",
+                       {"from": r.reused_from, "reason": f"that job {r.state or 'is gone'}"},
+                       at=now)
+                detached.append(r.id)
+    conn.execute(text(
+        "UPDATE jobs SET progress = COALESCE((SELECT s.progress FROM jobs s "
+        "WHERE s.id = jobs.reused_from), progress) WHERE state = 'queued' AND reused_from IS NOT NULL"))
+    conn.execute(text(f"DELETE FROM stage_leases WHERE NOT {_LEASE_VALID}"), {"now": now})
+    return done, detached

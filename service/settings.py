@@ -41,6 +41,10 @@ class Settings(BaseSettings):
                                                 "time passes this fails")
     worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' job "
                                                           "processes (the API stays responsive)")
+    stage_cache_bytes: int = Field(10 * 1024 ** 3, ge=0,
+                                   description="size cap of the stage cache "
+                                               "(<data_dir>/stages/); least recently "
+                                               "used stage states go first")
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
     api_token: str | None = Field(None, description="required on a non-loopback bind; "
                                                     "then every request but /healthz needs it")
@@ -60,9 +64,14 @@ class Settings(BaseSettings):
         return self.data_dir / "checkpoints"
 
     @property
+    def stages_dir(self) -> Path:
+        return self.data_dir / "stages"
+
+    @property
     def plots_dir(self) -> Path:
         return self.data_dir / "plots"
 
     def ensure_dirs(self):
-        for d in (self.data_dir, self.results_dir, self.checkpoints_dir, self.plots_dir):
+        for d in (self.data_dir, self.results_dir, self.checkpoints_dir, self.plots_dir,
+                  self.stages_dir):
             d.mkdir(parents=True, exist_ok=True)
