@@ -188,8 +188,7 @@ class PlanRun:
         if self.store is None:
             return
         for k, key in enumerate(self.keys):
-            if k in self.outputs or k in self.resume or not cacheable(self.spec,
-                                                                       self.stages[k]):
+            if k in self.outputs or not cacheable(self.spec, self.stages[k]):
                 continue
             data = self.store.get(key)
             if data is None:
@@ -201,6 +200,7 @@ class PlanRun:
             if "records" in out and (self.stages[k][0] == "wet" or "scene" in out):
                 self.outputs[k] = out
                 self.reused.append(key)
+                self.resume.pop(k, None)   # another job finished what we had begun
 
     def todo(self):
         return [k for k in range(len(self.stages)) if k not in self.outputs]

@@ -577,3 +577,12 @@ def settle_attached(conn, actor="service", now=None):
         "WHERE s.id = jobs.reused_from), progress) WHERE state = 'queued' AND reused_from IS NOT NULL"))
     conn.execute(text(f"DELETE FROM stage_leases WHERE NOT {_LEASE_VALID}"), {"now": now})
     return done, detached
+
+
+def claimable(conn, now=None):
+    """True if a claim would find a job now (reads only)."""
+    now = time.time() if now is None else now
+    return conn.execute(text(
+        "SELECT 1 FROM jobs WHERE (state = 'queued' OR (state = 'running' "
+        "AND lease_expires_at < :now)) AND attempts < max_attempts "
+        "AND reused_from IS NULL LIMIT 1"), {"now": now}).fetchone() is not None

@@ -24,7 +24,10 @@ def _die_with_parent(parent_pid):
         os._exit(1)
 
 
-def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0):
+def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
+            stage_cache=None, branch_workers=1):
+    """stage_cache: a StageStore (worker/stages.py) or None (force); branch_workers: the
+    slots this job may use for its parallel branches."""
     _die_with_parent(parent_pid)
     if nice > 0:
         os.nice(nice)
@@ -42,7 +45,8 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0):
 
     try:
         summary = engine.run(json.loads(spec_json), out_path, progress=progress,
-                             checkpoint=checkpoint_path, on_event=on_event)
+                             checkpoint=checkpoint_path, on_event=on_event,
+                             stage_cache=stage_cache, branch_workers=branch_workers)
         pipe.send(("done", json.dumps(summary)))
     except BaseException as exc:  # report everything, then exit non-zero
         pipe.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))

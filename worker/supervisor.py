@@ -30,6 +30,7 @@ from service.db import Database
 from service.settings import Settings
 
 from .child import run_job
+from .stages import JobStageStore
 
 log = logging.getLogger("wetdem.worker")
 KILL_GRACE_S = 2.0
@@ -53,6 +54,7 @@ class Slot:
     ending: str | None = None     # why the supervisor is ending the child
     events: list = field(default_factory=list)  # the child's notes not yet written
     final: tuple | None = None    # (what, fn(conn)): the write once the child is gone
+    width: int = 1                # slots it uses: 1 + its parallel branches
 
 
 def sha256_file(path):
@@ -185,7 +187,7 @@ class Supervisor:
     def _fill_slots(self):
         """The number of jobs claimed, or None if the database could not be reached."""
         claimed = 0
-        while len(self.slots) < self.concurrency and not self.stopping:
+        while self._used() < self.concurrency and not self.stopping:
             t0 = time.monotonic()
             job = self._db("claim", lambda c: queue.claim(c, self.name,
                                                           self.settings.lease_seconds))
@@ -200,22 +202,24 @@ class Supervisor:
     def _start(self, job, lease_until):
         out = str((self.settings.results_dir / f"{job['id']}.h5").resolve())
         ckpt = str((self.settings.checkpoints_dir / f"{job['id']}.ckpt").resolve())
-        slot = Slot(job["id"], job["lease_token"], out, lease_until)
+        store, width = self._stage_store(job), self._width(job)
+        slot = Slot(job["id"], job["lease_token"], out, lease_until, width=width)
         self.slots[job["id"]] = slot
         try:
             slot.pipe, child_end = self.ctx.Pipe(duplex=False)
             slot.process = self.ctx.Process(
                 target=run_job, name=f"wetdem-job-{job['id']}",
                 args=(job["spec_json"], out, ckpt, child_end, os.getpid(),
-                      self.settings.worker_nice))
+                      self.settings.worker_nice),
+                kwargs={"stage_cache": store, "branch_workers": width})
             slot.process.start()
             child_end.close()
         except OSError as exc:  # no process could be made: give the job back
             log.warning("job %s: cannot start its process: %s", job["id"], exc)
             slot.final = ("release", self._give_back(slot, f"cannot start a process: {exc}"))
             return
-        log.info("job %s: started (attempt %d, pid %d)", job["id"], job["attempts"],
-                 slot.process.pid)
+        log.info("job %s: started (attempt %d, pid %d, %d slot%s)", job["id"],
+                 job["attempts"], slot.process.pid, width, "" if width == 1 else "s")
 
     # -- tending the children
     def _tend(self):
@@ -320,6 +324,7 @@ class Supervisor:
                 ok = queue.finish(conn, slot.job_id, slot.token, self.name, slot.out_path,
                                   checksum, summary)
                 queue.child_ended(conn, slot.job_id, slot.token, self.name, "finished")
+                queue.settle_attached(conn, actor=self.name)
                 return "succeeded" if ok else "finished, but the job was not ours any more"
             return "finish", fn
         error = slot.outcome[1] if kind == "error" else \
@@ -329,7 +334,36 @@ class Supervisor:
     def _failure(self, slot, error):
         def fn(conn):
             ok = queue.fail(conn, slot.job_id, slot.token, self.name, error)
+            queue.settle_attached(conn, actor=self.name)
             queue.child_ended(conn, slot.job_id, slot.token, self.name, "failed")
             return ("failed: " if ok else "failed, but not ours any more: ") + \
                 (error.splitlines() or [""])[0]
         return "fail", fn
+
+    # -- the stage cache and parallel branches
+    def _used(self):
+        return sum(slot.width for slot in self.slots.values())
+
+    def _stage_store(self, job):
+        """The job's view of the stage cache (worker/stages.py); None for force jobs (and
+        while the database cannot say whether the job is one)."""
+        force = self._db("force", lambda c: queue.job_force(c, job["id"]), read=True)
+        if force is DB_DOWN or force:
+            return None
+        return JobStageStore(self.settings.stages_dir.resolve(),
+                             self.settings.stage_cache_bytes, self.settings.sqlalchemy_url,
+                             job["id"], job["lease_token"])
+
+    def _width(self, job):
+        """Slots for the job: one, plus the free ones for its parallel branches (at most
+        one per wetting stress and the reference curve) when no other job waits."""
+        free = self.concurrency - self._used() - 1
+        if free <= 0:
+            return 1
+        waiting = self._db("claimable", queue.claimable, read=True)
+        if waiting is DB_DOWN or waiting:
+            return 1
+        from engine.spec import load_spec
+
+        p = load_spec(job["spec_json"]).protocol
+        return 1 + min(free, len(p.wet_at_mpa) + int(p.reference_curve))
