@@ -190,7 +190,7 @@ class PlanRun:
         for k, key in enumerate(self.keys):
             if k in self.outputs or not cacheable(self.spec, self.stages[k]):
                 continue
-            data = self.store.get(key)
+            data = self._get(key)
             if data is None:
                 continue
             try:
@@ -202,6 +202,12 @@ class PlanRun:
                 self.reused.append(key)
                 self.resume.pop(k, None)   # another job finished what we had begun
 
+    def _get(self, key):
+        try:
+            return self.store.get(key)
+        except OSError:
+            return None
+
     def todo(self):
         return [k for k in range(len(self.stages)) if k not in self.outputs]
 
@@ -210,7 +216,7 @@ class PlanRun:
         """Stage k's output from the store, if it is there now (another job put it)."""
         if self.store is None or not cacheable(self.spec, self.stages[k]):
             return False
-        data = self.store.get(self.keys[k])
+        data = self._get(self.keys[k])
         if data is None:
             return False
         try:
@@ -228,7 +234,10 @@ class PlanRun:
         if lease is None:
             return {}
         keys = [self.keys[k] for k in self.todo() if cacheable(self.spec, self.stages[k])]
-        return dict(lease(keys)) if keys else {}
+        try:
+            return dict(lease(keys)) if keys else {}
+        except Exception:  # noqa: BLE001 - leases unreachable: compute rather than wait
+            return {}
 
     def lease_or_wait(self, k, tracker, block=True):
         """Before computing stage k: "compute" (this run holds its lease, or the store
@@ -262,7 +271,10 @@ class PlanRun:
         self.outputs[k] = out
         self.computed.append(k)
         if self.store is not None and cacheable(self.spec, self.stages[k]):
-            self.store.put(self.keys[k], encode(out))
+            try:
+                self.store.put(self.keys[k], encode(out))
+            except OSError:
+                pass   # a cache is best effort: a full disk must not fail the run
         self._drop_unneeded_scenes()
         self.save_checkpoint()
         part = self.branch_checkpoint(k)
