@@ -91,7 +91,7 @@ def criterion(spec, wet):
                          min_radius=b.min_radius_mm * MM)
 
 
-def make_specimen(spec, material):
+def make_specimen(spec, material, on_steps=None):
     s = spec.specimen
     first = ramp_levels(spec)[0]
     if s.particles_csv is not None:
@@ -102,7 +102,7 @@ def make_specimen(spec, material):
                          s.width_mm * MM, material, seed=s.seed,
                          sigma_v=GENERATION_STRESS_FRACTION * first,
                          tolerance=spec.protocol.equilibrium.tolerance,
-                         max_steps=spec.protocol.equilibrium.max_steps)
+                         max_steps=spec.protocol.equilibrium.max_steps, on_steps=on_steps)
 
 
 # ---------------------------------------------------------------- observations
@@ -159,6 +159,11 @@ class Context:
         """Tell the run's progress tracker (engine/progress.py) where this stage is."""
         if self.progress is not None:
             self.progress(self, message, force)
+
+    def report_generation(self, scene):
+        """Progress from inside the specimen's generation (scene: the packing so far)."""
+        self.generating = scene
+        self.report(f"generating specimen: {scene.steps} steps")
 
     def elapsed(self):
         return self.wall_seconds + time.perf_counter() - self._t0
@@ -297,7 +302,7 @@ def state_record(scene, material):
 
 def stage_generate(ctx, sub):
     material = dry_material(ctx.spec)
-    ctx.scene = make_specimen(ctx.spec, material)
+    ctx.scene = make_specimen(ctx.spec, material, on_steps=ctx.report_generation)
     ctx.records["steps"] += int(ctx.scene.steps)
     ctx.snapshots["initial"] = scene_to_dict(ctx.scene)
     ctx.states["initial"] = state_record(ctx.scene, material)

@@ -90,7 +90,8 @@ def _place_random(radii, width, height, u):
 
 
 def dense_packing(radii, fractions, count, width, material, seed, sigma_v=5.0e4,
-                  tolerance=1e-3, max_steps=2_000_000, compaction_friction=None):
+                  tolerance=1e-3, max_steps=2_000_000, compaction_friction=None,
+                  on_steps=None):
     """A seeded dense packing of disks in an oedometer box, compacted to `sigma_v` [Pa].
 
     radii [m] and number fractions give the sizes (counts by largest remainder); the
@@ -101,6 +102,8 @@ def dense_packing(radii, fractions, count, width, material, seed, sigma_v=5.0e4,
     compaction_friction: μ used while compacting (None = the material's; a lower value
     gives a denser, better-connected packing), after which the material's friction is
     restored and the packing settled again. Same arguments, same packing, bitwise.
+    on_steps(scene) is called between chunks of steps (progress; it must not change
+    the scene).
     """
     if not isinstance(material, Material):
         raise TypeError("material must be an engine.Material")
@@ -128,6 +131,8 @@ def dense_packing(radii, fractions, count, width, material, seed, sigma_v=5.0e4,
     while True:
         advance(scene, compact, CHUNK_STEPS)
         check_finite(scene)
+        if on_steps is not None:
+            on_steps(scene)
         if platen_stress(scene, compact) >= 0.1 * target:
             break
         f = 1.0 - AFFINE_STRAIN
@@ -137,10 +142,12 @@ def dense_packing(radii, fractions, count, width, material, seed, sigma_v=5.0e4,
         if scene.box[3] - scene.box[2] < 2.0 * rad.max():
             raise RuntimeError("compaction collapsed the box: the packing never jammed")
     # 2. servo platen to the target, until stable
-    settle(scene, compact, servo=Servo(target), tolerance=tolerance, max_steps=max_steps)
+    check = None if on_steps is None else (lambda sc, _state: on_steps(sc))
+    settle(scene, compact, servo=Servo(target), tolerance=tolerance, max_steps=max_steps,
+           on_check=check)
     if compact is not material:
         settle(scene, material, servo=Servo(target), tolerance=tolerance,
-               max_steps=max_steps)
+               max_steps=max_steps, on_check=check)
     spatial_sort(scene)
     return scene
 

@@ -43,9 +43,12 @@ class StageContext(Context):
         if not self._announced:
             self._announced = True
             message = "generating specimen" if kind == "generate" else f"{label}: starting"
-        n = self.scene.n if self.scene is not None else 0
-        self.on_progress(self.cursor["stage"], int(self.records["steps"]), int(n), label,
-                         message, force)
+        scene, steps = self.scene, self.records["steps"]
+        if scene is None and getattr(self, "generating", None) is not None:
+            scene = self.generating
+            steps = scene.steps
+        n = scene.n if scene is not None else 0
+        self.on_progress(self.cursor["stage"], int(steps), int(n), label, message, force)
 
     def to_tree(self):
         tree = super().to_tree()
