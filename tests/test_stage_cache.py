@@ -259,9 +259,11 @@ def test_progress_never_decreases_and_reaches_one_only_at_the_end(tmp_path):
     assert fractions[-1] == 1.0 and seen[-1][1] == "done"
     assert all(f < 1.0 for f in fractions[:-1])
     assert any(m == "generating specimen" for _, _, m in seen)
-    # and while the specimen is generated
+    # the specimen's generation is work too (reported while it runs, at most twice
+    # a second)
     gen = [f for f, p, _ in seen if p == "specimen"]
-    assert gen[-1] > gen[0]
+    assert len(gen) == 1 or gen[-1] > gen[0]
+    assert next(f for f, p, _ in seen if p.startswith("compress")) > 0
     # the work is spread: progress moves within the wetting (breakage) stages too
     wet = [f for f, p, _ in seen if p.startswith("wet")]
     assert len(set(wet)) > 3 and wet[-1] - wet[0] > 0.05
