@@ -16,7 +16,7 @@ stage records something extra (`output_spec.stage_key`); such a stage is not cac
 import hashlib
 import json
 
-from .protocol import GENERATION_STRESS_FRACTION, MPA, plan, ramp_levels
+from .protocol import GENERATION_STRESS_FRACTION, plan, ramp_levels
 
 KEY_VERSION = 1   # bump when the meaning of a stage state changes without a code change
 
@@ -103,4 +103,4 @@ def stage_keys(spec, identity=None):
     return keys
 
 
-__all__ = ["MPA", "cacheable", "parents", "stage_fields", "stage_keys"]
+__all__ = ["cacheable", "parents", "stage_fields", "stage_keys"]
