@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+import numpy as np  # noqa: E402
 from service_harness import Service  # noqa: E402
 
 from engine.spec import load_spec  # noqa: E402
@@ -38,9 +39,44 @@ def children_cpu():
     return r.ru_utime + r.ru_stime
 
 
-def run_variant(spec, grid, workers, concurrency, force, timeout=7200):
+def chain_work(svc, job_id, path):
+    """Particle-steps of the dry chain up to each wetting stress and of each wetting
+    branch, from the job's results file: [(dry work until σ, branch work)]."""
+    import engine
+
+    path.write_bytes(svc.get(f"/v1/jobs/{job_id}/hdf5").content)
+    r = engine.results.load(path)
+    comp = r.curves["compression"]
+    out = []
+    for w in r.summary["wetting"]:
+        k = int(np.argmin(np.abs(comp["target_mpa"] - w["sigma_v_mpa"])))
+        dry = float(np.sum(np.diff(np.concatenate([[0.0], comp["steps"][:k + 1]]))
+                           * comp["n_particles"][:k + 1]))
+        out.append((dry, w["steps"] * 0.5 * (w["n_particles_before"] +
+                                              w["n_particles_after"])))
+    return out
+
+
+def estimated_speedup(chains, workers):
+    """Serial work over the makespan of the branch scheduler (engine/branches.py: the
+    dry chain in one process, each wetting branch started in plan order once its input
+    exists and a process is free) with `workers` processes and no overheads."""
+    dry_total = max(d for d, _ in chains)
+    serial = dry_total + sum(b for _, b in chains)
+    free = [dry_total] + [0.0] * (workers - 1)   # when each process is next free
+    end = dry_total
+    for dry, branch in chains:
+        i = min(range(workers), key=lambda j: max(free[j], dry))
+        start = max(free[i], dry)
+        free[i] = start + branch
+        end = max(end, free[i])
+    return serial / end
+
+
+def run_variant(spec, grid, workers, concurrency, force, timeout=7200, keep=None):
     """Submit `spec` (swept over `grid`, or alone) to a fresh service and drain it.
-    Returns (summaries, wall seconds, CPU seconds)."""
+    Returns (summaries, wall seconds, CPU seconds); keep(svc, ids) before the service
+    goes."""
     with tempfile.TemporaryDirectory() as tmp:
         svc = Service(tmp).start()
         try:
@@ -65,6 +101,8 @@ def run_variant(spec, grid, workers, concurrency, force, timeout=7200):
             if bad:
                 raise RuntimeError(f"jobs failed: {[(j['id'], j['error']) for j in bad]}")
             summaries = [svc.get(f"/v1/jobs/{j}/results").json() for j in ids]
+            if keep is not None:
+                keep(svc, ids)
         finally:
             svc.stop()
     return summaries, wall, cpu
@@ -107,16 +145,24 @@ def sweep_costs(frictions):
 
 def branch_speedup():
     spec = load_spec(ROOT / "examples" / "paper_breakage.toml").model_dump(mode="json")
-    walls, results = {}, {}
+    walls, results, chains = {}, {}, []
+
+    def keep(svc, ids):
+        if not chains:
+            chains.extend(chain_work(svc, ids[0], Path(svc.data_dir) / "b.h5"))
+
     for slots in (1, 2):
         summaries, wall, cpu = run_variant(spec, None, workers=1, concurrency=slots,
-                                           force=True)
+                                           force=True, keep=keep)
         walls[slots], results[slots] = wall, summaries
         print(f"  {slots} slot{'s' if slots > 1 else ' '}: wall {wall:7.1f} s, CPU {cpu:7.1f} s, "
               f"steps {summaries[0]['timing']['steps']:,}", flush=True)
     same = without_timing(results[1]) == without_timing(results[2])
     print(f"  → speed-up {walls[1] / walls[2]:.2f}× (target ≥ 1.3× on 2 cores); "
           f"summaries equal: {same}", flush=True)
+    print("  expected from the particle-steps of each chain (no overheads): " +
+          ", ".join(f"{n} processes {estimated_speedup(chains, n):.2f}×" for n in (2, 3, 4)),
+          flush=True)
     return same
 
 
