@@ -51,7 +51,8 @@ def health(settings, disk_full_at=None, now=None):
 
 class Sweeper(threading.Thread):
     """Requeues jobs whose lease expired; fails those past the attempt limit or the
-    wall-time limit (job_wall_seconds); purges expired idempotency keys."""
+    wall-time limit (job_wall_seconds); purges expired idempotency keys; settles jobs
+    attached to a finished twin (queue.settle_attached)."""
 
     def __init__(self, db, every, idempotency_seconds=24 * 3600.0, wall_seconds=None):
         super().__init__(name="wetdem-sweeper", daemon=True)
@@ -66,6 +67,7 @@ class Sweeper(threading.Thread):
                     queue.requeue_expired(conn, actor="service",
                                           wall_seconds=self.wall_seconds)
                     idempotency.purge(conn, time.time() - self.idempotency_seconds)
+                    queue.settle_attached(conn, actor="service")
             except Exception:  # the database may be briefly unavailable; try again
                 pass
 

@@ -16,7 +16,7 @@ from engine import budget as work_budget
 from engine import spec_limits
 from engine.budget import Budget
 from engine.equilibrium import NonFiniteState
-from engine.protocol import Context, run_stages, stage_generate
+from engine.protocol import Context, run_stage, stage_generate
 from engine.spec import SpecError, load_spec
 from service.sweeps import SweepError, expand
 
@@ -365,7 +365,7 @@ def test_a_nan_in_the_state_fails_the_run_at_once_naming_the_stage(monkeypatch):
     monkeypatch.setattr(protocol, "advance", wrapped)
     with pytest.raises(NonFiniteState, match=r"stage 'compress 0.1 MPa': the state is "
                                              r"not finite at step \d+: vx\[3\] = nan"):
-        run_stages(ctx)
+        run_stage(ctx)  # the stage at the cursor (engine/stage_runner.py runs the plan)
     assert calls["n"] == 2  # caught at the check right after the chunk, not later
 
 
