@@ -135,6 +135,10 @@ class PlanRun:
         self.canon = canonical_json(spec)
         self.stages = plan(spec)
         self.parents = parents(self.stages)
+        self.children = {}
+        for c, p in enumerate(self.parents):
+            self.children.setdefault(p, []).append(c)
+        self._mine = set()        # stage keys this run holds the lease of
         self.keys = stage_keys(spec)
         self.store = stage_cache
         self.checkpoint = None if checkpoint is None else os.fspath(checkpoint)
@@ -238,17 +242,19 @@ class PlanRun:
             return {}
         keys = [self.keys[k] for k in self.todo() if cacheable(self.spec, self.stages[k])]
         try:
-            return dict(lease(keys)) if keys else {}
+            held = dict(lease(keys)) if keys else {}
         except Exception:  # noqa: BLE001 - leases unreachable: compute rather than wait
             return {}
+        self._mine.update(key for key in keys if key not in held)
+        return held
 
     def lease_or_wait(self, k, tracker, block=True):
         """Before computing stage k: "compute" (this run holds its lease, or the store
         has no leases), "done" (another job's output for it arrived in the store), or,
         unless block, "wait" (another job is computing it)."""
         if getattr(self.store, "lease", None) is None or not cacheable(
-                self.spec, self.stages[k]):
-            return "compute"
+                self.spec, self.stages[k]) or self.keys[k] in self._mine:
+            return "compute"   # (a stage this run leased: nobody else computes it)
         announced = False
         while True:
             held = self.held_by_others()
@@ -278,17 +284,19 @@ class PlanRun:
                 self.store.put(self.keys[k], encode(out))
             except OSError:
                 pass   # a cache is best effort: a full disk must not fail the run
-        self._drop_unneeded_scenes()
+        self._drop_unneeded_scenes((k, self.parents[k]))
         self.save_checkpoint()
         part = self.branch_checkpoint(k)
         if part is not None and os.path.exists(part):
             os.remove(part)
         self.resume.pop(k, None)
 
-    def _drop_unneeded_scenes(self):
-        for p, out in self.outputs.items():
-            if "scene" in out and all(c in self.outputs for c, q in enumerate(self.parents)
-                                      if q == p):
+    def _drop_unneeded_scenes(self, candidates):
+        """Forget the scenes that no stage left to compute starts from."""
+        for p in candidates:
+            out = self.outputs.get(p)
+            if out is not None and "scene" in out and all(
+                    c in self.outputs for c in self.children.get(p, ())):
                 del out["scene"]
 
     def elapsed(self):
