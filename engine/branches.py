@@ -108,7 +108,7 @@ def _ready_part(run, tracker, pending, seg):
     if not seg:
         pending.pop(i)
         return None
-    held = {} if all(run.keys[k] in run._mine for k in seg) else run.held_by_others()
+    held = {} if all(run.leased(k) for k in seg) else run.held_by_others()
     cut = next((j for j, k in enumerate(seg) if j and run.keys[k] in held), len(seg))
     pending[i:i + 1] = [seg[cut:]] if cut < len(seg) else []
     return seg[:cut]

@@ -248,6 +248,10 @@ class PlanRun:
         self._mine.update(key for key in keys if key not in held)
         return held
 
+    def leased(self, k):
+        """True if this run holds the lease of stage k."""
+        return self.keys[k] in self._mine
+
     def lease_or_wait(self, k, tracker, block=True):
         """Before computing stage k: "compute" (this run holds its lease, or the store
         has no leases), "done" (another job's output for it arrived in the store), or,
