@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.stats import t as t_dist
 
 import engine
 from service_harness import Service, children_of, medium_spec, tiny_spec
@@ -109,7 +110,7 @@ def test_sweep_runs_and_every_results_route_matches_the_hdf5_file(service):
     d = [row["delta_e@0.1MPa"] for row in table["rows"]]
     assert agg[0]["delta_e@0.1MPa:mean"] == pytest.approx(np.mean(d))
     assert agg[0]["delta_e@0.1MPa:std"] == pytest.approx(np.std(d, ddof=1))
-    half = 12.706 * np.std(d, ddof=1) / math.sqrt(2)
+    half = t_dist.ppf(0.975, 1) * np.std(d, ddof=1) / math.sqrt(2)  # the exact t quantile
     assert agg[0]["delta_e@0.1MPa:ci95_high"] == pytest.approx(np.mean(d) + half)
     assert service.get(f"/v1/sweeps/{sweep['id']}/summary",
                        params={"aggregate": "material.friction"}).status_code == 422
