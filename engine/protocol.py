@@ -70,10 +70,6 @@ def plan(spec):
     return stages
 
 
-STAGE_WEIGHT = {"generate": 1.0, "compress": 1.0, "wet": 4.0, "reference_start": 0.1,
-                "reference": 1.0}
-
-
 def dry_material(spec):
     m = spec.material
     return Material(kn=m.kn_n_per_m, kt=m.kt_n_per_m, friction=m.friction,
@@ -103,7 +99,7 @@ def criterion(spec, wet):
                          min_radius=b.min_radius_mm * MM)
 
 
-def make_specimen(spec, material):
+def make_specimen(spec, material, on_steps=None):
     s = spec.specimen
     first = ramp_levels(spec)[0]
     if s.particles_csv is not None:
@@ -116,7 +112,8 @@ def make_specimen(spec, material):
                          tolerance=max(spec.protocol.equilibrium.tolerance,
                                        PREPARATION_TOLERANCE),
                          max_steps=spec.protocol.equilibrium.max_steps,
-                         compaction_friction=s.compaction_friction)
+                         compaction_friction=s.compaction_friction,
+                         on_steps=on_steps)
 
 
 # ---------------------------------------------------------------- observations
@@ -137,6 +134,7 @@ class Context:
     """The mutable state of one run (plain data; the stage functions act on it)."""
 
     def __init__(self, spec, progress, checkpoint_path):
+        """progress(ctx, message, force) hears from the stage functions."""
         self.spec = spec
         self.progress = progress
         self.checkpoint_path = checkpoint_path
@@ -151,7 +149,6 @@ class Context:
         self.wall_seconds = 0.0   # accumulated over earlier sessions of a resumed run
         self._t0 = time.perf_counter()
         self._last_checkpoint = time.perf_counter()
-        self._last_progress = 0.0
 
     # -- stage bookkeeping
     @property
@@ -171,13 +168,14 @@ class Context:
         return self.spec.numerics.dt_safety * critical_dt(self.scene, material)
 
     def report(self, message, force=False):
-        now = time.perf_counter()
-        if self.progress is None or (not force and now - self._last_progress < 0.5):
-            return
-        self._last_progress = now
-        total = sum(STAGE_WEIGHT[k] for k, _, _ in self.stages)
-        done = sum(STAGE_WEIGHT[k] for k, _, _ in self.stages[: self.cursor["stage"]])
-        self.progress(min(done / total, 1.0), self.stage[2], message)
+        """Tell the run's progress tracker (engine/progress.py) where this stage is."""
+        if self.progress is not None:
+            self.progress(self, message, force)
+
+    def report_generation(self, scene):
+        """Progress from inside the specimen's generation (scene: the packing so far)."""
+        self.generating = scene
+        self.report(f"generating specimen: {scene.steps} steps")
 
     def elapsed(self):
         return self.wall_seconds + time.perf_counter() - self._t0
@@ -317,7 +315,7 @@ def state_record(scene, material):
 
 def stage_generate(ctx, sub):
     material = dry_material(ctx.spec)
-    ctx.scene = make_specimen(ctx.spec, material)
+    ctx.scene = make_specimen(ctx.spec, material, on_steps=ctx.report_generation)
     ctx.records["steps"] += int(ctx.scene.steps)
     ctx.snapshots["initial"] = scene_to_dict(ctx.scene)
     ctx.states["initial"] = state_record(ctx.scene, material)
@@ -369,25 +367,23 @@ def stage_reference_start(ctx, sub):
     ctx.scene = scene_from_dict(ctx.snapshots["initial"])
 
 
-def run_stages(ctx):
-    """Run (or resume) every stage from the cursor on."""
-    while ctx.cursor["stage"] < len(ctx.stages):
-        kind, sigma, label = ctx.stage
-        sub = ctx.cursor["sub"]
-        ctx.report(label, force=True)
-        try:
-            if kind == "generate":
-                stage_generate(ctx, sub)
-            elif kind == "compress":
-                stage_compress(ctx, sub, sigma, "compression")
-            elif kind == "wet":
-                stage_wet(ctx, sub, sigma)
-            elif kind == "reference_start":
-                stage_reference_start(ctx, sub)
-            elif kind == "reference":
-                stage_compress(ctx, sub, sigma, "reference_compression")
-        except NonFiniteState as exc:  # fail at once, naming the stage
-            raise NonFiniteState(f"stage '{label}': {exc}") from None
-        ctx.cursor = {"stage": ctx.cursor["stage"] + 1, "sub": {}}
-        ctx.maybe_checkpoint(force=True)
-
+def run_stage(ctx):
+    """Run (or resume) the stage at the cursor; the caller moves the cursor on
+    (engine/stage_runner.py runs the plan: in order, from a stage cache, or in parallel
+    branches)."""
+    kind, sigma, label = ctx.stage
+    sub = ctx.cursor["sub"]
+    ctx.report(label, force=True)
+    try:
+        if kind == "generate":
+            stage_generate(ctx, sub)
+        elif kind == "compress":
+            stage_compress(ctx, sub, sigma, "compression")
+        elif kind == "wet":
+            stage_wet(ctx, sub, sigma)
+        elif kind == "reference_start":
+            stage_reference_start(ctx, sub)
+        elif kind == "reference":
+            stage_compress(ctx, sub, sigma, "reference_compression")
+    except NonFiniteState as exc:  # fail at once, naming the stage
+        raise NonFiniteState(f"stage '{label}': {exc}") from None
