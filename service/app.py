@@ -50,13 +50,13 @@ def health(settings, disk_full_at=None, now=None):
 
 
 class Sweeper(threading.Thread):
-    """Requeues jobs whose lease expired; fails those past the attempt limit or the
-    wall-time limit (job_wall_seconds); purges expired idempotency keys; settles jobs
-    attached to a finished twin (queue.settle_attached)."""
+    """Requeues jobs whose lease expired (and fails those past the attempt limit);
+    purges expired idempotency keys; settles jobs attached to a finished twin
+    (queue.settle_attached). The wall-time limit is applied by the workers."""
 
-    def __init__(self, db, every, idempotency_seconds=24 * 3600.0, wall_seconds=None):
+    def __init__(self, db, every, idempotency_seconds=24 * 3600.0):
         super().__init__(name="wetdem-sweeper", daemon=True)
-        self.db, self.every, self.wall_seconds = db, every, wall_seconds
+        self.db, self.every = db, every
         self.idempotency_seconds = idempotency_seconds
         self.stop = threading.Event()
 
@@ -64,8 +64,7 @@ class Sweeper(threading.Thread):
         while not self.stop.wait(self.every):
             try:
                 with self.db.write() as conn:
-                    queue.requeue_expired(conn, actor="service",
-                                          wall_seconds=self.wall_seconds)
+                    queue.requeue_expired(conn, actor="service")
                     idempotency.purge(conn, time.time() - self.idempotency_seconds)
                     queue.settle_attached(conn, actor="service")
             except Exception:  # the database may be briefly unavailable; try again
@@ -81,8 +80,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
-        sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds,
-                          settings.job_wall_seconds)
+        sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds)
         sweeper.start()
         scheduler = schedules.Scheduler(db, settings, create_sweep_in,
                                         every=settings.scheduler_seconds)
