@@ -109,7 +109,9 @@ def test_sweep_runs_and_every_results_route_matches_the_hdf5_file(service):
     d = [row["delta_e@0.1MPa"] for row in table["rows"]]
     assert agg[0]["delta_e@0.1MPa:mean"] == pytest.approx(np.mean(d))
     assert agg[0]["delta_e@0.1MPa:std"] == pytest.approx(np.std(d, ddof=1))
-    half = 12.706 * np.std(d, ddof=1) / math.sqrt(2)
+    from scipy.stats import t
+
+    half = t.ppf(0.975, 1) * np.std(d, ddof=1) / math.sqrt(2)  # the library quantile
     assert agg[0]["delta_e@0.1MPa:ci95_high"] == pytest.approx(np.mean(d) + half)
     assert service.get(f"/v1/sweeps/{sweep['id']}/summary",
                        params={"aggregate": "material.friction"}).status_code == 422
