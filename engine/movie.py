@@ -84,64 +84,92 @@ def _writer(out, fps):
                                   extra_args=["-pix_fmt", "yuv420p"])
 
 
+class _Canvas:
+    """The figure of a movie and the artists of its current frame (plain data; the
+    functions below draw on it)."""
+
+    def __init__(self, path, group, color_by, force_chains):
+        from matplotlib.patches import Rectangle
+
+        if color_by not in COLOR_BY:
+            raise ValueError(f"color_by must be one of {', '.join(COLOR_BY)}, "
+                             f"not {color_by!r}")
+        self.n, limits, size_range = _extent(path, group)
+        if self.n == 0:
+            raise ValueError(f"no snapshots in group {group!r} of {path}")
+        self.clim = size_range if color_by == "size" else _clim(path, group, color_by)
+        self.color_by, self.force_chains = color_by, force_chains
+        self.fig, self.ax, self.cax = _figure(limits)
+        self.box = Rectangle((0, 0), 1, 1, fill=False, ec="k", lw=1.2, zorder=4)
+        self.ax.add_patch(self.box)
+        # σv, e, the particle count (and round, time) in the top left corner
+        self.text = self.fig.text(0.015, 0.99, "", va="top", ha="left", fontsize=8,
+                                  family="monospace")
+        title = group.replace("_", " ").replace("MPa", " MPa")
+        self.ax.set_title(f"{title} — {self.n} snapshots", fontsize=9, loc="right")
+        self.artists, self.bar = [], None
+
+
+def _draw(cv, fr):
+    """Draw snapshot `fr` on the canvas, replacing the previous frame's disks."""
+    from matplotlib.collections import EllipseCollection
+
+    for a in cv.artists:
+        a.remove()
+    x, y, r = (1e3 * np.asarray(fr[key], float) for key in ("x", "y", "r"))
+    values, label = _field(fr, cv.color_by)
+    disks = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), units="xy",
+                              offsets=np.column_stack([x, y]),
+                              offset_transform=cv.ax.transData, cmap="viridis",
+                              edgecolors="0.2", linewidths=0.2,
+                              alpha=0.6 if cv.force_chains else 1.0)
+    disks.set_array(values)
+    disks.set_clim(*cv.clim)
+    cv.ax.add_collection(disks)
+    cv.artists = [disks]
+    if cv.force_chains:
+        cv.artists += _chains(cv.ax, fr, x, y)
+    if cv.bar is None:
+        cv.bar = cv.fig.colorbar(disks, cax=cv.cax, label=label)
+    b = 1e3 * np.asarray(fr["box"], float)
+    cv.box.set_bounds(b[0], b[2], b[1] - b[0], b[3] - b[2])
+    cv.text.set_text(f"σv {fr['sigma_v_mpa']:.3f} MPa   e {fr['e']:.4f}\n"
+                     f"N {fr['n_particles']} particles   round {fr['round']}\n"
+                     f"t {fr['t']:.4f} s   check {fr['check']}")
+
+
 def render(path, out, group, color_by="size", force_chains=False, fps=12,
            progress=None):
     """Render the snapshots of `group` (e.g. "wet_1.200MPa") of the results file `path`
     into `out` (.mp4 or .gif), one frame per snapshot; returns the number of frames.
     progress(done, total) is called after each frame. Writes out.tmp<suffix>, renamed
     when complete."""
-    from matplotlib.collections import EllipseCollection
-    from matplotlib.patches import Rectangle
-
     out = Path(out)
     if out.suffix not in FORMATS:
         raise ValueError(f"the movie must end in {' or '.join(FORMATS)}, not {out.name!r}")
-    if color_by not in COLOR_BY:
-        raise ValueError(f"color_by must be one of {', '.join(COLOR_BY)}, not {color_by!r}")
-    n, limits, size_range = _extent(path, group)
-    if n == 0:
-        raise ValueError(f"no snapshots in group {group!r} of {path}")
-    clim = size_range if color_by == "size" else _clim(path, group, color_by)
-    fig, ax, cax = _figure(limits)
-    # the artists of one frame; the disks and chains are replaced at every frame
-    box = Rectangle((0, 0), 1, 1, fill=False, ec="k", lw=1.2, zorder=4)
-    ax.add_patch(box)
-    # σv, e, the particle count (and round, time) in the top left corner of the frame
-    text = fig.text(0.015, 0.99, "", va="top", ha="left", fontsize=8, family="monospace")
-    title = group.replace("_", " ").replace("MPa", " MPa")
-    ax.set_title(f"{title} — {n} snapshots", fontsize=9, loc="right")
+    cv = _Canvas(path, group, color_by, force_chains)
     writer = _writer(out, fps)
     tmp = out.with_name(out.stem + ".tmp" + out.suffix)
-    artists, bar = [], None
-    with writer.saving(fig, os.fspath(tmp), DPI):
+    with writer.saving(cv.fig, os.fspath(tmp), DPI):
         for k, fr in enumerate(snapshots.iterate(path, group)):
-            for a in artists:
-                a.remove()
-            x, y, r = (1e3 * np.asarray(fr[key], float) for key in ("x", "y", "r"))
-            values, label = _field(fr, color_by)
-            disks = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), units="xy",
-                                      offsets=np.column_stack([x, y]),
-                                      offset_transform=ax.transData, cmap="viridis",
-                                      edgecolors="0.2", linewidths=0.2,
-                                      alpha=0.55 if force_chains else 1.0)
-            disks.set_array(values)
-            disks.set_clim(*clim)
-            ax.add_collection(disks)
-            artists = [disks]
-            if force_chains:
-                artists += _chains(ax, fr, x, y)
-            if bar is None:
-                bar = fig.colorbar(disks, cax=cax, label=label)
-            b = 1e3 * np.asarray(fr["box"], float)
-            box.set_bounds(b[0], b[2], b[1] - b[0], b[3] - b[2])
-            text.set_text(f"σv {fr['sigma_v_mpa']:.3f} MPa   e {fr['e']:.4f}\n"
-                          f"N {fr['n_particles']} particles   round {fr['round']}\n"
-                          f"t {fr['t']:.4f} s   check {fr['check']}")
+            _draw(cv, fr)
             writer.grab_frame()
             if progress is not None:
-                progress(k + 1, n)
+                progress(k + 1, cv.n)
     os.replace(tmp, out)
-    return n
+    return cv.n
+
+
+def still(path, out_png, group, k, color_by="size", force_chains=False):
+    """Frame k of the movie of `group` as a PNG (the same drawing as render)."""
+    cv = _Canvas(path, group, color_by, force_chains)
+    if not 0 <= k < cv.n:
+        raise IndexError(f"group {group!r} has {cv.n} snapshots, no snapshot {k}")
+    for j, fr in enumerate(snapshots.iterate(path, group)):
+        if j == k:
+            _draw(cv, fr)
+            break
+    cv.fig.savefig(out_png, dpi=DPI)
 
 
 def _clim(path, group, color_by):
@@ -165,7 +193,7 @@ def _chains(ax, fr, x, y):
         return []
     i, j = np.asarray(c["i"], np.int64), np.asarray(c["j"], np.int64)
     segs = np.stack([np.column_stack([x[i], y[i]]), np.column_stack([x[j], y[j]])], axis=1)
-    lines = LineCollection(segs, linewidths=0.2 + 2.5 * fn / fn.max(), colors="k",
+    lines = LineCollection(segs, linewidths=0.1 + 1.6 * fn / fn.max(), colors="k",
                            capstyle="round", zorder=3)
     ax.add_collection(lines)
     return [lines]

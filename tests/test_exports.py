@@ -162,6 +162,16 @@ def test_gif_has_one_frame_per_snapshot(run, tmp_path):
         assert im.n_frames == n == snapshots.groups(run)["compress"] > 1
 
 
+def test_still_is_one_frame_of_the_movie(run, tmp_path):
+    from PIL import Image
+
+    movie.still(run, tmp_path / "f.png", WET, 2, force_chains=True)
+    with Image.open(tmp_path / "f.png") as im:
+        assert im.size[0] == movie.WIDTH_PX and im.size[1] % 2 == 0
+    with pytest.raises(IndexError, match="no snapshot"):
+        movie.still(run, tmp_path / "g.png", WET, 10_000)
+
+
 def test_movie_command_reports_errors(run, tmp_path):
     err = tmp_path / "err.txt"
     assert movie.main([str(run), "--stage", "wet", "--sigma", "0.9", "--out",
