@@ -12,8 +12,8 @@ from engine.results import load
 
 BREAKAGE_SPEC = {
     "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 40,
-                 "width_mm": 35.0, "seed": 1},
-    "material": {"friction": 0.5, "breakage": {"ref_strength_mpa": 10.0}},
+                 "width_mm": 35.0, "seed": 2},   # seed 1 breaks nothing since the fixed
+    "material": {"friction": 0.5, "breakage": {"ref_strength_mpa": 10.0}},  # preparation
     "protocol": {"wet_at_mpa": [0.3], "ramp_increment_mpa": 0.15, "reference_curve": True,
                  "wetting": {"kind": "breakage", "ref_strength_mpa": 1.0},
                  "equilibrium": {"tolerance": 1e-2}},
