@@ -113,7 +113,12 @@ def test_content_length_over_the_limit_is_answered_before_the_body(service):
         s.sendall(f"POST /v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1:{service.port}\r\n"
                   f"Content-Type: application/json\r\nContent-Length: {300 * MiB}\r\n\r\n"
                   .encode())
-        answer = s.recv(65536)              # nothing of the body was sent
+        answer = b""                        # nothing of the body was sent
+        while b"over the limit" not in answer:  # headers and body may come apart
+            piece = s.recv(65536)
+            if not piece:
+                break
+            answer += piece
     finally:
         s.close()
     assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
