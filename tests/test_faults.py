@@ -178,8 +178,10 @@ def test_the_worker_outlives_a_locked_database_and_finishes_the_job(service, tmp
     job = service.wait_job(jid, timeout=240)
     assert worker.poll() is None
     assert job["state"] == "succeeded", job["error"]
-    if computing:
-        assert "no heartbeat could be written for the whole lease" in worker_log(service)
+    if computing:   # the child of the lapsed lease was ended: by the worker itself, or
+        log = worker_log(service)   # the lease expired first and the job ran again
+        assert ("no heartbeat could be written for the whole lease" in log
+                or "(attempt 2," in log), log
     got = service.get(f"/v1/jobs/{jid}/results").json()
     direct = engine.run(spec, tmp_path / "direct.h5")
     assert without_timing(got) == without_timing(direct)
