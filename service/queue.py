@@ -74,16 +74,21 @@ def store_experiments(conn, specs):
     conn.execute(text(sql), rows)
 
 
+def _in_chunks(values, size):
+    """(":h0, :h1, …", {"h0": v0, …}) for each run of `size` values: the bound
+    parameters of an `IN (…)` clause, kept under the databases' parameter limits."""
+    for k in range(0, len(values), size):
+        chunk = values[k:k + size]
+        yield (", ".join(f":h{i}" for i in range(len(chunk))),
+               {f"h{i}": v for i, v in enumerate(chunk)})
+
+
 def reusable_results(conn, hashes):
     """spec_hash → the oldest succeeded job of this engine version with its result."""
     if not hashes:
         return {}
     out = {}
-    hashes = list(set(hashes))
-    for k in range(0, len(hashes), 500):
-        chunk = hashes[k:k + 500]
-        params = {f"h{i}": h for i, h in enumerate(chunk)}
-        marks = ", ".join(f":h{i}" for i in range(len(chunk)))
+    for marks, params in _in_chunks(list(set(hashes)), 500):
         rows = conn.execute(text(
             f"SELECT id, spec_hash, result_path, result_checksum, summary_json FROM jobs "
             f"WHERE state = 'succeeded' AND engine_version = :v AND spec_hash IN ({marks}) "
@@ -572,11 +577,7 @@ def inflight_jobs(conn, hashes):
     """spec_hash → the oldest queued or running job of this engine (not itself
     attached to another)."""
     out = {}
-    hashes = sorted(set(hashes))
-    for k in range(0, len(hashes), 400):
-        chunk = hashes[k:k + 400]
-        params = {f"h{i}": h for i, h in enumerate(chunk)}
-        marks = ", ".join(f":h{i}" for i in range(len(chunk)))
+    for marks, params in _in_chunks(sorted(set(hashes)), 400):
         rows = conn.execute(text(
             f"SELECT id, spec_hash FROM jobs WHERE state IN ('queued', 'running') "
             f"AND engine_version = :v AND reused_from IS NULL AND spec_hash IN ({marks}) "
