@@ -18,7 +18,7 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Guard, JsonGuard
 from .reads import version as _version
-from .routes import docs, exports, jobs, results, sweep_results, sweeps
+from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -50,21 +50,30 @@ def health(settings, disk_full_at=None, now=None):
 
 
 class Sweeper(threading.Thread):
-    """Requeues jobs whose lease expired (and fails those past the attempt limit);
-    purges expired idempotency keys; settles jobs attached to a finished twin
-    (queue.settle_attached). The wall-time limit is applied by the workers."""
+    """Requeues jobs whose lease expired; fails those past the attempt limit or the
+    wall-time limit (job_wall_seconds: workers reach the queue only over HTTP, so the
+    service applies it); purges expired idempotency keys; settles jobs attached to a
+    finished twin (queue.settle_attached). For the first `grace` seconds it expires
+    nothing, so that workers that outlived a restart of the service can heartbeat first."""
 
-    def __init__(self, db, every, idempotency_seconds=24 * 3600.0):
+    def __init__(self, db, every, idempotency_seconds=24 * 3600.0, wall_seconds=None,
+                 grace=0.0, beat_slack=None):
         super().__init__(name="wetdem-sweeper", daemon=True)
-        self.db, self.every = db, every
+        self.db, self.every, self.wall_seconds = db, every, wall_seconds
         self.idempotency_seconds = idempotency_seconds
+        self.grace_until = time.monotonic() + grace
+        self.beat_slack = beat_slack
         self.stop = threading.Event()
 
     def run(self):
         while not self.stop.wait(self.every):
+            if time.monotonic() < self.grace_until:
+                continue
             try:
                 with self.db.write() as conn:
-                    queue.requeue_expired(conn, actor="service")
+                    queue.requeue_expired(conn, actor="service",
+                                          wall_seconds=self.wall_seconds,
+                                          beat_slack=self.beat_slack)
                     idempotency.purge(conn, time.time() - self.idempotency_seconds)
                     queue.settle_attached(conn, actor="service")
             except Exception:  # the database may be briefly unavailable; try again
@@ -80,7 +89,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
-        sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds)
+        app.state.grace_until = time.monotonic() + settings.lease_seconds
+        sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds,
+                          settings.job_wall_seconds, grace=settings.lease_seconds,
+                          beat_slack=2 * settings.heartbeat_seconds)
         sweeper.start()
         scheduler = schedules.Scheduler(db, settings, create_sweep_in,
                                         every=settings.scheduler_seconds)
@@ -117,7 +129,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/metrics", tags=["health"], include_in_schema=True)
     def prometheus_metrics():
-        body, content_type = metrics.render(app.state.db, settings.data_dir)
+        body, content_type = metrics.render(app.state.db, settings.data_dir,
+                                            workers=app.state.workers)
         return Response(body, media_type=content_type)
 
     app.include_router(docs.router(app))
@@ -127,6 +140,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(results.router(app, settings))
     app.include_router(exports.router(app, settings))
     app.include_router(sweep_results.router(app, settings))
+    app.include_router(worker.router(app, settings))
     from . import login, web  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
 
     web.install(app, settings)

@@ -15,8 +15,8 @@ DURATION_BUCKETS = (1, 5, 15, 30, 60, 120, 300, 600, 1800, 3600, 7200, float("in
 
 
 class _Collector:
-    def __init__(self, db, data_dir=None):
-        self.db, self.data_dir = db, data_dir
+    def __init__(self, db, data_dir=None, workers=None):
+        self.db, self.data_dir, self.workers = db, data_dir, workers
 
     def collect(self):
         now = time.time()
@@ -30,6 +30,9 @@ class _Collector:
                 "SELECT lease_owner, MAX(heartbeat_at), COUNT(*) FROM jobs "
                 "WHERE state = 'running' AND lease_owner IS NOT NULL "
                 "GROUP BY lease_owner")).fetchall()
+            by_engine = conn.execute(text(
+                "SELECT engine_version, COUNT(DISTINCT lease_owner), COUNT(*) FROM jobs "
+                "WHERE state = 'running' GROUP BY engine_version")).fetchall()
             sweeps = conn.execute(text("SELECT COUNT(*) FROM sweeps")).scalar()
             scheds = conn.execute(text("SELECT COUNT(*) FROM schedules WHERE enabled = :t"),
                                   {"t": True}).scalar()
@@ -56,6 +59,7 @@ class _Collector:
         yield running
         yield GaugeMetricFamily("wetdem_workers_active", "Workers holding a lease",
                                 value=len(beats))
+        yield from self._by_engine(by_engine, now)
         yield GaugeMetricFamily("wetdem_sweeps", "Sweeps stored", value=sweeps or 0)
         yield GaugeMetricFamily("wetdem_schedules_enabled", "Enabled schedules",
                                 value=scheds or 0)
@@ -70,7 +74,42 @@ class _Collector:
                                     value=free)
 
 
-def render(db, data_dir=None):
+    def _by_engine(self, by_engine, now):
+        """Workers by engine identity: those running jobs (from the database) and those
+        heard from lately by this service process (claims, heartbeats; idle ones too)."""
+        holding = GaugeMetricFamily("wetdem_workers_running_by_engine",
+                                    "Workers holding a lease, by engine identity",
+                                    labels=["engine"])
+        jobs = GaugeMetricFamily("wetdem_running_jobs_by_engine",
+                                 "Running jobs by engine identity", labels=["engine"])
+        for engine, owners, n in by_engine:
+            holding.add_metric([engine], owners)
+            jobs.add_metric([engine], n)
+        yield holding
+        yield jobs
+        seen = GaugeMetricFamily("wetdem_workers_seen",
+                                 "Workers heard from (claim or heartbeat) in the last "
+                                 "5 minutes, by engine identity", labels=["engine"])
+        idle = GaugeMetricFamily("wetdem_workers_idle",
+                                 "Of those, the ones whose last claim found nothing",
+                                 labels=["engine"])
+        last = GaugeMetricFamily("wetdem_worker_last_seen_seconds",
+                                 "Seconds since each worker's last claim or heartbeat",
+                                 labels=["worker", "engine"])
+        counts, idles = {}, {}
+        for worker, engine, age, why in (self.workers.recent(now) if self.workers else []):
+            counts[engine] = counts.get(engine, 0) + 1
+            idles[engine] = idles.get(engine, 0) + (why is not None)
+            last.add_metric([worker, engine], max(age, 0.0))
+        for engine in sorted(counts):
+            seen.add_metric([engine], counts[engine])
+            idle.add_metric([engine], idles[engine])
+        yield seen
+        yield idle
+        yield last
+
+
+def render(db, data_dir=None, workers=None):
     registry = CollectorRegistry(auto_describe=False)
-    registry.register(_Collector(db, data_dir))
+    registry.register(_Collector(db, data_dir, workers))
     return generate_latest(registry), CONTENT_TYPE_LATEST

@@ -4,8 +4,9 @@
   bodies included) and answers 413 as soon as the total passes the limit of the path's
   prefix, without reading the rest; a `Content-Length` over the limit is answered before
   anything is read.
-- `Guard`: the Host check (no DNS rebinding on a tokenless bind), the token (bearer or
-  session cookie) and the Origin check of cookie-authenticated state-changing requests.
+- `Guard`: the Host check (no DNS rebinding on a tokenless bind), the worker token on
+  /v1/worker/ (security.worker_gate), the token (bearer or session cookie) and the
+  Origin check of cookie-authenticated state-changing requests.
 - `JsonGuard`: a JSON body (already bounded by BodyLimit) is checked by
   `service.jsonbody` — depth, non-finite numbers, lone surrogates — and refused with a
   422 naming the place before FastAPI parses it; an accepted body is replayed as is.
@@ -101,6 +102,13 @@ class Guard:
                 "detail": "this service has no API token and answers only requests for "
                           "127.0.0.1, localhost or [::1] (the Host header names "
                           "another host: DNS rebinding?)"})(scope, receive, send)
+        gate = security.worker_gate(scope["path"], headers, self.settings.worker_token)
+        if isinstance(gate, tuple):    # the worker token's routes, or its misuse
+            return await JSONResponse(status_code=gate[0], content={"detail": gate[1]},
+                                      headers={"WWW-Authenticate": "Bearer"})(
+                scope, receive, send)
+        if gate == "worker":
+            return await self.app(scope, receive, send)
         auth = security.authenticate(scope["path"], headers, token)
         if auth is None:
             if scope["method"] == "GET" and "text/html" in headers.get("accept", ""):

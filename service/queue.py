@@ -43,8 +43,18 @@ def new_id(kind):
 def _event(conn, job_id, actor, event, detail=None, at=None):
     conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
                       "VALUES (:j, :at, :actor, :event, :detail)"),
-                 {"j": job_id, "at": at or time.time(), "actor": actor, "event": event,
+                 {"j": job_id, "at": db_now(conn) if at is None else at, "actor": actor, "event": event,
                   "detail": None if detail is None else json.dumps(detail)})
+
+
+def db_now(conn):
+    """The database's clock in epoch seconds: leases, heartbeats and events are stamped
+    with it, never with a worker's clock (PostgreSQL now(), SQLite julianday('now'))."""
+    if conn.dialect.name == "postgresql":
+        sql = "SELECT EXTRACT(EPOCH FROM now())"
+    else:
+        sql = "SELECT (julianday('now') - 2440587.5) * 86400.0"
+    return float(conn.execute(text(sql)).scalar())
 
 
 def _row(r):
@@ -61,7 +71,7 @@ def _row(r):
 
 def store_experiments(conn, specs):
     """Insert (spec_hash, canonical JSON) pairs that are not stored yet."""
-    now = time.time()
+    now = db_now(conn)
     rows = [{"h": h, "s": s, "t": now} for h, s in specs]
     if not rows:
         return
@@ -103,7 +113,7 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
     store_experiments(conn, [(j["spec_hash"], j["spec_json"]) for j in jobs])
     reuse = {} if force else reusable_results(conn, [j["spec_hash"] for j in jobs])
     inflight = {} if force else inflight_jobs(conn, [j["spec_hash"] for j in jobs])
-    now = time.time()
+    now = db_now(conn)
     rows, events = [], []
     for seq, j in enumerate(jobs):
         jid = new_id("j")
@@ -146,16 +156,18 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
 # ------------------------------------------------------------------ workers
 
 
-def claim(conn, worker, lease_seconds, now=None):
-    """Take the most urgent queued job whose last lease is void (cleared or expired), or a
-    running one whose lease expired. Returns the job (with its new lease_token and
-    spec_json) or None."""
-    now = time.time() if now is None else now
+def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
+          take_expired=True, detail=None):
+    """Take the most urgent queued job of engine identity `engine` whose last lease is
+    void (cleared or expired), or (take_expired) a running one whose lease expired.
+    Returns the job (with its new lease_token and spec_json) or None."""
+    now = db_now(conn) if now is None else now
     token = secrets.token_hex(16)
-    args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds}
+    args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds, "v": engine}
+    expired = "OR (state = 'running' AND lease_expires_at < :now)" if take_expired else ""
     pick = ("SELECT id FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
-            "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "
-            "AND lease_expires_at < :now)) AND attempts < max_attempts "
+            "OR lease_expires_at IS NULL OR lease_expires_at < :now)) "
+            f"{expired}) AND attempts < max_attempts AND engine_version = :v "
             "AND reused_from IS NULL "
             "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
     sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
@@ -172,15 +184,32 @@ def claim(conn, worker, lease_seconds, now=None):
         return None
     spec = conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
                         {"h": r.spec_hash}).scalar_one()
-    _event(conn, r.id, worker, "claimed", {"attempt": r.attempts}, at=now)
+    _event(conn, r.id, worker, "claimed", {"attempt": r.attempts, **(detail or {})}, at=now)
     return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
             "spec_json": spec, "lease_token": token}
 
 
-def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, message=None):
+def waiting_by_engine(conn):
+    """engine identity → number of queued jobs (why a worker of another one is idle)."""
+    return dict(conn.execute(text(
+        "SELECT engine_version, COUNT(*) FROM jobs WHERE state = 'queued' "
+        "GROUP BY engine_version")).fetchall())
+
+
+def holds_lease(conn, job_id, token):
+    """True if `token` is the job's lease and the job runs: takes the row's write lock
+    until the transaction ends (a file stored meanwhile cannot race a new claim)."""
+    return conn.execute(text(
+        "UPDATE jobs SET lease_owner = lease_owner WHERE id = :id AND lease_token = :tok "
+        "AND state = 'running' RETURNING id"), {"id": job_id, "tok": token}).fetchone() \
+        is not None
+
+
+def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, message=None,
+              now=None):
     """Renew the lease and report progress. False: the lease is lost (expired and taken,
     or cancelled) — stop working on the job."""
-    now = time.time()
+    now = db_now(conn) if now is None else now
     r = conn.execute(text(
         "UPDATE jobs SET lease_expires_at = :exp, heartbeat_at = :now, "
         "progress = COALESCE(:p, progress), phase = COALESCE(:ph, phase), "
@@ -191,8 +220,8 @@ def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, mes
     return r is not None
 
 
-def finish(conn, job_id, token, worker, result_path, checksum, summary_json):
-    now = time.time()
+def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now=None):
+    now = db_now(conn) if now is None else now
     r = conn.execute(text(
         "UPDATE jobs SET state = 'succeeded', progress = 1.0, phase = 'done', "
         "finished_at = :now, result_path = :path, result_checksum = :sum, "
@@ -205,10 +234,10 @@ def finish(conn, job_id, token, worker, result_path, checksum, summary_json):
     return r is not None
 
 
-def fail(conn, job_id, token, worker, error):
+def fail(conn, job_id, token, worker, error, now=None):
     """The engine raised: the job fails with that error (a deterministic failure is not
     retried; use retry after fixing the cause)."""
-    now = time.time()
+    now = db_now(conn) if now is None else now
     r = conn.execute(text(
         "UPDATE jobs SET state = 'failed', error = :err, finished_at = :now, "
         "lease_token = NULL, lease_expires_at = NULL "
@@ -262,7 +291,7 @@ def running_seconds(conn, job_id, now=None):
     """A job's accumulated running time since it was queued or last retried: the sum
     over its claims of the time to the claim's end — its last heartbeat if its lease
     expired — from job_events, so it survives worker restarts."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     rows = conn.execute(text("SELECT at, event, detail FROM job_events WHERE job_id = :id "
                              "ORDER BY id"), {"id": job_id}).fetchall()
     total, since = 0.0, None
@@ -282,7 +311,7 @@ def running_seconds(conn, job_id, now=None):
 
 def overtime_jobs(conn, wall_seconds, now=None):
     """(id, running seconds) of the running jobs past wall_seconds (reads only)."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     # accumulated time <= now - started_at (the first claim), so only these can be over
     candidates = conn.execute(text(
         "SELECT id FROM jobs WHERE state = 'running' AND started_at < :cut"),
@@ -295,7 +324,7 @@ def fail_overtime(conn, wall_seconds, actor="service", now=None):
     """Running jobs whose accumulated running time passed wall_seconds fail with that
     reason (their worker sees it at its next heartbeat and ends the child; the lease is
     kept until it confirms). Returns the failed ids."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     failed = []
     for jid, ran in overtime_jobs(conn, wall_seconds, now):
         error = (f"wall-time limit: the job ran {ran:.1f} s in total, more than "
@@ -315,7 +344,7 @@ def requeue_expired(conn, actor="service", now=None, wall_seconds=None):
     """Running jobs whose lease expired: back to the queue, or failed past the attempt
     limit with their last error; with wall_seconds, also those past the wall-time limit
     (fail_overtime). Returns (requeued ids, failed ids)."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     overtime = [] if wall_seconds is None else fail_overtime(conn, wall_seconds, actor, now)
     requeued = conn.execute(text(
         "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
@@ -345,7 +374,7 @@ def cancel(conn, job_id, actor):
     """Queued or running → cancelled (a running job's lease is revoked: its worker sees
     that at its next heartbeat, ends the child and then clears the lease). Returns
     (changed, state); state is None if there is no such job."""
-    now = time.time()
+    now = db_now(conn)
     r = conn.execute(text(
         "UPDATE jobs SET state = 'cancelled', finished_at = :now "
         "WHERE id = :id AND state IN ('queued', 'running') "
@@ -373,7 +402,7 @@ def retry(conn, job_id, actor):
 
 
 def cancel_sweep(conn, sweep_id, actor):
-    now = time.time()
+    now = db_now(conn)
     ids = conn.execute(text(
         "UPDATE jobs SET state = 'cancelled', finished_at = :now "
         "WHERE sweep_id = :s AND state IN ('queued', 'running') "
@@ -529,7 +558,7 @@ def lease_stages(conn, job_id, token, keys, now=None):
     """Job `job_id` (holding lease `token`) leases each of `keys` that no running job
     computes now. Returns key → id of the job that holds it, for the keys held by
     another job."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     keys = sorted(set(keys))
     mine = conn.execute(text(
         "SELECT 1 FROM jobs WHERE id = :id AND lease_token = :tok AND state = 'running'"),
@@ -558,7 +587,7 @@ def stage_leases(conn, job_id=None):
     """The valid stage leases: key → job id (of one job, if given)."""
     rows = conn.execute(text(f"SELECT key, job_id FROM stage_leases WHERE {_LEASE_VALID}"
                              + (" AND job_id = :id" if job_id else "")),
-                        {"now": time.time(), "id": job_id}).fetchall()
+                        {"now": db_now(conn), "id": job_id}).fetchall()
     return {r.key: r.job_id for r in rows}
 
 
@@ -590,7 +619,7 @@ def settle_attached(conn, actor="service", now=None):
     """Attached jobs whose job finished: succeeded with its result, or (it failed, was
     cancelled or is gone) detached to run on their own; the others follow its progress.
     Also drops stage leases that are void. Returns (succeeded ids, detached ids)."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     rows = conn.execute(text(
         "SELECT a.id, a.reused_from, s.state, s.result_path, s.result_checksum, "
         "s.summary_json FROM jobs a LEFT JOIN jobs s ON s.id = a.reused_from "
@@ -628,7 +657,7 @@ def settle_attached(conn, actor="service", now=None):
 
 def claimable(conn, now=None):
     """True if a claim would find a job now (reads only; the same condition as claim)."""
-    now = time.time() if now is None else now
+    now = db_now(conn) if now is None else now
     return conn.execute(text(
         "SELECT 1 FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
         "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "

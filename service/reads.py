@@ -39,6 +39,15 @@ def get_sweep_or_404(conn, sweep_id):
     return s
 
 
+def result_file(settings, path):
+    """A job's results file: recorded relative to the service's data directory (where
+    the worker routes store it), or absolute (older rows)."""
+    from pathlib import Path
+
+    p = Path(path)
+    return str(p if p.is_absolute() else (settings.data_dir / p).resolve())
+
+
 @lru_cache(maxsize=16)
 def load_results(path, checksum):
     from engine import results

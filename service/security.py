@@ -164,3 +164,39 @@ class LoginLimiter:
             for a in list(self.failures):
                 self._recent(a, now)
         self.failures.setdefault(addr, []).append(now)
+
+
+WORKER_PREFIX = "/v1/worker/"
+
+
+def worker_gate(path, headers, worker_token, api_token=None):
+    """The worker token's rule, before the API token's: with WETDEM_WORKER_TOKEN set, the
+    /v1/worker/ routes need it (the API token does not open them) and it opens nothing
+    else. Returns None (go on to the API token check), "worker" (let in), or a
+    (status, detail) refusal. Without a worker token the worker routes are guarded like
+    the rest."""
+    if not worker_token or path in OPEN_PATHS:
+        return None
+    given = bearer(headers.get("authorization"))
+    if path.startswith(WORKER_PREFIX):
+        if token_ok(given, worker_token):
+            return "worker"
+        return 401, ("the worker routes need the worker token: Authorization: Bearer "
+                     "<WETDEM_WORKER_TOKEN>")
+    if token_ok(given, worker_token):
+        return 403, "the worker token may use only the /v1/worker/ routes"
+    return None
+
+
+def check_tokens(host: str, token: str | None, worker_token: str | None):
+    """check_bind, and the worker token's rules: needed on a non-loopback bind, and not
+    the API token."""
+    check_bind(host, token)
+    if not is_loopback(host) and not worker_token:
+        raise InsecureBind(
+            f"refusing to listen on {host}: set WETDEM_WORKER_TOKEN (the workers' token "
+            f"for the /v1/worker/ routes) to serve workers beyond this machine, or bind "
+            f"to 127.0.0.1")
+    if worker_token and token and token_ok(worker_token, token):
+        raise InsecureBind("WETDEM_WORKER_TOKEN must differ from WETDEM_API_TOKEN (the "
+                           "worker token opens only the worker routes)")

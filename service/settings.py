@@ -73,6 +73,18 @@ class Settings(BaseSettings):
                              "real token, or unset the variable on a loopback bind")
         return v
 
+    worker_token: str | None = Field(None, description="the workers' token for the "
+                                     "/v1/worker/ routes (and nothing else); required on "
+                                     "a non-loopback bind")
+
+    @field_validator("worker_token")
+    @classmethod
+    def _worker_token_not_blank(cls, v):
+        if v is not None and not v.strip():
+            raise ValueError("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set "
+                             "a real token, or unset the variable on a loopback bind")
+        return v
+
     @cached_property
     def sqlalchemy_url(self) -> str:
         if self.database_url:

@@ -365,9 +365,10 @@ def router(app, settings) -> APIRouter:
                          f'<a href="/v1/jobs/{esc(q)}/results">results (JSON)</a>']
         figures, results_note = "", ""
         if succeeded:
-            if Path(job["result_path"]).exists():
+            path = reads.result_file(settings, job["result_path"])
+            if Path(path).exists():
                 try:
-                    res = reads.load_results(job["result_path"], job["result_checksum"])
+                    res = reads.load_results(path, job["result_checksum"])
                     figures = _job_figures(job_id, res)
                     figures += movies_section(job_id, job["result_path"], _version())
                 except Exception as exc:  # a damaged file: say so, keep the page

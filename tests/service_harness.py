@@ -80,12 +80,26 @@ class Service:
                 self.server.wait()
         self.server = None
 
-    def start_worker(self, concurrency=1, burst=False):
-        cmd = [sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
+    def worker_dir(self, k):
+        return self.data_dir / f"worker-{k}"
+
+    def worker_env(self, k, env=None):
+        """What a remote worker has: the service's URL and worker token (if the service
+        has one), its own data directory; no database URL."""
+        out = {key: v for key, v in self.env.items()
+               if key not in ("WETDEM_DATABASE_URL", "WETDEM_API_TOKEN")}
+        out.update(WETDEM_URL=self.url, WETDEM_DATA_DIR=str(self.worker_dir(k)))
+        out.update(env or {})
+        return out
+
+    def start_worker(self, concurrency=1, burst=False, env=None, prefix=()):
+        """A worker process (prefix: e.g. a faketime command line before python)."""
+        k = len(self.workers)
+        cmd = [*prefix, sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
         if burst:
             cmd.append("--burst")
-        log = open(self.data_dir / f"worker-{len(self.workers)}.log", "ab")
-        w = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log,
+        log = open(self.data_dir / f"worker-{k}.log", "ab")
+        w = subprocess.Popen(cmd, cwd=ROOT, env=self.worker_env(k, env), stdout=log,
                              stderr=subprocess.STDOUT)
         self.workers.append(w)
         return w

@@ -1,5 +1,7 @@
-"""wetdem's workers: processes that claim jobs from the service's queue and run the engine.
+"""wetdem's workers: processes that claim jobs from the service over HTTP and run the
+engine on them.
 
-May import `engine` and `service.queue/models/settings` (design.md); built by the
-service issue.
+May import only `engine`, `service.client`, `service.worker_client` and
+`service.settings` (design.md): the queue, models and database stay behind the service's
+/v1/worker/ routes (tests/test_worker_protocol.py checks it).
 """

@@ -1,20 +1,26 @@
-"""The supervisor: claims jobs, runs each in a child process, heartbeats, ends children.
+"""The supervisor: claims jobs over HTTP, runs each in a child process, heartbeats,
+carries checkpoints and results to the service, ends children.
 
-Between the child's progress reports it renews the lease and writes progress and phase;
-a heartbeat that fails (the job was cancelled, or the lease lost) ends the child
-(SIGTERM, then SIGKILL), and once the child is gone the supervisor says so
-(queue.child_ended), which lets a retried job be claimed again. SIGTERM to the supervisor
-releases its jobs so that another worker resumes them from their checkpoints. `burst`
-drains the queue and exits.
+It speaks only to the service's /v1/worker/ routes (service/worker_client.py): no
+database, no shared directory. Its own data directory holds the files of the jobs it
+runs now (results/<job>.h5, checkpoints/<job>.ckpt); the service's copies are the ones
+that count. A claimed job's checkpoint is downloaded before its child starts; each new
+checkpoint the child writes is uploaded; the results file goes up with the finish. It
+claims only jobs of its engine identity (engine.ENGINE_IDENTITY) and logs why it is idle.
 
-Database and disk errors do not end it: every database call is one transaction that, on
-an error, is logged and retried with capped exponential backoff; a child's outcome waits
-in its slot until it is written. A child whose lease lapsed while the database could not
-be reached is ended (another worker may take its job). Every sweeper interval any worker
-also fails the jobs past `job_wall_seconds` (queue.fail_overtime).
+Between the child's progress reports it renews the lease; a heartbeat refused (the job
+was cancelled, or the lease lost) ends the child (SIGTERM, then SIGKILL), and once the
+child is gone the supervisor says so (release), which lets a retried job be claimed
+again. SIGTERM to the supervisor ends the children, uploads their last checkpoints and
+releases their jobs, so that another worker resumes them. `burst` drains the queue and
+exits.
+
+A service (or database) that does not answer does not end it: every call is retried
+with capped exponential backoff, children keep computing, and a finished child's outcome
+waits in its slot until the service takes it — or refuses it because the lease was lost
+meanwhile, and then nothing recorded changes.
 """
 
-import hashlib
 import logging
 import multiprocessing
 import os
@@ -23,19 +29,19 @@ import socket
 import time
 from dataclasses import dataclass, field
 
-from sqlalchemy.exc import SQLAlchemyError
-
-from service import queue
-from service.db import Database
+from engine.identity import ENGINE_IDENTITY
 from service.settings import Settings
+from service.worker_client import LeaseLost, ServiceDown, WorkerClient
 
 from .child import run_job
-from .stages import JobStageStore
 
 log = logging.getLogger("wetdem.worker")
 KILL_GRACE_S = 2.0
 BACKOFF_FIRST_S = 0.25
-DB_DOWN = object()  # what a database call returns when it failed (and will be retried)
+BACKOFF_CAP_S = 10.0
+IDLE_LOG_S = 60.0
+DOWN = object()    # what a call returns when the service did not take it (retried later)
+LOST = object()    # ... when the service said the lease is not the job's any more
 
 
 @dataclass
@@ -43,7 +49,10 @@ class Slot:
     job_id: str
     token: str
     out_path: str
-    lease_until: float            # monotonic time until which the lease surely holds
+    ckpt_path: str
+    attempts: int
+    spec_json: str
+    checkpoint: dict | None = None  # the service's checkpoint, still to download
     process: multiprocessing.Process | None = None
     pipe: object = None
     progress: float = 0.0
@@ -51,36 +60,35 @@ class Slot:
     message: str | None = None
     outcome: tuple | None = None
     last_beat: float = field(default_factory=time.monotonic)
+    sent: tuple | None = None     # (mtime_ns, size, inode) of the last checkpoint uploaded
     ending: str | None = None     # why the supervisor is ending the child
-    events: list = field(default_factory=list)  # the child's notes not yet written
-    final: tuple | None = None    # (what, fn(conn)): the write once the child is gone
-    width: int = 1                # slots it uses: 1 + its parallel branches
+    events: list = field(default_factory=list)  # the child's notes not yet sent
+    final: tuple | None = None    # (what, fn()): the call once the child is gone
 
 
-def sha256_file(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+def file_signature(path):
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_mtime_ns, st.st_size, st.st_ino
 
 
 class Supervisor:
     def __init__(self, settings: Settings, concurrency: int, burst: bool = False,
-                 poll_seconds: float = 0.2):
+                 poll_seconds: float = 0.2, engine: str = ENGINE_IDENTITY):
         self.settings = settings
         self.concurrency = max(1, concurrency)
         self.burst = burst
         self.poll = poll_seconds
+        self.engine = engine
         self.name = f"{socket.gethostname()}:{os.getpid()}"
-        lease = settings.lease_seconds
-        # a wait for the SQLite lock stays well inside the lease: meanwhile the loop
-        # cannot end children
-        self.db = Database(settings.sqlalchemy_url, busy_timeout_s=min(60.0, lease / 4))
-        self.backoff_cap = min(30.0, max(1.0, lease / 4))
+        self.client = WorkerClient(settings.url, settings.worker_token, self.name, engine)
+        self.lease_seconds = settings.lease_seconds      # until the service says
+        self.heartbeat_seconds = settings.heartbeat_seconds
         self.failures = 0
         self.retry_at = 0.0
-        self.next_overtime = 0.0
+        self.idle_said = (None, 0.0)
         self.slots: dict[str, Slot] = {}
         self.stopping = False
         self.ctx = multiprocessing.get_context("spawn")
@@ -89,17 +97,14 @@ class Supervisor:
     def run(self):
         signal.signal(signal.SIGTERM, self._on_signal)
         signal.signal(signal.SIGINT, self._on_signal)
-        if not self._start_up():
-            return
-        from sqlalchemy.engine import make_url
-
-        log.info("worker %s: %d slots on %s", self.name, self.concurrency,
-                 make_url(self.settings.sqlalchemy_url).render_as_string(hide_password=True))
+        for d in (self.settings.results_dir, self.settings.checkpoints_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        log.info("worker %s: %d slots, engine %s, service %s", self.name, self.concurrency,
+                 self.engine, self.settings.url)
         try:
             while not self.stopping:
                 self._fill_slots()
                 self._tend()
-                self._overtime()
                 # burst: done when nothing runs and a fresh claim finds nothing either
                 if self.burst and not self.slots and self._fill_slots() == 0:
                     break
@@ -107,123 +112,132 @@ class Supervisor:
         finally:
             self._shutdown()
 
-    def _start_up(self):
-        while not self.stopping:
-            try:
-                self.settings.ensure_dirs()
-                self.db.upgrade()
-                return True
-            except (SQLAlchemyError, OSError) as exc:
-                self._down("start-up", exc)
-                while not self.stopping and time.monotonic() < self.retry_at:
-                    time.sleep(0.05)
-        return False
-
     def _on_signal(self, signum, _frame):
         self.stopping = True
 
     def _shutdown(self):
         for slot in self.slots.values():
-            if slot.final is None and slot.process.is_alive():
+            if slot.final is None and slot.process is not None and slot.process.is_alive():
                 self._end_child(slot, "worker stopping")
-        # write what is pending; a job whose lease lapsed meanwhile is no longer ours
-        # (the service's sweeper requeues it)
-        while self.slots:
+        # send what is pending, for at most a lease: past it, the service requeues the
+        # jobs anyway
+        deadline = time.monotonic() + self.lease_seconds
+        while self.slots and time.monotonic() < deadline:
             self._tend()
-            now = time.monotonic()
-            for slot in list(self.slots.values()):
-                if now >= slot.lease_until:
-                    log.warning("job %s: its lease lapsed before its outcome could be "
-                                "written; leaving it to the sweeper", slot.job_id)
-                    del self.slots[slot.job_id]
             time.sleep(0.05 if self.slots else 0)
-        self.db.dispose()
+        for slot in self.slots.values():
+            log.warning("job %s: the service did not take its outcome before the lease "
+                        "ran out; it will requeue the job", slot.job_id)
+        self.client.close()
 
-    # -- the database, with retries
-    def _db(self, what, fn, read=False):
-        """fn(conn) in one write (or read) transaction; DB_DOWN (logged, retried later) on
-        an error."""
+    # -- calls to the service, with retries
+    def _call(self, what, fn):
+        """fn() → its answer; DOWN (logged, retried later with backoff) if the service
+        did not answer; LOST if it refused the lease."""
         if time.monotonic() < self.retry_at:
-            return DB_DOWN
+            return DOWN
         try:
-            with (self.db.read() if read else self.db.write()) as conn:
-                result = fn(conn)
-        except (SQLAlchemyError, OSError) as exc:
-            self._down(what, exc)
-            return DB_DOWN
+            result = fn()
+        except LeaseLost as exc:
+            log.info("%s: lease lost (%s)", what, exc)
+            result = LOST
+        except (ServiceDown, OSError) as exc:
+            self.failures += 1
+            delay = min(BACKOFF_CAP_S, BACKOFF_FIRST_S * 2 ** min(self.failures - 1, 16))
+            self.retry_at = time.monotonic() + delay
+            log.warning("service unavailable during %s (%s); attempt %d, next in %.2f s",
+                        what, str(exc).splitlines()[0][:300] if str(exc) else
+                        type(exc).__name__, self.failures, delay)
+            return DOWN
         if self.failures:
-            log.warning("database reachable again after %d failed attempts", self.failures)
+            log.warning("service reachable again after %d failed attempts", self.failures)
             self.failures = 0
         return result
 
-    def _down(self, what, exc):
-        self.failures += 1
-        delay = min(self.backoff_cap, BACKOFF_FIRST_S * 2 ** min(self.failures - 1, 16))
-        self.retry_at = time.monotonic() + delay
-        reason = (str(exc).splitlines() or [""])[0][:300]
-        log.warning("database error during %s (%s: %s); attempt %d, next in %.2f s", what,
-                    type(exc).__name__, reason, self.failures, delay)
-        try:
-            self.db.engine.dispose()  # pooled connections may be broken
-        except Exception:  # noqa: BLE001 - best effort
-            pass
-
-    def _job_write(self, slot, what, fn):
-        """fn(conn) for a slot's job, after the child's pending notes (its events)."""
-        pending = list(slot.events)
-
-        def tx(conn):
-            for name, detail, at in pending:
-                queue.record_event(conn, slot.job_id, slot.token, self.name, name, detail,
-                                   at)
-            return fn(conn)
-
-        result = self._db(f"job {slot.job_id}: {what}", tx)
-        if result is not DB_DOWN:
-            del slot.events[:len(pending)]
-        return result
+    def _timing(self, answer):
+        if isinstance(answer, dict):
+            self.lease_seconds = float(answer.get("lease_seconds", self.lease_seconds))
+            self.heartbeat_seconds = float(answer.get("heartbeat_seconds",
+                                                      self.heartbeat_seconds))
 
     # -- claiming
     def _fill_slots(self):
-        """The number of jobs claimed, or None if the database could not be reached."""
+        """The number of jobs claimed, or None if the service could not be reached."""
         claimed = 0
-        while self._used() < self.concurrency and not self.stopping:
-            t0 = time.monotonic()
-            job = self._db("claim", lambda c: queue.claim(c, self.name,
-                                                          self.settings.lease_seconds))
-            if job is DB_DOWN:
+        while len(self.slots) < self.concurrency and not self.stopping:
+            answer = self._call("claim", self.client.claim)
+            if answer is DOWN or answer is LOST:
                 return None
+            self._timing(answer)
+            job = answer.get("job")
             if job is None:
+                self._idle(answer.get("idle") or "no queued job")
                 break
-            self._start(job, t0 + self.settings.lease_seconds)
+            self.idle_said = (None, 0.0)
+            self._add(job)
             claimed += 1
         return claimed
 
-    def _start(self, job, lease_until):
-        out = str((self.settings.results_dir / f"{job['id']}.h5").resolve())
-        ckpt = str((self.settings.checkpoints_dir / f"{job['id']}.ckpt").resolve())
-        store, width = self._stage_store(job), self._width(job)
-        slot = Slot(job["id"], job["lease_token"], out, lease_until, width=width)
-        self.slots[job["id"]] = slot
+    def _idle(self, why):
+        said, at = self.idle_said
+        if why != said or time.monotonic() - at >= IDLE_LOG_S:
+            log.info("idle: %s", why)
+            self.idle_said = (why, time.monotonic())
+
+    def _add(self, job):
+        jid = job["id"]
+        out = str((self.settings.results_dir / f"{jid}.h5").resolve())
+        ckpt = str((self.settings.checkpoints_dir / f"{jid}.ckpt").resolve())
+        slot = Slot(jid, job["lease_token"], out, ckpt, job["attempts"], job["spec_json"],
+                    checkpoint=job.get("checkpoint"))
+        self.slots[jid] = slot
+        if slot.checkpoint is None and os.path.exists(ckpt):
+            os.remove(ckpt)   # an older attempt's: the service's copy is the one that counts
+        self._start(slot)
+
+    def _start(self, slot):
+        """Fetch the service's checkpoint (if any, and not here already), then start the
+        child; called again by _tend while the service cannot be reached."""
+        if slot.checkpoint is not None:
+            got = self._call(f"job {slot.job_id}: checkpoint download",
+                             lambda: self.client.get_checkpoint(slot.job_id, slot.token,
+                                                                slot.ckpt_path))
+            if got is DOWN:
+                return
+            if got is LOST:
+                slot.final = ("drop", lambda: "lease lost before it started")
+                return
+            log.info("job %s: resuming from the service's checkpoint (%s bytes, sha256 "
+                     "%s)", slot.job_id, slot.checkpoint["bytes"], (got or "-")[:16])
+            slot.checkpoint = None
+            slot.sent = file_signature(slot.ckpt_path)
         try:
             slot.pipe, child_end = self.ctx.Pipe(duplex=False)
             slot.process = self.ctx.Process(
-                target=run_job, name=f"wetdem-job-{job['id']}",
-                args=(job["spec_json"], out, ckpt, child_end, os.getpid(),
-                      self.settings.worker_nice),
-                kwargs={"stage_cache": store, "branch_workers": width})
+                target=run_job, name=f"wetdem-job-{slot.job_id}",
+                args=(slot.spec_json, slot.out_path, slot.ckpt_path, child_end,
+                      os.getpid(), self.settings.worker_nice))
             slot.process.start()
             child_end.close()
         except OSError as exc:  # no process could be made: give the job back
-            log.warning("job %s: cannot start its process: %s", job["id"], exc)
+            log.warning("job %s: cannot start its process: %s", slot.job_id, exc)
+            slot.process = None
             slot.final = ("release", self._give_back(slot, f"cannot start a process: {exc}"))
             return
-        log.info("job %s: started (attempt %d, pid %d, %d slot%s)", job["id"],
-                 job["attempts"], slot.process.pid, width, "" if width == 1 else "s")
+        slot.last_beat = time.monotonic()
+        log.info("job %s: started (attempt %d, pid %d)", slot.job_id, slot.attempts,
+                 slot.process.pid)
 
     # -- tending the children
     def _tend(self):
         for slot in list(self.slots.values()):
+            if slot.final is None and slot.process is None:
+                if self.stopping:
+                    slot.final = ("release", self._give_back(slot, "worker stopping"))
+                else:
+                    self._start(slot)
+                    if slot.process is None:
+                        continue
             if slot.final is None:
                 self._drain(slot)
                 if slot.process.is_alive():
@@ -233,10 +247,16 @@ class Supervisor:
                 self._drain(slot)
                 slot.final = self._outcome(slot)
             what, fn = slot.final
-            said = self._job_write(slot, what, fn)
-            if said is not DB_DOWN:
-                log.info("job %s: %s", slot.job_id, said)
-                del self.slots[slot.job_id]
+            said = self._call(f"job {slot.job_id}: {what}", fn)
+            if said is DOWN:
+                continue
+            if said is LOST:
+                said = f"{what} refused: the job is not ours any more; nothing changed"
+            log.info("job %s: %s", slot.job_id, said)
+            for path in (slot.out_path, slot.ckpt_path):
+                if os.path.exists(path):
+                    os.remove(path)
+            del self.slots[slot.job_id]
 
     def _drain(self, slot):
         try:
@@ -245,34 +265,51 @@ class Supervisor:
                 if msg[0] == "progress":
                     _, slot.progress, slot.phase, slot.message = msg
                 elif msg[0] == "event":
-                    slot.events.append(msg[1:])
+                    slot.events.append((msg[1], msg[2]))
                 else:
                     slot.outcome = msg
         except (EOFError, OSError):
             pass
 
     def _watch(self, slot):
-        now = time.monotonic()
-        if now >= slot.lease_until:
-            log.warning("job %s: no heartbeat could be written for the whole lease; ending "
-                        "its child (another worker may take the job)", slot.job_id)
-            self._end_child(slot, "lease lapsed")
-        elif now - slot.last_beat >= self.settings.heartbeat_seconds:
-            self._beat(slot)
+        if time.monotonic() - slot.last_beat >= self.heartbeat_seconds:
+            if self._beat(slot) is LOST:
+                return
+        if file_signature(slot.ckpt_path) not in (None, slot.sent):
+            self._upload_checkpoint(slot)
 
     def _beat(self, slot):
         t0 = time.monotonic()
-        ok = self._job_write(slot, "heartbeat", lambda c: queue.heartbeat(
-            c, slot.job_id, slot.token, self.settings.lease_seconds, slot.progress,
-            slot.phase, slot.message))
-        if ok is DB_DOWN:
-            return
+        pending = list(slot.events)
+        ok = self._call(f"job {slot.job_id}: heartbeat", lambda: self.client.heartbeat(
+            slot.job_id, slot.token, slot.progress, slot.phase, slot.message, pending))
+        if ok is DOWN:
+            return ok
         slot.last_beat = t0
-        if ok:
-            slot.lease_until = t0 + self.settings.lease_seconds
-        else:
+        if ok is LOST:
             log.info("job %s: lease lost, cancelled or failed; ending its child", slot.job_id)
             self._end_child(slot, "lease lost")
+            return ok
+        del slot.events[:len(pending)]
+        self._timing(ok)
+        return ok
+
+    def _upload_checkpoint(self, slot):
+        sig = file_signature(slot.ckpt_path)
+        if sig is None or sig == slot.sent:
+            return True
+        up = self._call(f"job {slot.job_id}: checkpoint upload",
+                        lambda: self.client.put_checkpoint(slot.job_id, slot.token,
+                                                           slot.ckpt_path))
+        if up is DOWN:
+            return False
+        if up is LOST:
+            if slot.final is None and slot.process is not None:
+                self._end_child(slot, "lease lost")
+            return True
+        slot.sent = sig
+        log.info("job %s: checkpoint uploaded (%d bytes)", slot.job_id, sig[1])
+        return True
 
     def _end_child(self, slot, why):
         slot.ending = why
@@ -283,87 +320,60 @@ class Supervisor:
                 slot.process.kill()
                 slot.process.join()
 
-    def _overtime(self):
-        now = time.monotonic()
-        if now < self.next_overtime:
-            return
-        self.next_overtime = now + self.settings.sweeper_seconds
-        limit = self.settings.job_wall_seconds
-        over = self._db("wall-time check", lambda c: queue.overtime_jobs(c, limit),
-                        read=True)
-        if over is DB_DOWN or not over:
-            return
-        failed = self._db("wall-time limit",
-                          lambda c: queue.fail_overtime(c, limit, self.name))
-        if failed is not DB_DOWN and failed:
-            log.warning("jobs %s: past job_wall_seconds = %g s; failed", failed, limit)
+    # -- outcomes: each (what, fn() -> what to log), sent by _tend until the service
+    # takes it
+    def _flush_events(self, slot):
+        """The child's last notes, by a heartbeat (refused once the lease is lost)."""
+        if slot.events:
+            try:
+                self.client.heartbeat(slot.job_id, slot.token, slot.progress, slot.phase,
+                                      slot.message, list(slot.events))
+            except LeaseLost:
+                pass      # the final call says so too, and still confirms the child gone
+            slot.events.clear()
 
-    # -- outcomes: each (what, fn(conn) -> what to log), written by _tend until the
-    # database takes it
     def _give_back(self, slot, why):
-        def fn(conn):
-            back = queue.release(conn, slot.job_id, slot.token, self.name, why)  # ours
-            queue.child_ended(conn, slot.job_id, slot.token, self.name, why)  # taken
-            return f"child ended ({why}); " + ("released" if back else "not ours any more")
+        def fn():
+            if slot.ending != "lease lost":
+                self._flush_events(slot)
+                if not self._upload_checkpoint_now(slot):
+                    raise ServiceDown("the last checkpoint is not uploaded yet")
+            back = self.client.release(slot.job_id, slot.token, why)
+            return f"child ended ({why}); " + ("released" if back.get("released") else
+                                               "not ours any more")
         return fn
+
+    def _upload_checkpoint_now(self, slot):
+        sig = file_signature(slot.ckpt_path)
+        if sig is None or sig == slot.sent:
+            return True
+        self.client.put_checkpoint(slot.job_id, slot.token, slot.ckpt_path)
+        slot.sent = sig
+        return True
 
     def _outcome(self, slot):
         kind = slot.outcome[0] if slot.outcome else None
         if slot.ending is not None or (kind is None and self.stopping):
-            # cancelled, lease lost or lapsed, or the child died with us (a SIGTERM to
-            # the whole process group, as a batch system sends): give the job back
+            # cancelled, lease lost, or the child died with us (a SIGTERM to the whole
+            # process group, as a batch system sends): give the job back
             return "release", self._give_back(slot, slot.ending or "worker stopping")
         if kind == "done":
-            try:
-                checksum = sha256_file(slot.out_path)
-            except OSError as exc:
-                return self._failure(slot, f"the results file cannot be read: {exc}")
+            if not os.path.exists(slot.out_path):
+                return self._failure(slot, "the results file is missing")
             summary = slot.outcome[1]
 
-            def fn(conn):
-                ok = queue.finish(conn, slot.job_id, slot.token, self.name, slot.out_path,
-                                  checksum, summary)
-                queue.child_ended(conn, slot.job_id, slot.token, self.name, "finished")
-                queue.settle_attached(conn, actor=self.name)
-                return "succeeded" if ok else "finished, but the job was not ours any more"
+            def fn():
+                self._flush_events(slot)
+                self.client.finish(slot.job_id, slot.token, summary, slot.out_path)
+                return "succeeded (results uploaded)"
             return "finish", fn
         error = slot.outcome[1] if kind == "error" else \
             f"the job's process died with exit code {slot.process.exitcode}"
         return self._failure(slot, error)
 
     def _failure(self, slot, error):
-        def fn(conn):
-            ok = queue.fail(conn, slot.job_id, slot.token, self.name, error)
-            queue.settle_attached(conn, actor=self.name)
-            queue.child_ended(conn, slot.job_id, slot.token, self.name, "failed")
-            return ("failed: " if ok else "failed, but not ours any more: ") + \
-                (error.splitlines() or [""])[0]
+        def fn():
+            self._flush_events(slot)
+            self.client.fail(slot.job_id, slot.token, error)
+            return "failed: " + (error.splitlines() or [""])[0]
         return "fail", fn
-
-    # -- the stage cache and parallel branches
-    def _used(self):
-        return sum(slot.width for slot in self.slots.values())
-
-    def _stage_store(self, job):
-        """The job's view of the stage cache (worker/stages.py); None for force jobs (and
-        while the database cannot say whether the job is one)."""
-        force = self._db("force", lambda c: queue.job_force(c, job["id"]), read=True)
-        if force is DB_DOWN or force:
-            return None
-        return JobStageStore(self.settings.stages_dir.resolve(),
-                             self.settings.stage_cache_bytes, self.settings.sqlalchemy_url,
-                             job["id"], job["lease_token"])
-
-    def _width(self, job):
-        """Slots for the job: one, plus the free ones for its parallel branches (at most
-        one per wetting stress and the reference curve) when no other job waits."""
-        free = self.concurrency - self._used() - 1
-        if free <= 0:
-            return 1
-        waiting = self._db("claimable", queue.claimable, read=True)
-        if waiting is DB_DOWN or waiting:
-            return 1
-        from engine.spec import load_spec
-
-        p = load_spec(job["spec_json"]).protocol
-        return 1 + min(free, len(p.wet_at_mpa) + int(p.reference_curve))

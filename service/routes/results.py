@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
-from ..reads import get_job_or_404, load_results, num
+from ..reads import get_job_or_404, load_results, num, result_file
 from .common import db_of
 
 INTEGER = ("step", "round", "n_particles")
@@ -24,6 +24,7 @@ def router(app, settings):
         if job["state"] != JobState.succeeded.value or not job["result_path"]:
             when = "yet" if job["state"] in ("queued", "running") else "(it did not succeed)"
             raise HTTPException(409, f"job {job_id} is {job['state']}: no results {when}")
+        job["result_path"] = result_file(settings, job["result_path"])
         return job
 
     def loaded(job_id):

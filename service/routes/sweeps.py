@@ -9,7 +9,7 @@ from fastapi import APIRouter, Header, HTTPException, Query
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
 from .. import idempotency, queue, table
-from ..reads import get_sweep_or_404, sweep_out
+from ..reads import get_sweep_or_404, result_file, sweep_out
 from ..schemas import SweepCreated, SweepIn, SweepOut
 from ..budget_check import budget_of
 from ..sweeps import SweepError, body_json, expand, varied_paths
@@ -87,12 +87,15 @@ def router(app, settings):
     def delete_sweep(sweep_id: str):
         with db_of(app).write() as conn:
             get_sweep_or_404(conn, sweep_id)
+            ids = [j["id"] for j in queue.list_jobs(conn, sweep=sweep_id, limit=10 ** 9)]
             orphans = queue.delete_sweep(conn, sweep_id)
         if orphans is None:
             raise HTTPException(409, f"sweep {sweep_id} still has queued or running jobs; "
                                      f"cancel it first")
         for p in orphans:
-            Path(p).unlink(missing_ok=True)
+            Path(result_file(settings, p)).unlink(missing_ok=True)
+        for jid in ids:
+            (settings.checkpoints_dir / f"{jid}.ckpt").unlink(missing_ok=True)
         return Response(status_code=204)
 
     @r.get("/{sweep_id}/summary")

@@ -1,0 +1,264 @@
+"""/v1/worker/: the one protocol of workers, which reach the queue only through it.
+
+Claim, heartbeat (progress, the child's notes), checkpoint upload and download, finish
+(the results file streamed with its SHA-256), fail, release. Every route about a job is
+fenced by its lease token (header `X-Wetdem-Lease`): a worker that lost its lease is
+answered 409 and changes nothing. Files are stored by the service under its own data
+directory and recorded relative to it (`results/<job>.h5`), so every results route, a
+reused result and the deletion of a sweep work wherever the worker ran. Leases are on the
+database's clock (queue.db_now); for one lease period after the service starts no
+expired lease is taken over (app.state.grace_until), so workers that outlived a restart
+heartbeat first.
+"""
+
+import json
+import os
+import time
+from pathlib import Path
+
+from fastapi import APIRouter, Header, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from .. import queue
+from ..uploads import SHA_HEADER, Upload, check_sha, file_sha256
+from .common import db_of
+
+LEASE_HEADER = "x-wetdem-lease"
+SUMMARY_HEADER = "x-wetdem-summary-bytes"
+MAX_SUMMARY_BYTES = 64 * 1024 * 1024
+SEEN_SECONDS = 300.0   # /metrics counts the workers heard from this recently
+
+
+class ClaimIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    worker: str = Field(..., min_length=1, max_length=200)
+    engine: str = Field(..., min_length=1, max_length=80)
+
+
+class EventIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    event: str = Field(..., min_length=1, max_length=32)
+    detail: dict | None = None
+
+
+class HeartbeatIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    worker: str = Field("worker", min_length=1, max_length=200)
+    engine: str | None = Field(None, max_length=80)
+    progress: float | None = Field(None, ge=0.0, le=1.0)
+    phase: str | None = Field(None, max_length=200)
+    message: str | None = Field(None, max_length=2000)
+    events: list[EventIn] = Field(default_factory=list, max_length=100)
+
+
+class FailIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    worker: str = Field("worker", min_length=1, max_length=200)
+    error: str = Field(..., max_length=100_000)
+
+
+class ReleaseIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    worker: str = Field("worker", min_length=1, max_length=200)
+    reason: str = Field("worker stopping", max_length=2000)
+
+
+def lease_lost(job_id):
+    return HTTPException(409, f"job {job_id}: this lease is not the job's any more "
+                              f"(expired and taken over, cancelled or finished)")
+
+
+class WorkersSeen:
+    """(worker, engine identity) → when the service last heard from it (claims and
+    heartbeats), and why it was idle; in memory, per service process."""
+
+    def __init__(self):
+        self.last, self.idle = {}, {}
+
+    def heard(self, worker, engine, idle=None):
+        now = time.time()
+        self.last[(worker, engine)] = now
+        self.idle[(worker, engine)] = idle
+        if len(self.last) > 10_000:
+            for key in [k for k, t in self.last.items() if now - t > SEEN_SECONDS]:
+                self.last.pop(key, None)
+                self.idle.pop(key, None)
+
+    def recent(self, now=None):
+        now = time.time() if now is None else now
+        return [(w, e, now - t, self.idle.get((w, e))) for (w, e), t in
+                list(self.last.items()) if now - t <= SEEN_SECONDS]
+
+
+def router(app, settings):
+    r = APIRouter(prefix="/v1/worker", tags=["worker"])
+    app.state.workers = WorkersSeen()
+    data_dir = settings.data_dir
+    timing = {"lease_seconds": settings.lease_seconds,
+              "heartbeat_seconds": settings.heartbeat_seconds}
+
+    def checkpoint_file(job_id):
+        return settings.checkpoints_dir / f"{job_id}.ckpt"
+
+    def write(fn):
+        with db_of(app).write() as conn:
+            return fn(conn)
+
+    @r.post("/claim")
+    def claim(body: ClaimIn):
+        """The most urgent job of the worker's engine identity, with a fresh lease;
+        {"job": null, "idle": why} when there is none."""
+        take_expired = time.monotonic() >= getattr(app.state, "grace_until", 0.0)
+
+        def tx(conn):
+            job = queue.claim(conn, body.worker, settings.lease_seconds,
+                              engine=body.engine, take_expired=take_expired,
+                              detail={"engine": body.engine})
+            if job is None:
+                return None, queue.waiting_by_engine(conn)
+            ckpt = checkpoint_file(job["id"])
+            if ckpt.exists():
+                job["checkpoint"] = {"sha256": file_sha256(ckpt),
+                                     "bytes": ckpt.stat().st_size}
+                queue.record_event(conn, job["id"], job["lease_token"], body.worker,
+                                   "resuming", job["checkpoint"])
+            else:
+                job["checkpoint"] = None
+            return job, None
+
+        job, waiting = write(tx)
+        if job is None:
+            other = {e: n for e, n in waiting.items() if e != body.engine}
+            if other:
+                idle = (f"{sum(other.values())} queued job(s) need another engine ("
+                        + ", ".join(f"{n} for {e}" for e, n in sorted(other.items()))
+                        + f"); this worker runs {body.engine}")
+            else:
+                idle = "no queued job"
+            app.state.workers.heard(body.worker, body.engine, idle)
+            return {"job": None, "idle": idle, **timing}
+        app.state.workers.heard(body.worker, body.engine)
+        return {"job": job, **timing}
+
+    @r.post("/jobs/{job_id}/heartbeat")
+    def heartbeat(job_id: str, body: HeartbeatIn,
+                  lease: str = Header(..., alias=LEASE_HEADER)):
+        """Renew the lease, report progress and the child's notes; 409: stop the job."""
+        def tx(conn):
+            if not queue.heartbeat(conn, job_id, lease, settings.lease_seconds,
+                                   body.progress, body.phase, body.message):
+                return False
+            for e in body.events:
+                queue.record_event(conn, job_id, lease, body.worker, e.event, e.detail)
+            return True
+
+        if not write(tx):
+            raise lease_lost(job_id)
+        if body.engine:
+            app.state.workers.heard(body.worker, body.engine)
+        return timing
+
+    @r.put("/jobs/{job_id}/checkpoint", status_code=204)
+    async def put_checkpoint(job_id: str, request: Request,
+                             lease: str = Header(..., alias=LEASE_HEADER),
+                             sha256: str = Header(..., alias=SHA_HEADER)):
+        """The job's checkpoint, replacing the last one; kept while the lease holds."""
+        check_sha(sha256)
+        dest = checkpoint_file(job_id)
+        tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256)
+
+        def tx(conn):
+            if not queue.holds_lease(conn, job_id, lease):
+                return False
+            os.replace(tmp, dest)      # under the job row's lock: no claim races it
+            return True
+
+        try:
+            ok = await run_in_threadpool(write, tx)
+        finally:
+            tmp.unlink(missing_ok=True)
+        if not ok:
+            raise lease_lost(job_id)
+
+    @r.get("/jobs/{job_id}/checkpoint")
+    def get_checkpoint(job_id: str, lease: str = Header(..., alias=LEASE_HEADER)):
+        if not write(lambda conn: queue.holds_lease(conn, job_id, lease)):
+            raise lease_lost(job_id)
+        ckpt = checkpoint_file(job_id)
+        if not ckpt.exists():
+            raise HTTPException(404, f"job {job_id} has no checkpoint")
+        return FileResponse(ckpt, media_type="application/octet-stream",
+                            headers={SHA_HEADER: file_sha256(ckpt)})
+
+    @r.post("/jobs/{job_id}/finish")
+    async def finish(job_id: str, request: Request,
+                     lease: str = Header(..., alias=LEASE_HEADER),
+                     sha256: str = Header(..., alias=SHA_HEADER),
+                     summary_bytes: int = Header(..., alias=SUMMARY_HEADER, ge=2,
+                                                 le=MAX_SUMMARY_BYTES),
+                     worker: str = Header("worker", alias="x-wetdem-worker",
+                                          max_length=200)):
+        """Body: the summary JSON (its length in X-Wetdem-Summary-Bytes), then the HDF5
+        results file (its SHA-256 in X-Wetdem-Sha256). The job succeeds with both; the
+        worker's child is gone (as after fail and release)."""
+        check_sha(sha256)
+        upload = Upload(request, settings.max_upload_bytes)
+        raw = await upload.head(summary_bytes)
+        try:
+            summary = json.loads(raw)
+        except ValueError:
+            summary = None
+        if not isinstance(summary, dict):
+            raise HTTPException(422, [{"loc": ["body", "summary"], "type": "value_error",
+                                       "msg": "the summary is not a JSON object"}])
+        rel = Path("results") / f"{job_id}.h5"
+        dest = data_dir / rel
+        tmp = await upload.save(dest, sha256)
+
+        def tx(conn):
+            ok = queue.finish(conn, job_id, lease, worker, rel.as_posix(), sha256,
+                              json.dumps(summary))
+            if ok:
+                os.replace(tmp, dest)  # only the lease holder gets here
+                checkpoint_file(job_id).unlink(missing_ok=True)
+            queue.child_ended(conn, job_id, lease, worker, "finished")
+            return ok
+
+        try:
+            ok = await run_in_threadpool(write, tx)
+        finally:
+            tmp.unlink(missing_ok=True)
+        if not ok:
+            raise lease_lost(job_id)
+        return {"state": "succeeded", "result_checksum": sha256}
+
+    @r.post("/jobs/{job_id}/fail")
+    def fail(job_id: str, body: FailIn, lease: str = Header(..., alias=LEASE_HEADER)):
+        """The engine raised: the job fails with that error."""
+        def tx(conn):
+            ok = queue.fail(conn, job_id, lease, body.worker, body.error)
+            queue.child_ended(conn, job_id, lease, body.worker, "failed")
+            return ok
+
+        if not write(tx):
+            raise lease_lost(job_id)
+        return {"state": "failed"}
+
+    @r.post("/jobs/{job_id}/release")
+    def release(job_id: str, body: ReleaseIn, lease: str = Header(..., alias=LEASE_HEADER)):
+        """The worker gives the job back (stopping, or its child was ended): queued
+        again, the attempt not counted; for a job taken from it (cancelled, failed by the
+        wall-time limit), this confirms the child gone so that a retry can be claimed."""
+        def tx(conn):
+            back = queue.release(conn, job_id, lease, body.worker, body.reason)
+            ended = queue.child_ended(conn, job_id, lease, body.worker, body.reason)
+            return back, ended
+
+        back, ended = write(tx)
+        if not (back or ended):
+            raise lease_lost(job_id)
+        return {"released": back}
+
+    return r
