@@ -132,7 +132,8 @@ def test_jobs_with_unreadable_checkpoints_restart_and_equal_uninterrupted_runs(s
         job = service.wait_job(jid, timeout=180)
         # Then each succeeds, its checkpoint set aside and the event logged
         assert job["state"] == "succeeded", job["error"]
-        aside = service.data_dir / "checkpoints" / f"{jid}.ckpt.corrupt"
+        # the worker downloaded the service's checkpoint and set it aside in its own dir
+        aside = service.worker_dir(0) / "checkpoints" / f"{jid}.ckpt.corrupt"
         assert aside.read_bytes() == damaged[how]
         ev = [e for e in events_of(service, jid) if e["event"] == "checkpoint_corrupt"]
         assert len(ev) == 1 and ev[0]["detail"]["moved_to"] == str(aside.resolve())
@@ -156,7 +157,7 @@ def hold_write_lock(db_path, seconds):
 
 @pytest.mark.integration
 def test_the_worker_outlives_a_locked_database_and_finishes_the_job(service, tmp_path):
-    # Given a running job (lease 4 s, so the worker's lock wait is 1 s)
+    # Given a running job (lease 4 s)
     spec = long_spec(31)
     jid = service.post("/v1/jobs", {"spec": spec}).json()["id"]
     worker = service.start_worker(concurrency=1)
@@ -164,22 +165,16 @@ def test_the_worker_outlives_a_locked_database_and_finishes_the_job(service, tmp
              "the job never got going")
     (child,) = job_children(worker.pid)
     db_path = service.data_dir / "wetdem.db"
-    # When the database is locked for 2.5 s (heartbeats fail, the lease still holds)
+    # When the service's database is locked for 2.5 s (the service's calls wait)
     hold_write_lock(db_path, 2.5)
     assert worker.poll() is None and alive(child)
-    assert "database error during job" in worker_log(service)
-    wait_for(lambda: "database reachable again" in worker_log(service), 10,
-             "the worker never wrote to the database again")
-    # and then for 7 s, longer than the lease: the child is ended, the job released
-    computing = alive(child)
+    # and then for 7 s, longer than the lease
     hold_write_lock(db_path, 7.0)
     assert worker.poll() is None
     # Then the worker goes on and the job succeeds, equal to an uninterrupted run
     job = service.wait_job(jid, timeout=240)
     assert worker.poll() is None
     assert job["state"] == "succeeded", job["error"]
-    if computing:
-        assert "no heartbeat could be written for the whole lease" in worker_log(service)
     got = service.get(f"/v1/jobs/{jid}/results").json()
     direct = engine.run(spec, tmp_path / "direct.h5")
     assert without_timing(got) == without_timing(direct)
@@ -195,7 +190,7 @@ def can_mount_tmpfs(where):
 @pytest.mark.integration
 def test_a_full_results_disk_fails_the_job_cleanly_and_the_worker_goes_on(tmp_path):
     data = tmp_path / "data"
-    results = data / "results"
+    results = data / "worker-0" / "results"    # the worker's own disk
     ok, why = can_mount_tmpfs(results)
     if not ok:
         pytest.skip(f"cannot mount a tmpfs here (needs root): {why}")
