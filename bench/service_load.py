@@ -1,9 +1,12 @@
 """Service load: accepting a 1,000-job sweep, GET /v1/jobs/{id} with no worker and with
 two workers computing (their job processes niced: WETDEM_WORKER_NICE, default 10), and the
-delay from submission to claim.
+delay from submission to claim; then the worker protocol: 50 simulated workers
+heartbeating every second over HTTP while 4 client threads read jobs (p50/p99 of both),
+and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
+                                 [--sim-workers 50] [--tiny-jobs 500]
 
 For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
 (SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
@@ -83,6 +86,12 @@ def main():
                                                            "to claim")
     ap.add_argument("--worker-nice", type=int, default=None,
                     help="WETDEM_WORKER_NICE for the workers (default: the setting's 10)")
+    ap.add_argument("--sim-workers", type=int, default=50,
+                    help="simulated workers heartbeating every second (0: skip)")
+    ap.add_argument("--tiny-jobs", type=int, default=500,
+                    help="tiny jobs run end to end on 2 workers (0: skip)")
+    ap.add_argument("--skip-classic", action="store_true",
+                    help="only the worker-protocol measurements")
     ap.add_argument("--backends", nargs="+", default=["sqlite", "postgresql"],
                     choices=["sqlite", "postgresql"])
     args = ap.parse_args()
@@ -99,11 +108,97 @@ def main():
 
 def bench(tmp, database_url, backend, args):
     env = {} if args.worker_nice is None else {"WETDEM_WORKER_NICE": str(args.worker_nice)}
-    svc = Service(tmp, env=env, database_url=database_url).start()
+    if not args.skip_classic:
+        svc = Service(Path(tmp) / "classic", env=env, database_url=database_url)
+        svc.data_dir.mkdir()
+        svc.start()
+        try:
+            run(svc, args, backend)
+        finally:
+            svc.stop()
+    if database_url:   # a fresh database for the worker-protocol part
+        from conftest import postgres_database
+
+        with postgres_database() as url:
+            worker_protocol(Path(tmp) / "protocol", url, backend, args)
+    else:
+        worker_protocol(Path(tmp) / "protocol", None, backend, args)
+
+
+def worker_protocol(data, database_url, backend, args):
+    data.mkdir()
+    svc = Service(data, env={"WETDEM_LEASE_SECONDS": "20", "WETDEM_HEARTBEAT_SECONDS": "1"},
+                  database_url=database_url).start()
     try:
-        run(svc, args, backend)
+        if args.sim_workers:
+            heartbeats(svc, args, backend)
+        if args.tiny_jobs:
+            throughput(svc, args, backend)
     finally:
         svc.stop()
+
+
+def heartbeats(svc, args, backend):
+    """args.sim_workers workers, each holding one claimed job and heartbeating it every
+    second over HTTP (its own connection), while args.threads clients read jobs."""
+    from engine.identity import ENGINE_IDENTITY
+    from service.worker_client import WorkerClient
+
+    n = args.sim_workers
+    body = {"name": "leases", "base": tiny_spec(1, count=20),
+            "grid": {"specimen.seed": list(range(10_001, 10_001 + n))}}
+    ids = svc.post("/v1/sweeps", body, timeout=300).json()["job_ids"]
+    clients = [WorkerClient(svc.url, None, f"sim-{k}", ENGINE_IDENTITY) for k in range(n)]
+    held = [c.claim()["job"] for c in clients]
+    assert all(h is not None for h in held), "not every simulated worker got a job"
+    beats, lock, stop = [], threading.Lock(), threading.Event()
+
+    def beat(k):
+        c, job, local = clients[k], held[k], []
+        nxt = time.perf_counter() + k / n       # spread over the second
+        while not stop.is_set():
+            time.sleep(max(0.0, nxt - time.perf_counter()))
+            t = time.perf_counter()
+            c.heartbeat(job["id"], job["lease_token"], 0.5, "simulated", None)
+            local.append(time.perf_counter() - t)
+            nxt += 1.0
+        with lock:
+            beats.extend(local)
+
+    threads = [threading.Thread(target=beat, args=(k,)) for k in range(n)]
+    for t in threads:
+        t.start()
+    time.sleep(2.0)
+    reads, wall = hammer(svc, ids, args)
+    stop.set()
+    for t in threads:
+        t.join()
+    for c in clients:
+        c.close()
+    print(f"[{backend}] {n} simulated workers heartbeating every 1 s over HTTP, "
+          f"{args.threads} client threads for {wall:.1f} s: GET /v1/jobs/{{id}} "
+          f"{len(reads) / wall:.0f} requests/s, p50 {1e3 * statistics.median(reads):.1f} "
+          f"ms, p99 {1e3 * percentile(reads, 99):.1f} ms; heartbeat ({len(beats)}) "
+          f"p50 {1e3 * statistics.median(beats):.1f} ms, "
+          f"p99 {1e3 * percentile(beats, 99):.1f} ms")
+    svc.post(f"/v1/sweeps/{svc.get('/v1/sweeps').json()[0]['id']}/cancel")
+
+
+def throughput(svc, args, backend):
+    """args.tiny_jobs tiny jobs, end to end (submission to the last result stored by the
+    service) on two real workers (one slot each, their own data directories)."""
+    body = {"name": "tiny", "base": tiny_spec(1, count=12, tolerance=0.05),
+            "grid": {"specimen.seed": list(range(20_001, 20_001 + args.tiny_jobs))}}
+    t0 = time.perf_counter()
+    sweep = svc.post("/v1/sweeps", body, timeout=300).json()
+    workers = [svc.start_worker(concurrency=1), svc.start_worker(concurrency=1)]
+    done = svc.wait_sweep(sweep["id"], timeout=24 * 3600)
+    wall = time.perf_counter() - t0
+    assert done["counts"]["succeeded"] == args.tiny_jobs, done["counts"]
+    print(f"[{backend}] {args.tiny_jobs} tiny jobs on 2 workers over HTTP: {wall:.1f} s, "
+          f"{args.tiny_jobs / wall:.2f} jobs/s end to end")
+    for w in workers:
+        w.terminate()
 
 
 def run(svc, args, backend):

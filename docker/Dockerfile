@@ -1,11 +1,14 @@
 # wetdem: the batch service and its workers in one image.
 #
 #   docker build -f docker/Dockerfile -t wetdem .          (context: the repository root)
-#   docker run -e WETDEM_API_TOKEN=... -p 127.0.0.1:8000:8000 -v wetdem-data:/data wetdem
-#   docker run -e WETDEM_DATABASE_URL=... -v wetdem-data:/data wetdem worker --concurrency 4
+#   docker run -e WETDEM_API_TOKEN=... -e WETDEM_WORKER_TOKEN=... \
+#       -p 127.0.0.1:8000:8000 -v wetdem-data:/data wetdem
+#   docker run -e WETDEM_URL=https://... -e WETDEM_WORKER_TOKEN=... wetdem worker --concurrency 4
 #
 # The default command serves on 0.0.0.0, which wetdem refuses without WETDEM_API_TOKEN
-# (every request but /healthz then needs `Authorization: Bearer <token>`): set it.
+# (every request but /healthz then needs `Authorization: Bearer <token>`) and
+# WETDEM_WORKER_TOKEN (the workers' token, for /v1/worker/ only): set both. Workers need
+# only the URL and the worker token: no database URL, no volume.
 # See docker/README.md; docker/compose.yaml runs PostgreSQL, the API and N workers.
 
 FROM python:3.11-slim
@@ -65,9 +68,9 @@ print('numba cache:', sum(1 for _ in pathlib.Path('${NUMBA_CACHE_DIR}').rglob('*
  && test -n "$(find "${NUMBA_CACHE_DIR}" -name '*.nbi' -print -quit)" \
  && chmod -R a+rwX "${NUMBA_CACHE_DIR}"
 
-# results/, checkpoints/, plots/ (and the SQLite database when WETDEM_DATABASE_URL is
-# unset). The service and every worker must see the same directory at the same path: the
-# result paths stored in the database are absolute.
+# The service's results/, checkpoints/, plots/ (and the SQLite database when
+# WETDEM_DATABASE_URL is unset); results are recorded relative to it. A worker keeps only
+# the files of the jobs it runs now here (or in any WETDEM_DATA_DIR of its own).
 VOLUME ["/data"]
 
 EXPOSE 8000

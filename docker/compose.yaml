@@ -1,23 +1,23 @@
 # wetdem on one Docker host: PostgreSQL, the API service and N workers (docker/README.md).
 #
-#   WETDEM_API_TOKEN=$(openssl rand -hex 24) \
+#   WETDEM_API_TOKEN=$(openssl rand -hex 24) WETDEM_WORKER_TOKEN=$(openssl rand -hex 24) \
 #     docker compose -f docker/compose.yaml up -d --scale worker=4
 #
 # Variables (from the shell or an .env file next to this file):
 #   WETDEM_API_TOKEN           required; every request but /healthz needs it
+#   WETDEM_WORKER_TOKEN        required; the workers' token, for the /v1/worker/ routes
+#                              only (it must differ from the API token)
 #   POSTGRES_PASSWORD          default "wetdem"; set your own before exposing PostgreSQL
 #                              (URL-safe characters only: it is pasted into the URL)
 #   WETDEM_WORKERS             worker containers (default 2; `--scale worker=N` overrides)
 #   WETDEM_WORKER_CONCURRENCY  jobs per worker container (default 2)
 #
-# The data directory (/data: results/, checkpoints/, plots/) is shared by the API and every
-# worker: workers write results/<job>.h5 and checkpoints/<job>.ckpt, the API serves and
-# deletes them, and a job released by one worker is resumed by another from its checkpoint.
-# The database stores each result by its absolute path (/data/results/<job>.h5), so every
-# container and every worker on another host must see this directory at the same path.
-# Here the named volume `results` does that for the containers of this one host; for
-# workers on several hosts put the data directory on shared storage (NFS or similar, see
-# the `results` volume below and docker/README.md).
+# Workers speak only HTTP to the API (claim, heartbeat, checkpoint upload and download,
+# the results file streamed with its SHA-256): they get WETDEM_URL and the worker token,
+# no database URL and no shared volume. The data directory (/data: results/,
+# checkpoints/, plots/) belongs to the API alone; a worker's own files (the jobs it runs
+# now) stay in its container. Workers on other hosts (or on Slurm: `wetdem slurm submit`)
+# need the same two variables, with WETDEM_URL naming this API through a TLS proxy.
 
 x-wetdem: &wetdem
   build:
@@ -26,12 +26,6 @@ x-wetdem: &wetdem
   image: wetdem:latest
   init: true
   restart: unless-stopped
-  environment:
-    WETDEM_DATABASE_URL: postgresql+psycopg://wetdem:${POSTGRES_PASSWORD:-wetdem}@postgres:5432/wetdem
-    WETDEM_API_TOKEN: ${WETDEM_API_TOKEN:?set WETDEM_API_TOKEN}
-    WETDEM_DATA_DIR: /data
-  volumes:
-    - results:/data   # shared by api and worker (and workers elsewhere: same path)
 
 services:
   postgres:
@@ -48,13 +42,17 @@ services:
       interval: 5s
       timeout: 5s
       retries: 10
-    # Workers on other hosts connect to PostgreSQL directly: publish it to them (and set
-    # POSTGRES_PASSWORD), e.g.
-    # ports:
-    #   - "5432:5432"
+    # only the API connects to it; workers, here or elsewhere, reach the API over HTTP
 
   api:
     <<: *wetdem
+    environment:
+      WETDEM_DATABASE_URL: postgresql+psycopg://wetdem:${POSTGRES_PASSWORD:-wetdem}@postgres:5432/wetdem
+      WETDEM_API_TOKEN: ${WETDEM_API_TOKEN:?set WETDEM_API_TOKEN}
+      WETDEM_WORKER_TOKEN: ${WETDEM_WORKER_TOKEN:?set WETDEM_WORKER_TOKEN}
+      WETDEM_DATA_DIR: /data
+    volumes:
+      - results:/data   # the API's alone: results, checkpoints, plots
     command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
     ports:
       - "127.0.0.1:8000:8000"   # this host only; put a TLS proxy in front to go further
@@ -70,9 +68,13 @@ services:
 
   worker:
     <<: *wetdem
+    environment:
+      WETDEM_URL: http://api:8000
+      WETDEM_WORKER_TOKEN: ${WETDEM_WORKER_TOKEN:?set WETDEM_WORKER_TOKEN}
+      WETDEM_DATA_DIR: /tmp/wetdem-worker   # its own files, in the container
     command: ["worker", "--concurrency", "${WETDEM_WORKER_CONCURRENCY:-2}"]
-    # the API migrates the schema when it starts (healthy = migrated): workers wait for it
-    # rather than racing it to create the tables on an empty database
+    # a worker that starts first retries with backoff; waiting for a healthy API only
+    # spares its log
     depends_on:
       api:
         condition: service_healthy
@@ -86,11 +88,3 @@ services:
 volumes:
   pgdata:
   results:
-  # For workers on several hosts, the results volume must be shared storage, e.g. NFS
-  # (the same export mounted at /data by every worker, here and on the other hosts):
-  #   results:
-  #     driver: local
-  #     driver_opts:
-  #       type: nfs
-  #       o: "addr=nfs.example.org,rw,nfsvers=4.1"
-  #       device: ":/export/wetdem"

@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 TOKEN = "test-token-1234"
+WORKER_TOKEN = "worker-token-5678"
 DB_URL = "postgresql+psycopg://wetdem:{pw}@postgres:5432/wetdem"
 
 
@@ -104,12 +105,19 @@ def _check_dict(cfg, pw="wetdem", replicas=2, concurrency="2"):
     assert "pg_isready" in " ".join(pg["healthcheck"]["test"])
     assert ("pgdata", "/var/lib/postgresql/data") in _mounts(pg)
     assert pg["environment"]["POSTGRES_PASSWORD"] == pw
+    env = api["environment"]
+    assert env["WETDEM_DATABASE_URL"] == DB_URL.format(pw=pw)
+    assert env["WETDEM_API_TOKEN"] == TOKEN
+    assert env["WETDEM_WORKER_TOKEN"] == WORKER_TOKEN
+    assert env["WETDEM_DATA_DIR"] == "/data"
+    assert ("results", "/data") in _mounts(api)             # the API's data directory
+    # workers: the API's URL and the worker token only; no database, no shared volume
+    wenv = worker["environment"]
+    assert wenv["WETDEM_URL"] == "http://api:8000"
+    assert wenv["WETDEM_WORKER_TOKEN"] == WORKER_TOKEN
+    assert not {"WETDEM_DATABASE_URL", "WETDEM_API_TOKEN"} & set(wenv)
+    assert not worker.get("volumes")
     for svc in (api, worker):
-        env = svc["environment"]
-        assert env["WETDEM_DATABASE_URL"] == DB_URL.format(pw=pw)
-        assert env["WETDEM_API_TOKEN"] == TOKEN
-        assert env["WETDEM_DATA_DIR"] == "/data"
-        assert ("results", "/data") in _mounts(svc)          # the shared results volume
         assert svc["build"]["dockerfile"] == "docker/Dockerfile"
         assert Path(svc["build"]["context"]).resolve() == ROOT
     assert api["image"] == worker["image"]
@@ -152,13 +160,18 @@ def _check_text(text, pw="wetdem", replicas=2, concurrency="2"):
     assert re.search(r"- ['\"]?pgdata:/var/lib/postgresql/data", pg)
     mount = re.compile(r"- ['\"]?results:/data(:rw)?['\"]?$|source: results\s+target: /data",
                        re.M)
+    api, worker = services["api"], services["worker"]
+    assert f"WETDEM_DATABASE_URL: {DB_URL.format(pw=pw)}" in api
+    assert re.search(rf"WETDEM_API_TOKEN: ['\"]?{TOKEN}", api)
+    assert re.search(rf"WETDEM_WORKER_TOKEN: ['\"]?{WORKER_TOKEN}", api)
+    assert "WETDEM_DATA_DIR: /data" in api
+    assert mount.search(api), "api: the results volume at /data"
+    assert re.search(r"WETDEM_URL: ['\"]?http://api:8000", worker)
+    assert re.search(rf"WETDEM_WORKER_TOKEN: ['\"]?{WORKER_TOKEN}", worker)
+    assert "WETDEM_DATABASE_URL" not in worker and "WETDEM_API_TOKEN" not in worker
+    assert "volumes:" not in worker
     for name in ("api", "worker"):
-        block = services[name]
-        assert f"WETDEM_DATABASE_URL: {DB_URL.format(pw=pw)}" in block, name
-        assert re.search(rf"WETDEM_API_TOKEN: ['\"]?{TOKEN}", block), name
-        assert "WETDEM_DATA_DIR: /data" in block, name
-        assert mount.search(block), f"{name}: the results volume at /data"
-        assert "dockerfile: docker/Dockerfile" in block, name
+        assert "dockerfile: docker/Dockerfile" in services[name], name
     assert re.search(r"127\.0\.0\.1:8000:8000", services["api"])
     assert re.search(r"- serve\s+- --host\s+- 0\.0\.0\.0\s+- --port\s+- '?8000'?",
                      services["api"])
@@ -178,19 +191,22 @@ def test_compose_config(tmp_path):
             pytest.fail(f"no compose client ({why}), and WETDEM_REQUIRE_COMPOSE=1")
         pytest.skip(f"no compose client ({why}); on Debian: apt-get install docker-compose")
 
-    cfg, r = _config(argv, tmp_path, WETDEM_API_TOKEN=TOKEN)
+    tokens = {"WETDEM_API_TOKEN": TOKEN, "WETDEM_WORKER_TOKEN": WORKER_TOKEN}
+    cfg, r = _config(argv, tmp_path, **tokens)
     assert cfg is not None, f"{' '.join(argv)} config failed:\n{r.stderr}"
     _check(cfg)
 
-    cfg, r = _config(argv, tmp_path, WETDEM_API_TOKEN=TOKEN, POSTGRES_PASSWORD="s3cret",
+    cfg, r = _config(argv, tmp_path, **tokens, POSTGRES_PASSWORD="s3cret",
                      WETDEM_WORKERS="5", WETDEM_WORKER_CONCURRENCY="3")
     assert cfg is not None, r.stderr
     _check(cfg, pw="s3cret", replicas=5, concurrency="3")
 
-    # the `${WETDEM_API_TOKEN:?...}` guard: no token, no configuration
-    cfg, r = _config(argv, tmp_path)
-    assert cfg is None and r.returncode != 0
-    assert "set WETDEM_API_TOKEN" in r.stdout + r.stderr
+    # the `${WETDEM_API_TOKEN:?...}` guards: no token, no configuration
+    for missing in tokens:
+        cfg, r = _config(argv, tmp_path, **{k: v for k, v in tokens.items()
+                                            if k != missing})
+        assert cfg is None and r.returncode != 0
+        assert f"set {missing}" in r.stdout + r.stderr
 
 
 # ----------------------------------------------------------------------------- Dockerfile
