@@ -60,6 +60,7 @@ class Sweeper(threading.Thread):
                  grace=0.0, beat_slack=None):
         super().__init__(name="wetdem-sweeper", daemon=True)
         self.db, self.every, self.wall_seconds = db, every, wall_seconds
+        self.beat_slack = beat_slack
         self.idempotency_seconds = idempotency_seconds
         self.grace_until = time.monotonic() + grace
         self.beat_slack = beat_slack

@@ -309,24 +309,29 @@ def running_seconds(conn, job_id, now=None):
     return total + (0.0 if since is None else max(0.0, now - since))
 
 
-def overtime_jobs(conn, wall_seconds, now=None):
-    """(id, running seconds) of the running jobs past wall_seconds (reads only)."""
+def overtime_jobs(conn, wall_seconds, now=None, beat_slack=None):
+    """(id, running seconds) of the running jobs past wall_seconds (reads only). With
+    beat_slack, an open claim counts only until beat_slack after its last heartbeat (a
+    killed worker's claim stops counting then, not when its lease expires)."""
     now = db_now(conn) if now is None else now
     # accumulated time <= now - started_at (the first claim), so only these can be over
     candidates = conn.execute(text(
-        "SELECT id FROM jobs WHERE state = 'running' AND started_at < :cut"),
-        {"cut": now - wall_seconds}).scalars().all()
-    ran = [(jid, running_seconds(conn, jid, now)) for jid in candidates]
+        "SELECT id, heartbeat_at FROM jobs WHERE state = 'running' "
+        "AND started_at < :cut"), {"cut": now - wall_seconds}).fetchall()
+    ran = [(r.id, running_seconds(conn, r.id, now if beat_slack is None or
+                                  r.heartbeat_at is None else
+                                  min(now, r.heartbeat_at + beat_slack)))
+           for r in candidates]
     return [(jid, t) for jid, t in ran if t > wall_seconds]
 
 
-def fail_overtime(conn, wall_seconds, actor="service", now=None):
+def fail_overtime(conn, wall_seconds, actor="service", now=None, beat_slack=None):
     """Running jobs whose accumulated running time passed wall_seconds fail with that
     reason (their worker sees it at its next heartbeat and ends the child; the lease is
     kept until it confirms). Returns the failed ids."""
     now = db_now(conn) if now is None else now
     failed = []
-    for jid, ran in overtime_jobs(conn, wall_seconds, now):
+    for jid, ran in overtime_jobs(conn, wall_seconds, now, beat_slack):
         error = (f"wall-time limit: the job ran {ran:.1f} s in total, more than "
                  f"job_wall_seconds = {wall_seconds:g} s (WETDEM_JOB_WALL_SECONDS)")
         r = conn.execute(text(
@@ -340,12 +345,13 @@ def fail_overtime(conn, wall_seconds, actor="service", now=None):
     return failed
 
 
-def requeue_expired(conn, actor="service", now=None, wall_seconds=None):
+def requeue_expired(conn, actor="service", now=None, wall_seconds=None, beat_slack=None):
     """Running jobs whose lease expired: back to the queue, or failed past the attempt
     limit with their last error; with wall_seconds, also those past the wall-time limit
     (fail_overtime). Returns (requeued ids, failed ids)."""
     now = db_now(conn) if now is None else now
-    overtime = [] if wall_seconds is None else fail_overtime(conn, wall_seconds, actor, now)
+    overtime = [] if wall_seconds is None else fail_overtime(conn, wall_seconds, actor, now,
+                                                              beat_slack)
     requeued = conn.execute(text(
         "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
         "lease_expires_at = NULL "

@@ -78,11 +78,14 @@ def service(tmp_path_factory, module_database_url):
             [sys.executable, "-m", "service.cli", "serve", "--host", "127.0.0.1",
              "--port", str(port)], cwd=ROOT, env=env,
             stdout=open(logs / "serve.log", "wb"), stderr=subprocess.STDOUT))
+        url = f"http://127.0.0.1:{port}"
+        # the worker reaches the service over HTTP only, with its own data directory
+        worker_env = {k: v for k, v in env.items() if k != "WETDEM_DATABASE_URL"}
+        worker_env.update(WETDEM_URL=url, WETDEM_DATA_DIR=str(data / "worker"))
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "service.cli", "worker", "--concurrency", "1"],
-            cwd=ROOT, env=env, stdout=open(logs / "worker.log", "wb"),
+            cwd=ROOT, env=worker_env, stdout=open(logs / "worker.log", "wb"),
             stderr=subprocess.STDOUT))
-        url = f"http://127.0.0.1:{port}"
         deadline = time.monotonic() + 30
         while True:
             try:

@@ -257,3 +257,18 @@ def test_a_lapsed_claim_counts_up_to_its_last_heartbeat(db):
         assert queue.running_seconds(conn, jid, now=2000.0) == pytest.approx(3.0)
         queue.claim(conn, "w2", lease_seconds=10, now=2000.0)
         assert queue.running_seconds(conn, jid, now=2002.0) == pytest.approx(5.0)
+
+
+def test_a_silent_claim_stops_counting_a_slack_after_its_last_heartbeat(db):
+    # the sweeper's view: a worker killed 3 s into its claim (last heartbeat at 3 s, its
+    # lease still valid) is not failed by a 5 s wall-time limit before the lease expires
+    (jid,) = add(db)
+    with db.write() as conn:
+        queue.claim(conn, "w1", lease_seconds=10, now=1000.0)
+        conn.execute(text("UPDATE jobs SET heartbeat_at = 1003.0 WHERE id = :j"), {"j": jid})
+        assert queue.overtime_jobs(conn, 5.0, now=1006.0) == [(jid, pytest.approx(6.0))]
+        assert queue.overtime_jobs(conn, 5.0, now=1006.0, beat_slack=1.0) == []
+        assert queue.requeue_expired(conn, now=1009.0, wall_seconds=5.0,
+                                     beat_slack=1.0) == ([], [])
+        assert queue.requeue_expired(conn, now=1011.0, wall_seconds=5.0,
+                                     beat_slack=1.0) == ([jid], [])

@@ -42,7 +42,8 @@ def test_serve_on_a_public_address_refuses_to_start_without_a_token(tmp_path):
 def test_public_bind_with_token_guards_every_route_but_healthz(tmp_path):
     port = free_port()
     env = {"WETDEM_DATA_DIR": str(tmp_path), "WETDEM_API_TOKEN": "s3cret",
-           "PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)}
+           "WETDEM_WORKER_TOKEN": "w0rker", "PATH": "/usr/bin:/bin",
+           "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--host",
                              "0.0.0.0", "--port", str(port)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -16,6 +16,7 @@ def main(argv=None):
     ap.add_argument("--burst", action="store_true", help="drain the queue, then exit")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)   # not a line per request
     Supervisor(Settings(), args.concurrency, burst=args.burst).run()
 
 

@@ -65,7 +65,11 @@ def worker(
     burst: Annotated[bool, typer.Option("--burst", help="drain the queue, then exit")]
     = False,
 ):
-    """Run a worker that claims jobs from the service's queue (same WETDEM_* settings)."""
+    """Run a worker that claims jobs from the service at WETDEM_URL over HTTP.
+
+    It needs only WETDEM_URL and WETDEM_WORKER_TOKEN (no database URL); its own files go
+    to WETDEM_DATA_DIR. SIGTERM uploads checkpoints and releases its jobs.
+    """
     cmd = [sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
     if burst:
         cmd.append("--burst")
