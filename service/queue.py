@@ -17,7 +17,6 @@ expires — so a job never has two live children.
 
 import json
 import secrets
-import time
 
 from sqlalchemy import text
 

@@ -133,7 +133,7 @@ def test_jobs_with_unreadable_checkpoints_restart_and_equal_uninterrupted_runs(s
         # Then each succeeds, its checkpoint set aside and the event logged
         assert job["state"] == "succeeded", job["error"]
         # the worker downloaded the service's checkpoint and set it aside in its own dir
-        aside = service.worker_dir(0) / "checkpoints" / f"{jid}.ckpt.corrupt"
+        (aside,) = (service.worker_dir(0) / "checkpoints").glob(f"{jid}-*.ckpt.corrupt")
         assert aside.read_bytes() == damaged[how]
         ev = [e for e in events_of(service, jid) if e["event"] == "checkpoint_corrupt"]
         assert len(ev) == 1 and ev[0]["detail"]["moved_to"] == str(aside.resolve())

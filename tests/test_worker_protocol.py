@@ -13,7 +13,6 @@ import subprocess
 import sys
 import time
 
-import httpx
 import pytest
 
 import engine
@@ -21,7 +20,7 @@ from service.security import InsecureBind, check_tokens
 from service.settings import Settings
 from service.worker_client import LeaseLost, WorkerClient
 from service_harness import ROOT, Service, medium_spec, tiny_spec
-from test_service import alive, job_children
+from test_service import job_children
 
 WORKER_TOKEN = "worker-secret-" + "x" * 20
 API_TOKEN = "api-secret-" + "y" * 20

@@ -3,8 +3,8 @@ carries checkpoints and results to the service, ends children.
 
 It speaks only to the service's /v1/worker/ routes (service/worker_client.py): no
 database, no shared directory. Its own data directory holds the files of the jobs it
-runs now (results/<job>.h5, checkpoints/<job>.ckpt); the service's copies are the ones
-that count. A claimed job's checkpoint is downloaded before its child starts; each new
+runs now (results/<job>-<claim>.h5, checkpoints/<job>-<claim>.ckpt); the service's
+copies are the ones that count. A claimed job's checkpoint is downloaded before its child starts; each new
 checkpoint the child writes is uploaded; the results file goes up with the finish. It
 claims only jobs of its engine identity (engine.ENGINE_IDENTITY) and logs why it is idle.
 
@@ -186,13 +186,14 @@ class Supervisor:
 
     def _add(self, job):
         jid = job["id"]
-        out = str((self.settings.results_dir / f"{jid}.h5").resolve())
-        ckpt = str((self.settings.checkpoints_dir / f"{jid}.ckpt").resolve())
+        # named by the claim too: workers sharing a data directory (several Slurm tasks
+        # started in one directory) never touch each other's files
+        name = f"{jid}-{job['lease_token'][:8]}"
+        out = str((self.settings.results_dir / f"{name}.h5").resolve())
+        ckpt = str((self.settings.checkpoints_dir / f"{name}.ckpt").resolve())
         slot = Slot(jid, job["lease_token"], out, ckpt, job["attempts"], job["spec_json"],
                     checkpoint=job.get("checkpoint"))
         self.slots[jid] = slot
-        if slot.checkpoint is None and os.path.exists(ckpt):
-            os.remove(ckpt)   # an older attempt's: the service's copy is the one that counts
         self._start(slot)
 
     def _start(self, slot):
