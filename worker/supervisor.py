@@ -40,6 +40,7 @@ KILL_GRACE_S = 2.0
 BACKOFF_FIRST_S = 0.25
 BACKOFF_CAP_S = 10.0
 IDLE_LOG_S = 60.0
+IDLE_POLL_MAX_S = 2.0
 DOWN = object()    # what a call returns when the service did not take it (retried later)
 LOST = object()    # ... when the service said the lease is not the job's any more
 
@@ -89,6 +90,7 @@ class Supervisor:
         self.failures = 0
         self.retry_at = 0.0
         self.idle_said = (None, 0.0)
+        self.idle_poll, self.next_claim = 0.0, 0.0
         self.slots: dict[str, Slot] = {}
         self.stopping = False
         self.ctx = multiprocessing.get_context("spawn")
@@ -106,7 +108,7 @@ class Supervisor:
                 self._fill_slots()
                 self._tend()
                 # burst: done when nothing runs and a fresh claim finds nothing either
-                if self.burst and not self.slots and self._fill_slots() == 0:
+                if self.burst and not self.slots and self._fill_slots(force=True) == 0:
                     break
                 time.sleep(self.poll)
         finally:
@@ -161,9 +163,13 @@ class Supervisor:
                                                       self.heartbeat_seconds))
 
     # -- claiming
-    def _fill_slots(self):
-        """The number of jobs claimed, or None if the service could not be reached."""
+    def _fill_slots(self, force=False):
+        """The number of jobs claimed, or None if the service could not be reached. An
+        idle worker asks less often (the poll interval doubling up to IDLE_POLL_MAX_S), so
+        that hundreds of idle workers do not flood the service."""
         claimed = 0
+        if not force and time.monotonic() < self.next_claim:
+            return 0
         while len(self.slots) < self.concurrency and not self.stopping:
             answer = self._call("claim", self.client.claim)
             if answer is DOWN or answer is LOST:
@@ -172,8 +178,11 @@ class Supervisor:
             job = answer.get("job")
             if job is None:
                 self._idle(answer.get("idle") or "no queued job")
+                self.idle_poll = min(IDLE_POLL_MAX_S, max(self.poll, 2 * self.idle_poll))
+                self.next_claim = time.monotonic() + self.idle_poll
                 break
             self.idle_said = (None, 0.0)
+            self.idle_poll = 0.0
             self._add(job)
             claimed += 1
         return claimed
