@@ -370,7 +370,7 @@ def router(app, settings) -> APIRouter:
                 try:
                     res = reads.load_results(path, job["result_checksum"])
                     figures = _job_figures(job_id, res)
-                    figures += movies_section(job_id, job["result_path"], _version())
+                    figures += movies_section(job_id, path, _version())
                 except Exception as exc:  # a damaged file: say so, keep the page
                     results_note = (f'<p class="error">The results file cannot be read: '
                                     f'{esc(exc)}</p>')

@@ -26,7 +26,7 @@ from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
-from ..reads import get_job_or_404
+from ..reads import get_job_or_404, result_file
 from .common import db_of, unprocessable
 
 RETRY_AFTER_S = 2
@@ -71,7 +71,7 @@ def router(app, settings):
         if job["state"] != JobState.succeeded.value or not job["result_path"]:
             when = "yet" if job["state"] in ("queued", "running") else "(it did not succeed)"
             raise HTTPException(409, f"job {job_id} is {job['state']}: no results {when}")
-        path = Path(job["result_path"])
+        path = Path(result_file(settings, job["result_path"]))
         if not path.exists():
             raise HTTPException(410, f"the results file of job {job_id} is gone")
         if group is not None:
