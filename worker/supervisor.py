@@ -145,7 +145,10 @@ class Supervisor:
             result = LOST
         except (ServiceDown, OSError) as exc:
             self.failures += 1
-            delay = min(BACKOFF_CAP_S, BACKOFF_FIRST_S * 2 ** min(self.failures - 1, 16))
+            # capped at a quarter of the lease: after a restart the service waits one
+            # lease before it takes over expired leases, so a heartbeat gets in first
+            cap = min(BACKOFF_CAP_S, max(BACKOFF_FIRST_S, self.lease_seconds / 4))
+            delay = min(cap, BACKOFF_FIRST_S * 2 ** min(self.failures - 1, 16))
             self.retry_at = time.monotonic() + delay
             log.warning("service unavailable during %s (%s); attempt %d, next in %.2f s",
                         what, str(exc).splitlines()[0][:300] if str(exc) else
