@@ -84,7 +84,10 @@ class Supervisor:
         self.poll = poll_seconds
         self.engine = engine
         self.name = f"{socket.gethostname()}:{os.getpid()}"
-        self.client = WorkerClient(settings.url, settings.worker_token, self.name, engine)
+        # without a worker token the service guards its worker routes like the rest (by
+        # the API token, if it has one)
+        self.client = WorkerClient(settings.url, settings.worker_token or settings.api_token,
+                                   self.name, engine)
         self.lease_seconds = settings.lease_seconds      # until the service says
         self.heartbeat_seconds = settings.heartbeat_seconds
         self.failures = 0
