@@ -59,12 +59,14 @@ class Upload:
         out, self.buffer = self.buffer[:n], self.buffer[n:]
         return out
 
-    async def save(self, dest: Path, sha256: str) -> Path:
+    async def save(self, dest: Path, sha256: str, head: bytes = b"") -> Path:
+        """`head`: bytes written first, not part of the body (nor of its SHA-256)."""
         dest.parent.mkdir(parents=True, exist_ok=True)
         tmp = temp_beside(dest)
         h = hashlib.sha256()
         try:
             with open(tmp, "wb") as f:
+                f.write(head)
                 chunk = self.buffer
                 while chunk is not None:
                     if chunk:

@@ -16,6 +16,7 @@ import httpx
 LEASE_HEADER = "x-wetdem-lease"
 SHA_HEADER = "x-wetdem-sha256"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
+JOB_HEADER = "x-wetdem-job"
 TIMEOUT = httpx.Timeout(30.0, connect=5.0)
 BLOCK = 1 << 20
 
@@ -164,3 +165,30 @@ class WorkerClient:
     def release(self, job_id, token, reason):
         return self._json("POST", f"/v1/worker/jobs/{job_id}/release", token,
                           json={"worker": self.worker, "reason": reason[:2000]})
+
+    # -- the stage cache (worker/stages.py)
+    def get_stage(self, key, job_id, token):
+        """A stage state's bytes (SHA-256 checked), or None if the service has none."""
+        try:
+            resp = self.http.get(f"/v1/worker/stages/{key}",
+                                 headers={LEASE_HEADER: token, JOB_HEADER: job_id})
+        except httpx.TransportError as exc:
+            raise ServiceDown(f"{type(exc).__name__}: {exc}") from None
+        if resp.status_code == 404 and "no stage" in resp.text:
+            return None
+        self._check(resp, True)
+        data = resp.content
+        if hashlib.sha256(data).hexdigest() != resp.headers.get(SHA_HEADER):
+            raise ServiceDown(f"stage {key}: the download's SHA-256 is not the service's")
+        return data
+
+    def put_stage(self, key, data, job_id, token):
+        self._send("PUT", f"/v1/worker/stages/{key}", token,
+                   headers={JOB_HEADER: job_id, SHA_HEADER: hashlib.sha256(data).hexdigest(),
+                            "content-type": "application/octet-stream"},
+                   content=bytes(data))
+
+    def lease_stages(self, job_id, token, keys):
+        """key → id of the job that computes it now, for the keys another job holds."""
+        return self._json("POST", f"/v1/worker/jobs/{job_id}/stage-leases", token,
+                          json={"keys": keys})["held"]

@@ -1,52 +1,53 @@
-"""The stage cache as a job's engine run sees it: the service's store plus stage leases.
+"""The stage cache as a job's engine run sees it: the service's store plus stage leases,
+over HTTP.
 
-`JobStageStore` is what the worker passes to `engine.run(stage_cache=...)`: the
-StageStore interface (`get`, `put`) over the service's stage directory
-(`<data_dir>/stages/`, capped at `stage_cache_bytes`), and `lease(keys)`, which takes the
-stages no other running job computes now for this job (queue.lease_stages, valid while
-the job's lease is) and names the holders of the others, so that jobs starting together
-compute a shared prefix once. Once workers reach the service only over HTTP, the same
-three methods become calls to `GET`/`PUT /v1/worker/stages/{key}` and a lease route; the
-engine and the supervisor do not change. Picklable: it goes to the job's child process.
+`HttpStageStore` is what the worker passes to `engine.run(stage_cache=...)`: the
+StageStore interface (`get`, `put`) over `GET`/`PUT /v1/worker/stages/{key}` (the
+service's DirStageStore in `<data_dir>/stages/`, capped at `stage_cache_bytes`), and
+`lease(keys)` over `POST /v1/worker/jobs/{id}/stage-leases` (queue.lease_stages, valid
+while the job's lease is): it takes the stages no other running job computes now and
+names the holders of the others, so that jobs starting together compute a shared prefix
+once. Every call carries the job's lease token. A call the service does not answer is a
+miss (get: None; put: dropped; lease: nothing held), so the run computes the stage
+itself. Picklable: it goes to the job's child process.
 """
 
-from engine.stage_cache import DirStageStore
+from service.worker_client import LeaseLost, ServiceDown, WorkerClient
 
 
-class JobStageStore:
-    def __init__(self, stages_dir, max_bytes, database_url, job_id, lease_token):
-        self.stages_dir = str(stages_dir)
-        self.max_bytes = int(max_bytes)
-        self.database_url = database_url
-        self.job_id = job_id
-        self.lease_token = lease_token
-        self._store = None
-        self._db = None
+class HttpStageStore:
+    def __init__(self, url, token, job_id, lease_token):
+        self.url, self.token = url, token
+        self.job_id, self.lease_token = job_id, lease_token
+        self._client = None
 
     def __getstate__(self):
-        return {k: v for k, v in self.__dict__.items() if k not in ("_store", "_db")}
+        return {k: v for k, v in self.__dict__.items() if k != "_client"}
 
     def __setstate__(self, state):
-        self.__dict__.update(state, _store=None, _db=None)
+        self.__dict__.update(state, _client=None)
 
     @property
-    def store(self):
-        if self._store is None:
-            self._store = DirStageStore(self.stages_dir, self.max_bytes)
-        return self._store
+    def client(self):
+        if self._client is None:
+            self._client = WorkerClient(self.url, self.token, f"job {self.job_id}")
+        return self._client
 
     def get(self, key):
-        return self.store.get(key)
+        try:
+            return self.client.get_stage(key, self.job_id, self.lease_token)
+        except (LeaseLost, ServiceDown):
+            return None
 
     def put(self, key, data):
-        self.store.put(key, data)
+        try:
+            self.client.put_stage(key, data, self.job_id, self.lease_token)
+        except (LeaseLost, ServiceDown):
+            pass
 
     def lease(self, keys):
-        from service import queue
-        from service.db import Database
-
-        if self._db is None:
-            self._db = Database(self.database_url)
-        with self._db.write() as conn:
-            held = queue.lease_stages(conn, self.job_id, self.lease_token, keys)
+        try:
+            held = self.client.lease_stages(self.job_id, self.lease_token, list(keys))
+        except (LeaseLost, ServiceDown):
+            return {}
         return {key: f"job {job}" for key, job in held.items()}

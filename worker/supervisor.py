@@ -34,6 +34,7 @@ from service.settings import Settings
 from service.worker_client import LeaseLost, ServiceDown, WorkerClient
 
 from .child import run_job
+from .stages import HttpStageStore
 
 log = logging.getLogger("wetdem.worker")
 KILL_GRACE_S = 2.0
@@ -65,6 +66,8 @@ class Slot:
     ending: str | None = None     # why the supervisor is ending the child
     events: list = field(default_factory=list)  # the child's notes not yet sent
     final: tuple | None = None    # (what, fn()): the call once the child is gone
+    width: int = 1                # slots it uses: 1 + its parallel branches
+    stage_cache: object = None    # worker/stages.py, None for force jobs
 
 
 def file_signature(path):
@@ -86,8 +89,8 @@ class Supervisor:
         self.name = f"{socket.gethostname()}:{os.getpid()}"
         # without a worker token the service guards its worker routes like the rest (by
         # the API token, if it has one)
-        self.client = WorkerClient(settings.url, settings.worker_token or settings.api_token,
-                                   self.name, engine)
+        self.client_token = settings.worker_token or settings.api_token
+        self.client = WorkerClient(settings.url, self.client_token, self.name, engine)
         self.lease_seconds = settings.lease_seconds      # until the service says
         self.heartbeat_seconds = settings.heartbeat_seconds
         self.failures = 0
@@ -176,7 +179,7 @@ class Supervisor:
         claimed = 0
         if not force and time.monotonic() < self.next_claim:
             return 0
-        while len(self.slots) < self.concurrency and not self.stopping:
+        while self._used() < self.concurrency and not self.stopping:
             answer = self._call("claim", self.client.claim)
             if answer is DOWN or answer is LOST:
                 return None
@@ -207,7 +210,10 @@ class Supervisor:
         out = str((self.settings.results_dir / f"{name}.h5").resolve())
         ckpt = str((self.settings.checkpoints_dir / f"{name}.ckpt").resolve())
         slot = Slot(jid, job["lease_token"], out, ckpt, job["attempts"], job["spec_json"],
-                    checkpoint=job.get("checkpoint"))
+                    checkpoint=job.get("checkpoint"), width=self._width(job))
+        if not job.get("force"):
+            slot.stage_cache = HttpStageStore(self.settings.url, self.client_token, jid,
+                                              job["lease_token"])
         self.slots[jid] = slot
         self._start(slot)
 
@@ -232,7 +238,8 @@ class Supervisor:
             slot.process = self.ctx.Process(
                 target=run_job, name=f"wetdem-job-{slot.job_id}",
                 args=(slot.spec_json, slot.out_path, slot.ckpt_path, child_end,
-                      os.getpid(), self.settings.worker_nice))
+                      os.getpid(), self.settings.worker_nice),
+                kwargs={"stage_cache": slot.stage_cache, "branch_workers": slot.width})
             slot.process.start()
             child_end.close()
         except OSError as exc:  # no process could be made: give the job back
@@ -241,8 +248,8 @@ class Supervisor:
             slot.final = ("release", self._give_back(slot, f"cannot start a process: {exc}"))
             return
         slot.last_beat = time.monotonic()
-        log.info("job %s: started (attempt %d, pid %d)", slot.job_id, slot.attempts,
-                 slot.process.pid)
+        log.info("job %s: started (attempt %d, pid %d, %d slot%s)", slot.job_id,
+                 slot.attempts, slot.process.pid, slot.width, "" if slot.width == 1 else "s")
 
     # -- tending the children
     def _tend(self):
@@ -393,3 +400,18 @@ class Supervisor:
             self.client.fail(slot.job_id, slot.token, error)
             return "failed: " + (error.splitlines() or [""])[0]
         return "fail", fn
+
+    # -- the stage cache and parallel branches
+    def _used(self):
+        return sum(slot.width for slot in self.slots.values())
+
+    def _width(self, job):
+        """Slots for the job: one, plus the free ones for its parallel branches (at most
+        one per wetting stress and the reference curve) when no other job waits."""
+        free = self.concurrency - self._used() - 1
+        if free <= 0 or job.get("waiting", True):
+            return 1
+        from engine.spec import load_spec
+
+        p = load_spec(job["spec_json"]).protocol
+        return 1 + min(free, len(p.wet_at_mpa) + int(p.reference_curve))
