@@ -2,8 +2,9 @@
 `run`, `plot FILE`, `version`), server.py (`serve`, `worker`, `up`), client_cmds.py
 (httpx against --url, default WETDEM_URL or http://127.0.0.1:8000: `submit`, `ls`,
 `show`, `wait`, `results`, `plot ID`, `download`, `cancel`, `retry`), schedules.py
-(`schedule …`), viz.py (`export`, `movie`); tables.py and progress.py render, common.py
-holds the shared options, the service connection and the exit statuses.
+(`schedule …`), viz.py (`export`, `movie`), slurm.py (`slurm submit|ls|cancel`: workers
+as a Slurm job array); tables.py and progress.py render, common.py holds the shared
+options, the service connection and the exit statuses.
 
 Progress and logs go to stderr, results to stdout (a table on a terminal, tab-separated
 lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
@@ -18,7 +19,7 @@ from typing import Annotated
 
 import typer
 
-from . import client_cmds, local, schedules, server, viz
+from . import client_cmds, local, schedules, server, slurm, viz
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar
@@ -44,7 +45,7 @@ def _options(version: Annotated[bool, typer.Option(
     """wetdem: 2D DEM of wetting-induced collapse in an oedometer."""
 
 
-for part in (local.app, server.app, client_cmds.app, schedules.app):
+for part in (local.app, server.app, client_cmds.app, schedules.app, slurm.app):
     for command in part.registered_commands:  # whole first lines in the command lists
         doc = command.help or (command.callback.__doc__ or "")
         command.short_help = command.short_help or doc.strip().split("\n\n")[0]
@@ -53,6 +54,7 @@ app.add_typer(server.app)
 app.add_typer(client_cmds.app)
 app.add_typer(viz.app)
 app.add_typer(schedules.app, name="schedule")
+app.add_typer(slurm.app, name="slurm")
 
 
 def main():

@@ -1,0 +1,348 @@
+"""`wetdem slurm submit|ls|cancel`: workers as a Slurm job array.
+
+`submit` writes an sbatch script (render_script, a pure function) into a private
+directory (0700; the script 0600) and submits it: N array tasks, each one
+`wetdem worker --concurrency C [--burst]` of this same installation (the absolute path
+of this interpreter) against the service of WETDEM_URL. The worker token is never in
+the script: sbatch passes the submitting environment to the tasks (--export=ALL), and
+WETDEM_WORKER_TOKEN travels there. Before the walltime Slurm sends SIGTERM to the task's
+shell (--signal=B:TERM@margin), which hands it to the worker: the worker ends its job
+processes, hands their checkpoints back and releases the jobs, and another worker
+resumes them. `scancel` does the same (SIGTERM to every process of the task).
+"""
+
+import os
+import re
+import secrets
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_NOT_FOUND, EXIT_UNREACHABLE, err
+from .common import JsonOption, print_json
+from .tables import table
+
+app = typer.Typer(no_args_is_help=True, help="Workers as a Slurm job array.")
+
+JOB_NAME = "wetdem-worker"
+DEFAULT_DIR = Path("~/.wetdem/slurm")
+DEFAULT_STOP_S = 120
+ACTIVE = ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUEUED",
+          "RESIZING", "SIGNALING", "STAGE_OUT", "STOPPED", "RESV_DEL_HOLD",
+          "REQUEUE_HOLD", "REQUEUE_FED", "SPECIAL_EXIT")
+JOB_ID = re.compile(r"^[0-9]+(_[0-9]+)?$")
+WALLTIME = re.compile(r"^(?:([0-9]+)-)?([0-9]{1,3}):([0-5][0-9]):([0-5][0-9])$")
+SQUEUE_FIELDS = ("job_id", "raw_job_id", "array_job_id", "task_id", "state", "elapsed",
+                 "time_limit", "node", "reason", "name")
+SQUEUE_FORMAT = "|".join(("%i", "%A", "%F", "%K", "%T", "%M", "%l", "%N", "%r", "%j"))
+
+
+HEADER = """\
+# wetdem workers on Slurm, written by `wetdem slurm submit`. The worker token is not
+# in this file: sbatch passes the submitting environment (--export=ALL) and
+# WETDEM_WORKER_TOKEN with it. Before the walltime Slurm sends SIGTERM to this shell,
+# which hands it to the worker: it releases its jobs, which resume elsewhere from
+# their checkpoints.""".splitlines()
+TAIL = """\
+pid=$!
+stop() {
+    echo "$(date -u +%FT%TZ) SIG$1: stopping the worker; it releases its jobs" >&2
+    kill -TERM "$pid" 2>/dev/null
+}
+trap 'stop TERM' TERM
+trap 'stop INT' INT
+wait "$pid"; rc=$?
+while [ "$rc" -gt 128 ]; do  # a trapped signal ended `wait` (or one ended the worker)
+    wait "$pid" 2>/dev/null; again=$?
+    [ "$again" = 127 ] && break  # the worker had ended: rc is its status
+    rc=$again
+done
+[ -n "$scratch" ] && rm -rf "$scratch"
+exit $rc""".splitlines()
+
+
+def walltime_seconds(text):
+    """[D-]HH:MM:SS as seconds; ValueError naming the form otherwise."""
+    m = WALLTIME.match(text.strip())
+    if not m:
+        raise ValueError(f"--time must be HH:MM:SS or D-HH:MM:SS, got {text!r}")
+    days, h, mi, s = (int(g) if g else 0 for g in m.groups())
+    total = ((days * 24 + h) * 60 + mi) * 60 + s
+    if total < 60:
+        raise ValueError(f"--time {text!r} is under a minute (Slurm counts minutes)")
+    return total
+
+
+def default_stop_before(walltime_s):
+    """The SIGTERM margin: DEFAULT_STOP_S, or half the walltime if that is shorter."""
+    return min(DEFAULT_STOP_S, walltime_s // 2)
+
+
+def render_script(*, python, workers, cpus_per_task, time_limit, stop_before_s, url,
+                  directory, partition=None, burst=True, data_dir=None,
+                  job_name=JOB_NAME, extra_args=()):
+    """The sbatch script of a worker array, as text. Pure: names no secret (the worker
+    token reaches the tasks through the environment sbatch exports), reads nothing.
+
+    python: the interpreter whose `-m service.cli worker` the tasks run; directory: where
+    the tasks start and write their logs (task-<array>_<task>.out); data_dir: the
+    workers' WETDEM_DATA_DIR (default: a fresh directory per task under $TMPDIR,
+    removed when the task ends); extra_args: the sbatch arguments given on its command
+    line too, recorded in a comment.
+    """
+    q = shlex.quote
+    directives = [f"--job-name={job_name}", f"--array=0-{workers - 1}", "--nodes=1",
+                  "--ntasks=1", f"--cpus-per-task={cpus_per_task}", f"--time={time_limit}",
+                  f"--signal=B:TERM@{stop_before_s}", "--export=ALL",
+                  f"--chdir={directory}", f"--output={directory}/task-%A_%a.out"]
+    if partition:
+        directives.append(f"--partition={partition}")
+    worker = [python, "-m", "service.cli", "worker", "--concurrency", str(cpus_per_task)]
+    if burst:
+        worker.append("--burst")
+    lines = ["#!/bin/bash", *HEADER, *(f"#SBATCH {d}" for d in directives)]
+    if extra_args:
+        lines.append("# also given to sbatch: " + shlex.join(extra_args).replace("\n", " "))
+    lines += ["set -u", f"export WETDEM_URL={q(url)}"]
+    if data_dir is None:
+        lines += ['tmp="${TMPDIR:-/tmp}"',
+                  'scratch=$(mktemp -d "$tmp/wetdem-worker-$SLURM_JOB_ID.XXXXXX")',
+                  'export WETDEM_DATA_DIR="$scratch"']
+    else:
+        lines += ["scratch=", f"export WETDEM_DATA_DIR={q(str(data_dir))}"]
+    lines += [f"{shlex.join(worker)} &", *TAIL]
+    return "\n".join(lines) + "\n"
+
+
+def private_dir(root: Path):
+    """A fresh directory for one submission, under root, both 0700."""
+    root = root.expanduser().absolute()
+    root.mkdir(parents=True, exist_ok=True, mode=0o700)
+    os.chmod(root, 0o700)
+    d = root / f"{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
+    d.mkdir(mode=0o700)
+    os.chmod(d, 0o700)
+    return d
+
+
+def write_private(path: Path, text):
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(path, 0o600)
+
+
+def slurm(args, what):
+    """Run a Slurm command; its output. A missing command is exit 3, a refusal exit 1."""
+    if shutil.which(args[0]) is None:
+        err(f"error: {args[0]} is not on PATH: {what} needs Slurm's client commands")
+        raise typer.Exit(EXIT_UNREACHABLE)
+    proc = subprocess.run(args, capture_output=True, text=True)
+    if proc.returncode != 0:
+        msg = (proc.stderr or proc.stdout).strip() or f"exit status {proc.returncode}"
+        err(f"error: {shlex.join(args[:1])} failed: {msg}")
+        raise typer.Exit(EXIT_FAILED)
+    return proc.stdout
+
+
+def bad(text):
+    err(f"error: {text}")
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+@app.command("submit")
+def submit(
+    workers: Annotated[int, typer.Option(min=1, max=100_000,
+                                         help="array tasks, one worker each")],
+    cpus_per_task: Annotated[int, typer.Option(min=1, help="CPUs of each task; its worker "
+                                               "runs that many jobs at once")],
+    time_limit: Annotated[str, typer.Option("--time", help="walltime of each task, "
+                                            "HH:MM:SS or D-HH:MM:SS")],
+    partition: Annotated[str | None, typer.Option(help="Slurm partition (default: the "
+                                                  "cluster's default)")] = None,
+    sbatch_arg: Annotated[list[str] | None, typer.Option(
+        "--sbatch-arg", help="one more argument for sbatch, e.g. --sbatch-arg=--qos=long "
+                             "(repeatable; overrides the script's directives)")] = None,
+    burst: Annotated[bool, typer.Option("--burst/--no-burst", help="each worker exits "
+                                        "when the queue is empty")] = True,
+    stop_before: Annotated[int | None, typer.Option(
+        min=1, max=65535, help="seconds before the walltime at which Slurm sends SIGTERM "
+                               f"(default {DEFAULT_STOP_S}, or half the walltime if "
+                               "shorter)")] = None,
+    url: Annotated[str | None, typer.Option(
+        "--url", help="the service as the compute nodes reach it (default: WETDEM_URL)",
+        show_default=False)] = None,
+    directory: Annotated[Path, typer.Option(
+        "--dir", help="where the script and the task logs go, one private directory per "
+                      "submission (on a file system the compute nodes see)")] = DEFAULT_DIR,
+    data_dir: Annotated[Path | None, typer.Option(
+        help="the workers' WETDEM_DATA_DIR (default: a fresh directory per task under "
+             "$TMPDIR, removed when the task ends)")] = None,
+    job_name: Annotated[str, typer.Option(help="the array's Slurm job name")] = JOB_NAME,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="print the script, submit "
+                                          "nothing")] = False,
+    as_json: JsonOption = False,
+):
+    """Submit N workers as a Slurm job array; print the array's job ID."""
+    try:
+        wall = walltime_seconds(time_limit)
+    except ValueError as exc:
+        bad(str(exc))
+    stop = stop_before if stop_before is not None else default_stop_before(wall)
+    if stop >= wall:
+        bad(f"--stop-before {stop} s is not shorter than --time {time_limit} ({wall} s)")
+    url = url or os.environ.get("WETDEM_URL")
+    if not url or not url.strip():
+        bad("no service URL: set WETDEM_URL (or --url) to the service's address as the "
+            "compute nodes reach it")
+    if not re.match(r"^https?://[^\s/]+", url):
+        bad(f"--url/WETDEM_URL {url!r} is not an http:// or https:// URL")
+    if not re.match(r"^[A-Za-z0-9_.+-]+$", job_name):
+        bad(f"--job-name {job_name!r}: use letters, digits and _.+-")
+    extra = list(sbatch_arg or [])
+    token = os.environ.get("WETDEM_WORKER_TOKEN")
+    if token is not None and not token.strip():
+        bad("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set the service's "
+            "worker token, or unset it for a service that needs none")
+    if token and any(token in a for a in extra):
+        bad("an --sbatch-arg holds the worker token; it reaches the tasks through the "
+            "environment (and would be stored in the job's record)")
+    python = os.path.abspath(sys.executable)
+    where = directory.expanduser().absolute()
+    if re.search(r"[\s'\"\\%]", str(where)):
+        bad(f"--dir {str(where)!r}: choose a path without spaces, quotes, backslashes or % "
+            f"(sbatch directives and file patterns cannot hold them)")
+    kw = dict(python=python, workers=workers, cpus_per_task=cpus_per_task,
+              time_limit=time_limit.strip(), stop_before_s=stop, url=url.strip(),
+              partition=partition, burst=burst, job_name=job_name, extra_args=extra,
+              data_dir=data_dir.expanduser().absolute() if data_dir else None)
+    if dry_run:
+        typer.echo(render_script(directory=where / "<submission>", **kw), nl=False)
+        return
+    if not token:
+        err("warning: WETDEM_WORKER_TOKEN is not set: the workers will send no token "
+            "(only a service on a loopback bind without one accepts that)")
+    d = private_dir(where)
+    text = render_script(directory=d, **kw)
+    assert not token or token not in text  # noqa: S101 - never in the file
+    script = d / "worker.sbatch"
+    write_private(script, text)
+    out = slurm(["sbatch", "--parsable", *extra, str(script)], "submit")
+    job_id = out.strip().split(";")[0]
+    (d / "job_id").write_text(job_id + "\n")
+    if as_json:
+        print_json({"job_id": job_id, "tasks": workers, "script": str(script),
+                    "logs": str(d / f"task-{job_id}_%a.out"), "url": url.strip(),
+                    "stop_before_s": stop})
+        return
+    err(f"submitted array {job_id}: {workers} task(s) of {cpus_per_task} CPU(s), "
+        f"{time_limit} each, SIGTERM {stop} s before the limit; workers against "
+        f"{url.strip()}; script {script}, logs {d}/task-{job_id}_<task>.out")
+    typer.echo(job_id)
+
+
+def matches(row, job_id):
+    """Is the task row that job ID: the array's, the task's, or the task's own number?"""
+    return job_id is None or job_id in (row["job_id"], row["array_job_id"],
+                                        row["raw_job_id"])
+
+
+def squeue_tasks(job_name, job_id=None):
+    """The tasks squeue still knows of (pending, running, and recently ended ones)."""
+    args = ["squeue", "--noheader", "--array", "--states=all", f"--name={job_name}",
+            "--me", f"--format={SQUEUE_FORMAT}"]
+    rows = []
+    for line in slurm(args, "ls").splitlines():
+        parts = line.split("|")
+        if len(parts) == len(SQUEUE_FIELDS):
+            rows.append(dict(zip(SQUEUE_FIELDS, (p.strip() for p in parts))))
+    return [r for r in rows if matches(r, job_id)]
+
+
+def sacct_tasks(job_name):
+    """Finished tasks from Slurm's accounting, or (None, reason) where it is off."""
+    if shutil.which("sacct") is None:
+        return [], "sacct is not on PATH"
+    proc = subprocess.run(["sacct", "--noheader", "--parsable2", "--allocations",
+                           f"--name={job_name}", "--starttime=now-7days",
+                           "--format=JobID,JobIDRaw,State,Elapsed,Timelimit,NodeList"],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        return [], (proc.stderr or proc.stdout).strip().splitlines()[0:1] or ["failed"]
+    rows = []
+    for line in proc.stdout.splitlines():
+        p = line.split("|")
+        if len(p) != 6:
+            continue
+        array, _, task = p[0].partition("_")
+        rows.append({"job_id": p[0], "raw_job_id": p[1], "array_job_id": array,
+                     "task_id": task or None, "state": p[2].split()[0] if p[2] else "",
+                     "elapsed": p[3], "time_limit": p[4], "node": p[5], "reason": "",
+                     "name": job_name})
+    return rows, None
+
+
+def tasks(job_name, job_id=None):
+    """squeue's tasks, then sacct's that squeue no longer has; (rows, sacct's excuse)."""
+    live = squeue_tasks(job_name, job_id)
+    old, excuse = sacct_tasks(job_name)
+    seen = {r["job_id"] for r in live}
+    rows = live + [r for r in old if r["job_id"] not in seen]
+    rows = [r for r in rows if matches(r, job_id)]
+    for r in rows:
+        r["task_id"] = int(r["task_id"]) if (r["task_id"] or "").isdigit() else None
+    rows.sort(key=lambda r: (-int(r["array_job_id"]) if r["array_job_id"].isdigit()
+                             else 0, r["task_id"] if r["task_id"] is not None else -1))
+    return rows, excuse
+
+
+@app.command("ls")
+def ls(job_id: Annotated[str | None, typer.Argument(
+        help="an array's job ID (12) or one task (12_0); default: every array")] = None,
+       job_name: Annotated[str, typer.Option(help="the arrays' Slurm job name")] = JOB_NAME,
+       as_json: JsonOption = False):
+    """The worker arrays' tasks and their states (squeue, then sacct for older ones)."""
+    if job_id is not None and not JOB_ID.match(job_id):
+        bad(f"{job_id!r} is not a Slurm job ID (12, or 12_0 for one task)")
+    rows, excuse = tasks(job_name, job_id)
+    if as_json:
+        print_json(rows)
+        return
+    if excuse and not rows:
+        err(f"(sacct: {excuse[0]}; tasks that ended long ago are not shown)")
+    table(["job", "state", "elapsed", "limit", "node", "reason"],
+          [[r["job_id"], r["state"], r["elapsed"], r["time_limit"], r["node"],
+            r["reason"] if r["reason"] not in ("None", "") else None] for r in rows],
+          title=f"{job_name} tasks")
+
+
+@app.command("cancel")
+def cancel(job_id: Annotated[str | None, typer.Argument(
+        help="an array's job ID (12) or one task (12_0); default: every array")] = None,
+           job_name: Annotated[str, typer.Option(help="the arrays' Slurm job name")]
+           = JOB_NAME):
+    """Cancel worker tasks (scancel: SIGTERM, the workers release their jobs)."""
+    if job_id is not None and not JOB_ID.match(job_id):
+        bad(f"{job_id!r} is not a Slurm job ID (12, or 12_0 for one task)")
+    active = [r for r in squeue_tasks(job_name, job_id) if r["state"] in ACTIVE]
+    if not active:
+        if job_id is None:
+            typer.echo("no active worker tasks")
+            return
+        err(f"error: no pending or running {job_name} task {job_id}")
+        raise typer.Exit(EXIT_NOT_FOUND)
+    if job_id is None:
+        slurm(["scancel", "--me", f"--name={job_name}"], "cancel")
+    else:
+        # the ID is one of ours (checked above); scancel's --name would widen a task's
+        # ID to its whole array while the array is pending
+        slurm(["scancel", job_id], "cancel")
+    names = ", ".join(r["job_id"] for r in active)
+    typer.echo(f"cancelled {len(active)} task(s): {names}")
+
