@@ -145,24 +145,28 @@ def test_the_script_holds_the_array_directives_and_the_worker_but_no_token(tmp_p
     assert "export WETDEM_DATA_DIR='/scratch/my dir'" in text and "mktemp" not in text
 
 
-def test_the_script_hands_sigterm_to_the_worker_and_keeps_its_exit_status(tmp_path):
-    # the script's tail, with a stand-in worker that exits 7 on SIGTERM
+@pytest.mark.parametrize("handler, status", [("sys.exit(7)", 7), (None, 143)])
+def test_the_script_hands_sigterm_to_the_worker_and_keeps_its_exit_status(tmp_path,
+                                                                          handler, status):
+    # the script's tail, with a stand-in worker that exits 7 on SIGTERM, or dies of it
     stand_in = tmp_path / "worker.py"
-    stand_in.write_text("import signal, sys, time\n"
-                        "signal.signal(signal.SIGTERM, lambda *a: sys.exit(7))\n"
-                        "open(sys.argv[1], 'w').write('up')\ntime.sleep(60)\n")
+    stand_in.write_text("import signal, sys, time\n" + (
+        f"signal.signal(signal.SIGTERM, lambda *a: {handler})\n" if handler else "") +
+        "open(sys.argv[1], 'w').write('up')\ntime.sleep(60)\n")
     text = render(directory=tmp_path, data_dir=tmp_path / "d")
     text = re.sub(r"^/opt/wetdem/bin/python3 .* &$",
                   f"{sys.executable} {stand_in} {tmp_path / 'up'} &", text, flags=re.M)
     (tmp_path / "s.sh").write_text(text)
     p = subprocess.Popen(["bash", str(tmp_path / "s.sh")], env=dict(os.environ,
-                                                                   SLURM_JOB_ID="1"))
+                                                                   SLURM_JOB_ID="1"),
+                         stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 20
     while not (tmp_path / "up").exists():
         assert time.time() < deadline
         time.sleep(0.05)
     p.terminate()  # Slurm's --signal=B:TERM reaches the shell only
-    assert p.wait(20) == 7
+    assert p.wait(20) == status
+    assert "SIGTERM: stopping the worker" in p.stderr.read()
 
 
 def test_walltimes_and_bad_options_are_refused_before_anything_is_written(tmp_path):
@@ -274,8 +278,9 @@ def test_a_task_cancelled_mid_job_hands_it_to_the_other_task_which_resumes_it(
     assert kinds.count("claimed") == 2 and "released" in kinds
     assert claims[1]["actor"] != first
     assert slurm_job_of_actor(claims[1]["actor"], sub["job_id"]) != task["job_id"]
-    # resumed, not restarted: its first progress report came from the checkpoint
-    assert seen and seen[0] >= 0.5 * at_cancel, (seen[:3], at_cancel)
+    # resumed, not restarted: after the second claim no progress report fell back
+    # towards 0 (a fresh start would climb from there again, over several heartbeats)
+    assert seen and min(seen) >= 0.5 * at_cancel, (sorted(set(seen))[:5], at_cancel)
     resumed = service.get(f"/v1/jobs/{jid}/results").json()
     direct = engine.run(spec, tmp_path / "direct.h5")
     resumed.pop("timing"), direct.pop("timing")
@@ -298,13 +303,14 @@ def slurm_job_of_actor(actor, array):
 
 @pytest.mark.slow
 def test_the_walltime_stop_sends_sigterm_before_the_limit(service, tmp_path):
-    # a one-minute task told to stop 50 s before its limit: the worker gets SIGTERM and
-    # exits cleanly, so the task ends COMPLETED well before Slurm's TIMEOUT
+    # a two-minute task told to stop 45 s before its limit (Slurm may signal up to a
+    # minute early, so after 15 s at the soonest): the worker gets SIGTERM and exits
+    # cleanly, so the task ends COMPLETED before Slurm's TIMEOUT
     sub = submit(service, tmp_path, "--workers", "1", "--cpus-per-task", "1",
-                 "--time", "00:01:00", "--stop-before", "50", "--no-burst")
+                 "--time", "00:02:00", "--stop-before", "45", "--no-burst")
     t0 = time.time()
     wait_tasks(sub["job_id"], ("RUNNING",), timeout=30, count=1)
-    rows = wait_tasks(sub["job_id"], ("COMPLETED", "TIMEOUT", "FAILED"), timeout=120)
-    assert rows[0]["state"] == "COMPLETED" and time.time() - t0 < 58, rows
+    rows = wait_tasks(sub["job_id"], ("COMPLETED", "TIMEOUT", "FAILED"), timeout=200)
+    assert rows[0]["state"] == "COMPLETED" and time.time() - t0 < 110, rows
     log = next(Path(sub["script"]).parent.glob("task-*.out")).read_text()
-    assert "SIGTERM" in log, log
+    assert log.count("SIGTERM: stopping the worker") == 1, log

@@ -52,16 +52,16 @@ HEADER = """\
 TAIL = """\
 pid=$!
 stop() {
+    signalled=1
     echo "$(date -u +%FT%TZ) SIG$1: stopping the worker; it releases its jobs" >&2
     kill -TERM "$pid" 2>/dev/null
 }
 trap 'stop TERM' TERM
 trap 'stop INT' INT
-wait "$pid"; rc=$?
-while [ "$rc" -gt 128 ]; do  # a trapped signal ended `wait` (or one ended the worker)
-    wait "$pid" 2>/dev/null; again=$?
-    [ "$again" = 127 ] && break  # the worker had ended: rc is its status
-    rc=$again
+while :; do  # a trapped signal ends `wait` early: then wait on for the worker's status
+    signalled=0
+    wait "$pid"; rc=$?
+    [ "$signalled" = 1 ] || break
 done
 [ -n "$scratch" ] && rm -rf "$scratch"
 exit $rc""".splitlines()
