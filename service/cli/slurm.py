@@ -151,6 +151,18 @@ def slurm(args, what):
     return proc.stdout
 
 
+def reachable(url):
+    """Warn (only) if the service does not answer from here: the workers retry."""
+    from ..client import Client, ClientError
+
+    try:
+        with Client(url, timeout=5.0) as c:
+            c.health()
+    except ClientError as exc:
+        err(f"warning: the service at {url} does not answer from here ({exc}); the "
+            f"workers will keep trying to reach it")
+
+
 def bad(text):
     err(f"error: {text}")
     raise typer.Exit(EXIT_BAD_INPUT)
@@ -228,6 +240,7 @@ def submit(
     if not token:
         err("warning: WETDEM_WORKER_TOKEN is not set: the workers will send no token "
             "(only a service on a loopback bind without one accepts that)")
+    reachable(url.strip())
     d = private_dir(where)
     text = render_script(directory=d, **kw)
     assert not token or token not in text  # noqa: S101 - never in the file
