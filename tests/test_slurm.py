@@ -181,6 +181,7 @@ def test_walltimes_and_bad_options_are_refused_before_anything_is_written(tmp_pa
     cases = [(["--time", "1:00"], {}, "--time must be HH:MM:SS"),
              (["--time", "00:05:00", "--stop-before", "300"], {}, "not shorter than"),
              (["--time", "00:05:00"], {"WETDEM_URL": ""}, "set WETDEM_URL"),
+             (["--time", "00:05:00", "--partition", "a\n#SBATCH --x"], {}, "--partition"),
              (["--time", "00:05:00"], {"WETDEM_WORKER_TOKEN": "  "}, "is blank"),
              (["--time", "00:05:00", f"--sbatch-arg=--comment={TOKEN}"], {},
               "holds the worker token")]

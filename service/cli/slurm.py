@@ -215,6 +215,8 @@ def submit(
             "compute nodes reach it")
     if not re.match(r"^https?://[^\s/]+", url):
         bad(f"--url/WETDEM_URL {url!r} is not an http:// or https:// URL")
+    if partition is not None and not re.match(r"^[A-Za-z0-9_.,+-]+$", partition):
+        bad(f"--partition {partition!r}: a partition name (or a comma-separated list)")
     if not re.match(r"^[A-Za-z0-9_.+-]+$", job_name):
         bad(f"--job-name {job_name!r}: use letters, digits and _.+-")
     extra = list(sbatch_arg or [])
