@@ -142,7 +142,7 @@ def heartbeats(svc, args, backend):
     """args.sim_workers workers, each holding one claimed job and heartbeating it every
     second over HTTP (its own connection), while args.threads clients read jobs."""
     from engine.identity import ENGINE_IDENTITY
-    from service.worker_client import WorkerClient
+    from service.client.worker import WorkerClient
 
     n = args.sim_workers
     body = {"name": "leases", "base": tiny_spec(1, count=20),

@@ -18,7 +18,7 @@ import pytest
 import engine
 from service.security import InsecureBind, check_tokens
 from service.settings import Settings
-from service.worker_client import LeaseLost, WorkerClient
+from service.client.worker import LeaseLost, WorkerClient
 from service_harness import ROOT, Service, medium_spec, tiny_spec
 from test_service import job_children
 
@@ -56,15 +56,20 @@ def client_of(svc, engine_id=engine.ENGINE_IDENTITY, token=WORKER_TOKEN, name="t
 # ---------------------------------------------------------------- the import rule
 
 
-def test_the_worker_package_imports_no_queue_models_or_database():
-    code = ("import sys, worker, worker.supervisor, worker.child, worker.__main__\n"
-            "bad = sorted(m for m in sys.modules if m in ('service.queue', 'service.models',"
-            " 'service.db', 'service.app') or m.startswith(('sqlalchemy', 'alembic', "
-            "'fastapi', 'psycopg')))\n"
-            "print(','.join(bad))")
+def test_the_worker_package_imports_only_engine_the_client_and_the_settings():
+    # design.md: the worker imports engine, service.client and service.settings only
+    code = ("import sys, worker, worker.supervisor, worker.child, worker.__main__, "
+            "worker.stages\n"
+            "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('service', 'sqlalchemy', 'alembic', 'fastapi', 'uvicorn', 'psycopg'))))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True)
-    assert out.stdout.strip() == "", f"the worker imports {out.stdout.strip()}"
+    loaded = set(filter(None, out.stdout.strip().split(",")))
+    allowed = {"service", "service.settings", "service.client"}
+    bad = sorted(m for m in loaded
+                 if m not in allowed and not m.startswith("service.client."))
+    assert bad == [], f"the worker imports {bad}"
+    assert "service.client.worker" in loaded   # the check sees the worker's own client
 
 
 # ---------------------------------------------------------------- tokens

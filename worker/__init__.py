@@ -1,7 +1,7 @@
 """wetdem's workers: processes that claim jobs from the service over HTTP and run the
 engine on them.
 
-May import only `engine`, `service.client`, `service.worker_client` and
-`service.settings` (design.md): the queue, models and database stay behind the service's
+May import only `engine`, `service.client` (its `worker` module speaks /v1/worker/)
+and `service.settings` (design.md): the queue, models and database stay behind the service's
 /v1/worker/ routes (tests/test_worker_protocol.py checks it).
 """

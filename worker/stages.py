@@ -12,7 +12,7 @@ miss (get: None; put: dropped; lease: nothing held), so the run computes the sta
 itself. Picklable: it goes to the job's child process.
 """
 
-from service.worker_client import LeaseLost, ServiceDown, WorkerClient
+from service.client.worker import LeaseLost, ServiceDown, WorkerClient
 
 
 class HttpStageStore:

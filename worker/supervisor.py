@@ -1,7 +1,7 @@
 """The supervisor: claims jobs over HTTP, runs each in a child process, heartbeats,
 carries checkpoints and results to the service, ends children.
 
-It speaks only to the service's /v1/worker/ routes (service/worker_client.py): no
+It speaks only to the service's /v1/worker/ routes (service/client/worker.py): no
 database, no shared directory. Its own data directory holds the files of the jobs it
 runs now (results/<job>-<claim>.h5, checkpoints/<job>-<claim>.ckpt); the service's
 copies are the ones that count. A claimed job's checkpoint is downloaded before its child starts; each new
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from engine.identity import ENGINE_IDENTITY
 from service.settings import Settings
-from service.worker_client import LeaseLost, ServiceDown, WorkerClient
+from service.client.worker import LeaseLost, ServiceDown, WorkerClient
 
 from .child import run_job
 from .stages import HttpStageStore
