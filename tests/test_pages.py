@@ -114,8 +114,10 @@ def live(browser, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def guarded(browser, tmp_path_factory):
-    """A service with an API token and one succeeded job."""
-    svc = Service(tmp_path_factory.mktemp("pages_token"), env={"WETDEM_API_TOKEN": TOKEN})
+    """A service with an API token (its worker with the worker token) and one succeeded
+    job."""
+    env = {"WETDEM_API_TOKEN": TOKEN, "WETDEM_WORKER_TOKEN": "pages-worker-token"}
+    svc = Service(tmp_path_factory.mktemp("pages_token"), env=env)
     svc.start()
     try:
         svc.client.headers["Authorization"] = f"Bearer {TOKEN}"
