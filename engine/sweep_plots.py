@@ -10,7 +10,8 @@ GET /v1/sweeps/{id}/results, or `Client.sweep_results`, as dicts or a DataFrame)
 `specimen.seed` when it is varied. Names:
     trend_<metric>       the metric against σv, one line per combination of the other
                          parameters (legend name=value): replicate means with 95 % CI
-                         error bars (engine.replicates, the numbers of ?aggregate=).
+                         error bars (engine.replicates, the numbers of ?aggregate=),
+                         each replicate's value as a dot beside its mean
                          delta_e, vertical_strain, k0_after; with breakage also
                          n_particles_after and fractal_B
     compression_overlay  every job's compression curve e(σv) (`curves`: {job_id:
@@ -139,6 +140,18 @@ def _groups(agg, keep):
     return [(label, sorted(members, key=lambda a: a[X])) for label, members in out.values()]
 
 
+def _per_replicate(rows, keep, rep, metric):
+    """{(combination of `keep`, σv): [(replicate, value), ...]}: the single jobs behind
+    each point of a trend line, in replicate order."""
+    out = {}
+    for r in rows:
+        v = r.get(metric)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            key = (tuple(_hashable(r.get(p)) for p in keep), float(r[X]))
+            out.setdefault(key, []).append((r.get(rep), float(v)))
+    return {k: sorted(v, key=lambda t: _hashable(t[0])) for k, v in out.items()}
+
+
 def _color(k, n):
     if n <= 10:
         return matplotlib.colormaps["tab10"](k % 10)
@@ -153,6 +166,9 @@ def _trend(rows, params, metric):
     agg = folded(rows, params, metric)
     groups = _groups(agg, keep)
     many = len(groups) > MAX_ERRORBAR_LINES
+    singles = _per_replicate(rows, keep, rep, metric) if rep and not many else {}
+    span = np.ptp([float(r[X]) for r in rows]) if rows else 0.0
+    dx = 0.012 * (span or 1.0)   # the replicates' dots side by side, beside the mean
     lines, bars, colors = [], [], []
     for k, (label, members) in enumerate(groups):
         x = np.array([a[X] for a in members], float)
@@ -165,6 +181,16 @@ def _trend(rows, params, metric):
         if not many:
             ax.errorbar(x, y, yerr=np.where(np.isfinite(half), half, np.nan), fmt="-o",
                         ms=4, lw=1.4, capsize=3, color=c, label=label or None, gid=label)
+            key = tuple(_hashable(members[0].get(p)) for p in keep) if members else ()
+            px, py = [], []
+            for xi in x:
+                vals = singles.get((key, float(xi)), [])
+                off = (np.arange(len(vals)) - (len(vals) - 1) / 2) * dx / max(len(vals), 1)
+                px += list(xi + dx + off)
+                py += [v for _, v in vals]
+            if px:   # each replicate's own value: the spread behind the mean and its CI
+                ax.plot(px, py, ls="none", marker="o", ms=2.6, alpha=0.5, color=c,
+                        markeredgewidth=0, gid=f"{label} per {rep}")
         else:
             lines.append(np.column_stack([x, y]))
             bars += [((xi, yi - hi), (xi, yi + hi)) for xi, yi, hi in zip(x, y, half)
@@ -179,7 +205,8 @@ def _trend(rows, params, metric):
     short, ylabel = LABELS.get(metric, (metric, metric))
     ns = sorted({a.get(f"{metric}_n") or 0 for a in agg}) or [0]
     n_text = f"n = {ns[0]}" if len(ns) == 1 else f"n = {ns[0]}–{ns[-1]}"
-    note = (f"mean ± 95 % CI half-width over {rep} ({n_text})" if rep else
+    note = (f"mean ± 95 % CI half-width over {rep} ({n_text}); dots: each {rep}" if rep
+            and not many else f"mean ± 95 % CI half-width over {rep} ({n_text})" if rep else
             "one job per point (no replicates varied)")
     ax.set_title(f"{short} vs σv\n{note}", fontsize=10)
     ax.set_xlabel("wetting stress σv [MPa]")

@@ -244,6 +244,22 @@ def test_trend_figure_draws_the_aggregate_numbers(sweep):
             else:
                 assert half == pytest.approx(a[f"{metric}_ci95_high"] - mean, rel=1e-9)
         assert "95 % CI" in ax.get_title()
+        # and each seed's own value is a dot beside its point: the spread behind the CI
+        dots = {ln.get_gid(): ln for ln in ax.lines
+                if (ln.get_gid() or "").endswith(" per specimen.seed")}
+        assert dots, "no per-seed dots drawn"
+        for label in {r["override"] for r in rows}:
+            want = sorted((r["sigma_v_mpa"], r[metric]) for r in rows
+                          if r["override"] == label and r[metric] is not None)
+            if not want:  # e.g. fractal_B of lubrication: nothing to draw
+                assert f"override={label} per specimen.seed" not in dots
+                continue
+            ln = dots[f"override={label} per specimen.seed"]
+            xs, ys = np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)
+            assert sorted(ys.tolist()) == sorted(v for _, v in want)
+            for sigma in {w[0] for w in want}:  # beside their σv, right of the mean
+                near = ys[(xs > sigma) & (xs < sigma + 0.05)]
+                assert sorted(near.tolist()) == sorted(v for s_, v in want if s_ == sigma)
 
 
 def test_figures_from_a_dataframe_equal_those_from_rows(sweep):
