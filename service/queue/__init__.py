@@ -1,0 +1,49 @@
+"""The job queue: every statement about jobs' states lives here (design.md "The queue").
+
+Each operation is one transaction: the state change (one UPDATE … RETURNING, or an
+INSERT) and its line in the append-only job_events log. A worker's writes about a job
+(heartbeat, finish, fail, release) carry its lease token in the WHERE clause, so a worker
+that lost its lease — expired, or the job was cancelled — changes nothing.
+
+Claims are one atomic statement: on SQLite `UPDATE … WHERE id = (SELECT … LIMIT 1)
+RETURNING …` inside BEGIN IMMEDIATE; on PostgreSQL the same through a CTE with
+`FOR UPDATE SKIP LOCKED`. A claim also takes running jobs whose lease expired.
+
+A job taken from its worker by someone else (cancelled, or failed by the wall-time limit)
+keeps its lease token and expiry: retried, it stays queued but is not claimable until
+that worker confirms its child gone (`child_ended` clears the lease) or the lease
+expires — so a job never has two live children.
+
+The statements by role (this package re-exports every public name, so callers use
+`service.queue.<name>`):
+
+    common.py     the state names, the job columns, ids, the database's clock, events
+    lifecycle.py  submit (enqueue), claim, heartbeat, finish, fail, release, child_ended,
+                  record_event; cancel, retry, cancel_sweep, delete_sweep
+    reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
+    stages.py     stage leases (the stage cache, one holder at a time)
+    sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
+    reading.py    jobs, events, specs and sweeps as the API and the pages read them
+"""
+
+from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUNNING,
+                     SUCCEEDED, db_now, new_id)
+from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, delete_sweep,
+                        enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
+                        retry, store_experiments, waiting_by_engine)
+from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
+                      spec_of, sweep_counts, sweep_result_rows, sweep_results_mark)
+from .reuse import inflight_jobs, reusable_results, settle_attached
+from .stages import job_force, lease_stages, stage_leases
+from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seconds
+
+__all__ = [
+    "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
+    "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
+    "db_now", "delete_sweep", "enqueue", "fail", "fail_overtime", "finish", "get_job",
+    "get_sweep", "heartbeat", "holds_lease", "inflight_jobs", "job_events", "job_force",
+    "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
+    "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
+    "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",
+    "sweep_result_rows", "sweep_results_mark", "waiting_by_engine",
+]

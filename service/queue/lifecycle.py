@@ -1,0 +1,285 @@
+"""The job lifecycle: submitting (enqueue), a worker's claim, heartbeat, finish, fail,
+release, child_ended and events, all fenced by the lease token; users' cancel, retry,
+cancel_sweep and delete_sweep."""
+
+import json
+import secrets
+
+from sqlalchemy import text
+
+from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now, new_id
+from .reuse import inflight_jobs, reusable_results
+
+
+# ------------------------------------------------------------------ submitting
+
+
+def store_experiments(conn, specs):
+    """Insert (spec_hash, canonical JSON) pairs that are not stored yet."""
+    now = db_now(conn)
+    rows = [{"h": h, "s": s, "t": now} for h, s in specs]
+    if not rows:
+        return
+    if conn.dialect.name == "sqlite":
+        sql = ("INSERT OR IGNORE INTO experiments (spec_hash, spec_json, created_at) "
+               "VALUES (:h, :s, :t)")
+    else:
+        sql = ("INSERT INTO experiments (spec_hash, spec_json, created_at) "
+               "VALUES (:h, :s, :t) ON CONFLICT (spec_hash) DO NOTHING")
+    conn.execute(text(sql), rows)
+
+
+def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
+    """Insert jobs: dicts with spec_hash, spec_json, priority, params. A job whose
+    (spec hash, engine version) already succeeded is created succeeded, sharing that
+    result (`reused_from`), unless force; one whose twin is queued or running (or
+    earlier in this batch) is created queued and attached to it (`reused_from`,
+    settle_attached), unless force. Returns the new job rows."""
+    store_experiments(conn, [(j["spec_hash"], j["spec_json"]) for j in jobs])
+    reuse = {} if force else reusable_results(conn, [j["spec_hash"] for j in jobs])
+    inflight = {} if force else inflight_jobs(conn, [j["spec_hash"] for j in jobs])
+    now = db_now(conn)
+    rows, events = [], []
+    for seq, j in enumerate(jobs):
+        jid = new_id("j")
+        prev = reuse.get(j["spec_hash"])
+        row = {"id": jid, "sweep_id": sweep_id, "spec_hash": j["spec_hash"],
+               "engine_version": ENGINE_VERSION, "priority": int(j.get("priority", 0)),
+               "max_attempts": max_attempts, "params": json.dumps(j.get("params", {})),
+               "seq": seq, "created_at": now, "state": QUEUED, "progress": 0.0,
+               "finished_at": None, "result_path": None, "result_checksum": None,
+               "summary_json": None, "reused_from": None, "phase": None}
+        twin = None if prev is not None else inflight.get(j["spec_hash"])
+        row["force"] = bool(force)
+        if prev is not None:
+            row.update(state=SUCCEEDED, progress=1.0, finished_at=now,
+                       result_path=prev.result_path, result_checksum=prev.result_checksum,
+                       summary_json=prev.summary_json, reused_from=prev.id, phase="reused")
+        elif twin is not None:
+            row.update(reused_from=twin, phase=f"waiting for job {twin} (the same spec)")
+        elif not force:
+            inflight[j["spec_hash"]] = jid
+        rows.append(row)
+        events.append({"j": jid, "at": now, "actor": actor,
+                       "event": "reused" if prev is not None else
+                       "attached" if twin is not None else "queued",
+                       "detail": json.dumps({"from": prev.id} if prev is not None else
+                                            {"to": twin} if twin is not None else
+                                            {"force": bool(force)})})
+    conn.execute(text(
+        "INSERT INTO jobs (id, sweep_id, spec_hash, engine_version, state, priority, "
+        "attempts, max_attempts, progress, phase, params, seq, created_at, finished_at, "
+        "result_path, result_checksum, summary_json, reused_from, force) VALUES (:id, "
+        ":sweep_id, :spec_hash, :engine_version, :state, :priority, 0, :max_attempts, "
+        ":progress, :phase, :params, :seq, :created_at, :finished_at, :result_path, "
+        ":result_checksum, :summary_json, :reused_from, :force)"), rows)
+    conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
+                      "VALUES (:j, :at, :actor, :event, :detail)"), events)
+    return rows
+
+
+# ------------------------------------------------------------------ workers
+
+
+def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
+          take_expired=True, detail=None):
+    """Take the most urgent queued job of engine identity `engine` whose last lease is
+    void (cleared or expired), or (take_expired) a running one whose lease expired.
+    Returns the job (with its new lease_token and spec_json) or None."""
+    now = db_now(conn) if now is None else now
+    token = secrets.token_hex(16)
+    args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds, "v": engine}
+    expired = "OR (state = 'running' AND lease_expires_at < :now)" if take_expired else ""
+    pick = ("SELECT id FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
+            "OR lease_expires_at IS NULL OR lease_expires_at < :now)) "
+            f"{expired}) AND attempts < max_attempts AND engine_version = :v "
+            "AND reused_from IS NULL "
+            "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
+    sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
+            "lease_expires_at = :exp, heartbeat_at = :now, attempts = attempts + 1, "
+            "started_at = COALESCE(started_at, :now), error = NULL")
+    if conn.dialect.name == "postgresql":
+        sql = (f"WITH c AS ({pick} FOR UPDATE SKIP LOCKED) UPDATE jobs SET {sets} "
+               f"FROM c WHERE jobs.id = c.id RETURNING jobs.id, jobs.attempts, "
+               f"jobs.spec_hash")
+    else:
+        sql = f"UPDATE jobs SET {sets} WHERE id = ({pick}) RETURNING id, attempts, spec_hash"
+    r = conn.execute(text(sql), args).fetchone()
+    if r is None:
+        return None
+    spec = conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
+                        {"h": r.spec_hash}).scalar_one()
+    _event(conn, r.id, worker, "claimed", {"attempt": r.attempts, **(detail or {})}, at=now)
+    return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
+            "spec_json": spec, "lease_token": token}
+
+
+def waiting_by_engine(conn):
+    """engine identity → number of queued jobs (why a worker of another one is idle)."""
+    return dict(conn.execute(text(
+        "SELECT engine_version, COUNT(*) FROM jobs WHERE state = 'queued' "
+        "GROUP BY engine_version")).fetchall())
+
+
+def holds_lease(conn, job_id, token):
+    """True if `token` is the job's lease and the job runs: takes the row's write lock
+    until the transaction ends (a file stored meanwhile cannot race a new claim)."""
+    return conn.execute(text(
+        "UPDATE jobs SET lease_owner = lease_owner WHERE id = :id AND lease_token = :tok "
+        "AND state = 'running' RETURNING id"), {"id": job_id, "tok": token}).fetchone() \
+        is not None
+
+
+def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, message=None,
+              now=None):
+    """Renew the lease and report progress. False: the lease is lost (expired and taken,
+    or cancelled) — stop working on the job."""
+    now = db_now(conn) if now is None else now
+    r = conn.execute(text(
+        "UPDATE jobs SET lease_expires_at = :exp, heartbeat_at = :now, "
+        "progress = COALESCE(:p, progress), phase = COALESCE(:ph, phase), "
+        "message = COALESCE(:m, message) "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"exp": now + lease_seconds, "now": now, "p": progress, "ph": phase, "m": message,
+         "id": job_id, "tok": token}).fetchone()
+    return r is not None
+
+
+def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now=None):
+    now = db_now(conn) if now is None else now
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'succeeded', progress = 1.0, phase = 'done', "
+        "finished_at = :now, result_path = :path, result_checksum = :sum, "
+        "summary_json = :summary, message = NULL, lease_token = NULL, lease_expires_at = NULL "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"now": now, "path": result_path, "sum": checksum, "summary": summary_json,
+         "id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "succeeded", {"checksum": checksum}, at=now)
+    return r is not None
+
+
+def fail(conn, job_id, token, worker, error, now=None):
+    """The engine raised: the job fails with that error (a deterministic failure is not
+    retried; use retry after fixing the cause)."""
+    now = db_now(conn) if now is None else now
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'failed', error = :err, finished_at = :now, "
+        "lease_token = NULL, lease_expires_at = NULL "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"err": error, "now": now, "id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "failed", {"error": error[-2000:]}, at=now)
+    return r is not None
+
+
+def release(conn, job_id, token, worker, reason="worker stopping"):
+    """Give a running job back to the queue (SIGTERM): another worker resumes it from
+    its checkpoint; the attempt does not count."""
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
+        "lease_expires_at = NULL, attempts = attempts - 1 "
+        "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
+        {"id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "released", {"reason": reason})
+    return r is not None
+
+
+def child_ended(conn, job_id, token, worker, reason):
+    """The worker confirms that its child for a job taken from it (cancelled, failed by
+    the wall-time limit) has exited: the lease is void, a retried job claimable again."""
+    r = conn.execute(text(
+        "UPDATE jobs SET lease_token = NULL, lease_expires_at = NULL "
+        "WHERE id = :id AND lease_token = :tok AND state <> 'running' RETURNING id"),
+        {"id": job_id, "tok": token}).fetchone()
+    if r is not None:
+        _event(conn, job_id, worker, "ended", {"reason": reason})
+    return r is not None
+
+
+def record_event(conn, job_id, token, worker, event, detail=None, at=None):
+    """A worker's note in a job's events (e.g. checkpoint_corrupt), written only while
+    its lease token is the job's."""
+    held = conn.execute(text("SELECT id FROM jobs WHERE id = :id AND lease_token = :tok"),
+                        {"id": job_id, "tok": token}).fetchone()
+    if held is not None:
+        _event(conn, job_id, worker, event, detail, at=at)
+    return held is not None
+
+
+def claimable(conn, now=None):
+    """True if a claim would find a job now (reads only; the same condition as claim)."""
+    now = db_now(conn) if now is None else now
+    return conn.execute(text(
+        "SELECT 1 FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
+        "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "
+        "AND lease_expires_at < :now)) AND attempts < max_attempts "
+        "AND reused_from IS NULL LIMIT 1"), {"now": now}).fetchone() is not None
+
+
+# ------------------------------------------------------------------ users
+
+
+def cancel(conn, job_id, actor):
+    """Queued or running → cancelled (a running job's lease is revoked: its worker sees
+    that at its next heartbeat, ends the child and then clears the lease). Returns
+    (changed, state); state is None if there is no such job."""
+    now = db_now(conn)
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'cancelled', finished_at = :now "
+        "WHERE id = :id AND state IN ('queued', 'running') "
+        "RETURNING id"), {"id": job_id, "now": now}).fetchone()
+    if r is not None:
+        _event(conn, job_id, actor, "cancelled", at=now)
+        return True, CANCELLED
+    return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
+                               {"id": job_id}).scalar()
+
+
+def retry(conn, job_id, actor):
+    """Failed or cancelled → queued with fresh attempts. Returns (changed, state); state
+    is None if there is no such job."""
+    r = conn.execute(text(
+        "UPDATE jobs SET state = 'queued', attempts = 0, error = NULL, finished_at = NULL, "
+        "progress = 0.0, phase = NULL, message = NULL "
+        "WHERE id = :id AND state IN ('failed', 'cancelled') RETURNING id"),
+        {"id": job_id}).fetchone()
+    if r is not None:
+        _event(conn, job_id, actor, "retried")
+        return True, QUEUED
+    return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
+                               {"id": job_id}).scalar()
+
+
+def cancel_sweep(conn, sweep_id, actor):
+    now = db_now(conn)
+    ids = conn.execute(text(
+        "UPDATE jobs SET state = 'cancelled', finished_at = :now "
+        "WHERE sweep_id = :s AND state IN ('queued', 'running') "
+        "RETURNING id"), {"s": sweep_id, "now": now}).scalars().all()
+    conn.execute(text("UPDATE sweeps SET cancelled = :t WHERE id = :s"),
+                 {"s": sweep_id, "t": True})
+    for jid in ids:
+        _event(conn, jid, actor, "cancelled", {"sweep": sweep_id}, at=now)
+    return list(ids)
+
+
+def delete_sweep(conn, sweep_id):
+    """Remove a finished or cancelled sweep and its jobs. Returns the result paths no
+    remaining job uses (for the caller to delete), or None if jobs are still active."""
+    active = conn.execute(text(
+        "SELECT COUNT(*) FROM jobs WHERE sweep_id = :s AND state IN ('queued', 'running')"),
+        {"s": sweep_id}).scalar()
+    if active:
+        return None
+    paths = set(conn.execute(text(
+        "SELECT DISTINCT result_path FROM jobs WHERE sweep_id = :s "
+        "AND result_path IS NOT NULL"), {"s": sweep_id}).scalars().all())
+    conn.execute(text("DELETE FROM job_events WHERE job_id IN "
+                      "(SELECT id FROM jobs WHERE sweep_id = :s)"), {"s": sweep_id})
+    conn.execute(text("DELETE FROM jobs WHERE sweep_id = :s"), {"s": sweep_id})
+    conn.execute(text("DELETE FROM sweeps WHERE id = :s"), {"s": sweep_id})
+    still = set(conn.execute(text(
+        "SELECT DISTINCT result_path FROM jobs WHERE result_path IS NOT NULL")).scalars())
+    return sorted(paths - still)

@@ -1,0 +1,111 @@
+"""Reads: jobs, their events and specs, sweeps and their counts, the lean tidy rows of a
+sweep and the mark that says when its results changed."""
+
+import json
+
+from sqlalchemy import text
+
+from ..models import FINISHED, JobState
+from .common import JOB_COLUMNS, _row
+
+
+def get_job(conn, job_id):
+    return _row(conn.execute(text(f"SELECT {JOB_COLUMNS} FROM jobs WHERE id = :id"),
+                             {"id": job_id}).fetchone())
+
+
+def list_jobs(conn, state=None, sweep=None, limit=1000):
+    where, args = [], {"lim": limit}
+    if state:
+        where.append("state = :state")
+        args["state"] = state
+    if sweep:
+        where.append("sweep_id = :sweep")
+        args["sweep"] = sweep
+    cond = ("WHERE " + " AND ".join(where)) if where else ""
+    rows = conn.execute(text(f"SELECT {JOB_COLUMNS} FROM jobs {cond} "
+                             f"ORDER BY created_at DESC, seq DESC LIMIT :lim"), args)
+    return [_row(r) for r in rows]
+
+
+def job_events(conn, job_id):
+    rows = conn.execute(text("SELECT at, actor, event, detail FROM job_events "
+                             "WHERE job_id = :id ORDER BY id"), {"id": job_id})
+    return [{"at": r.at, "actor": r.actor, "event": r.event,
+             "detail": json.loads(r.detail) if r.detail else None} for r in rows]
+
+
+def spec_of(conn, spec_hash):
+    return conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
+                        {"h": spec_hash}).scalar()
+
+
+SWEEP_COLUMNS = "id, name, n_jobs, varied, cancelled, created_at"
+
+
+def get_sweep(conn, sweep_id):
+    return conn.execute(text(f"SELECT {SWEEP_COLUMNS} FROM sweeps WHERE id = :id"),
+                        {"id": sweep_id}).fetchone()
+
+
+def list_sweeps(conn, limit=200):
+    return conn.execute(text(f"SELECT {SWEEP_COLUMNS} FROM sweeps "
+                             f"ORDER BY created_at DESC, id DESC LIMIT :lim"),
+                        {"lim": limit}).fetchall()
+
+
+def sweep_counts(conn, sweep_id):
+    rows = conn.execute(text("SELECT state, COUNT(*) AS n, SUM(progress) AS p FROM jobs "
+                             "WHERE sweep_id = :s GROUP BY state"), {"s": sweep_id})
+    counts = {s.value: 0 for s in JobState}
+    progress = 0.0
+    for r in rows:
+        counts[r.state] = r.n
+        progress += float(r.p or 0.0) if r.state not in FINISHED else float(r.n)
+    return counts, progress
+
+
+
+def sweep_result_rows(conn, sweep_id, fields, compression=False):
+    """The tidy rows of a sweep, lean: one row per (job, wetting entry) in seq order —
+    id, state, params, seq, result_checksum, the job's number of warnings and `vals`,
+    the list of the wetting entry's `fields` (dotted paths inside it, e.g.
+    "fractal_after.B"), picked by the database from the summary JSON (json_each /
+    json_array_elements), so that Python parses a few numbers, not 8 KB per job. A job
+    without results has one row with vals None. With compression, also the summary's
+    `compression` curve (JSON text). Rows as the driver gives them (attribute access;
+    params and vals as JSON text, or params decoded by the PostgreSQL driver)."""
+    for f in fields:
+        if not all(part.isidentifier() for part in f.split(".")):
+            raise ValueError(f"not a field path: {f!r}")
+    pg = conn.dialect.name == "postgresql"
+    if pg:
+        pick = ", ".join("w.value" + "".join(f" -> '{p}'" for p in f.split("."))
+                         for f in fields)
+        cols = (f"json_build_array({pick})::text AS vals, "
+                f"json_array_length(j.summary_json::json -> 'warnings') AS n_warnings")
+        source = ("jobs j LEFT JOIN LATERAL json_array_elements(j.summary_json::json -> "
+                  "'wetting') WITH ORDINALITY AS w(value, k) ON true")
+        curve = "(j.summary_json::json -> 'compression')::text"
+    else:
+        pick = ", ".join(f"'$.{f}'" for f in fields)
+        cols = (f"CASE WHEN w.value IS NULL THEN NULL ELSE json_extract(w.value, {pick}) "
+                f"END AS vals, json_array_length(j.summary_json, '$.warnings') AS n_warnings")
+        source = "jobs j LEFT JOIN json_each(j.summary_json, '$.wetting') w"
+        curve = "json_extract(j.summary_json, '$.compression')"
+    if compression:
+        cols += f", {curve} AS compression"
+    rows = conn.execute(text(
+        f"SELECT j.id, j.state, j.params, j.seq, j.result_checksum, {cols} FROM {source} "
+        f"WHERE j.sweep_id = :s ORDER BY j.seq, j.id, {'w.k' if pg else 'w.key'}"),
+        {"s": sweep_id})
+    return rows.all()
+
+
+def sweep_results_mark(conn, sweep_id):
+    """(succeeded jobs, latest finish among them) of a sweep: a job that succeeded stays
+    so, so this pair changes exactly when the results of the sweep do (figure caches)."""
+    r = conn.execute(text("SELECT COUNT(*) AS n_done, MAX(finished_at) AS last_done FROM jobs "
+                          "WHERE sweep_id = :s AND state = 'succeeded'"),
+                     {"s": sweep_id}).one()
+    return int(r.n_done), float(r.last_done or 0.0)
