@@ -12,7 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from . import security
-from .web import esc, page
+from .web.layout import esc, page
 
 
 def router(app, settings) -> APIRouter:

@@ -1,0 +1,285 @@
+"""A sweep's page (/sweeps/{sweep_id}): status, trend figures, the summary table (per
+job or aggregated over a varied parameter) and the jobs' compression curves."""
+
+import json
+import math
+from urllib.parse import quote
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import HTMLResponse
+
+from .. import queue, reads, table, tidy
+from .layout import (TERMINAL, _mpa, badge, bar, counts_text, esc, fmt, not_found, page,
+                     when)
+
+EAGER_FIGURES = 12      # a sweep page loads this many figures at once, the rest lazily
+MAX_SWEEP_FIGURES = 500
+
+
+# ------------------------------------------------------------------ table columns
+
+# result columns of the sweep summary (key → header), in this order
+RESULT_COLUMNS = {
+    "delta_e": "Δe",
+    "e_before": "e before",
+    "e_after": "e after",
+    "k0_before": "K<sub>0</sub> before",
+    "k0_after": "K<sub>0</sub> after",
+    "k0_eq10_after": "K<sub>0</sub> eq. 10 after",
+    "sigma_h_before_mpa": "σ<sub>h</sub> before [MPa]",
+    "sigma_h_after_mpa": "σ<sub>h</sub> after [MPa]",
+    "n_particles_before": "particles before",
+    "n_particles_after": "particles after",
+    "n_breakage_events": "breakage events",
+    "vertical_strain": "vertical strain",
+    "fractal_B": "fractal B",
+    "a_kn": "a [kN]",
+    "b_kn": "b [kN]",
+    "c_kn": "c [kN]",
+}
+STAT_LABELS = {"mean": "mean", "std": "std", "n": "n", "ci95_low": "95 % CI low",
+               "ci95_high": "95 % CI high"}
+
+
+def _result_header(key):
+    return RESULT_COLUMNS.get(key, esc(key))
+
+
+def _split_result_columns(rows):
+    """{tag: [key, …]} from columns named key@tag (or key@tag:stat), tags in order of
+    appearance, keys in RESULT_COLUMNS order, unknown keys after."""
+    groups = {}
+    for r in rows:
+        for c in r:
+            if "@" not in c:
+                continue
+            key, tag = c.split("@", 1)
+            tag = tag.split(":", 1)[0]
+            keys = groups.setdefault(tag, [])
+            if key not in keys:
+                keys.append(key)
+    order = list(RESULT_COLUMNS)
+    for tag, keys in groups.items():
+        keys.sort(key=lambda k: (order.index(k) if k in order else len(order), k))
+    return groups
+
+
+def router(app, settings) -> APIRouter:
+    """A sweep's page: /sweeps/{sweep_id}."""
+    r = APIRouter(include_in_schema=False)
+    signed = bool(settings.api_token)   # every page but the login form needs the token
+
+    def db():
+        return app.state.db
+
+    # ---------------------------------------------------------------- /sweeps/{id}
+
+    @r.get("/sweeps/{sweep_id}", response_class=HTMLResponse)
+    def sweep_page(sweep_id: str, aggregate: str | None = None):
+        with db().read() as conn:
+            try:
+                s = reads.get_sweep_or_404(conn, sweep_id)
+            except HTTPException:
+                return not_found("sweep", sweep_id, signed)
+            sw = reads.sweep_out(conn, s)
+            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
+            _lean, tidy_rows = tidy.read(conn, sweep_id, sw["varied"])
+        varied = sw["varied"]
+        rows = table.sweep_rows(jobs, varied)
+        notice = ""
+        if aggregate and aggregate not in varied:
+            notice = (f'<p class="error">Cannot aggregate over <code>{esc(aggregate)}</code>: '
+                      f'it is not varied in this sweep.</p>')
+            aggregate = None
+        if aggregate:
+            rows = table.aggregate(rows, aggregate, varied)
+        done = sum(sw["counts"].get(k, 0) for k in TERMINAL)
+        csv = f"/v1/sweeps/{quote(sweep_id)}/summary?format=csv"
+        if aggregate:
+            csv += f"&aggregate={quote(aggregate)}"
+        views = ['<a href="?">per job</a>' if aggregate else '<strong>per job</strong>']
+        for p in varied:
+            label = f"mean over <code>{esc(p)}</code>"
+            views.append(f"<strong>{label}</strong>" if p == aggregate else
+                         f'<a href="?aggregate={esc(quote(p))}">{label}</a>')
+        table_html = (_aggregate_table(rows, varied, aggregate) if aggregate
+                      else _summary_table(rows, varied, job_flags(jobs)))
+        body = f"""
+<div class="title"><h1>{esc(sw['name'])}</h1>{badge(sw['state'])}</div>
+<section class="panel" id="status">
+{bar(sw['progress'], sw['state'])}
+<p class="counts" data-f="counts">{esc(counts_text(sw['counts'], sw['n_jobs']))}</p>
+<dl class="facts">
+<dt>ID</dt><dd><code>{esc(sw['id'])}</code></dd>
+<dt>Created</dt><dd>{when(sw['created_at'])}</dd>
+<dt>Varied</dt><dd>{', '.join(f'<code>{esc(p)}</code>' for p in varied) or 'nothing'}</dd>
+</dl>
+</section>
+
+<h2>Trends</h2>
+{_trend_figures(sweep_id, tidy_rows, varied)}
+
+<h2>Summary</h2>
+{notice}
+<p class="links">View: {' · '.join(views)} · <a href="{esc(csv)}" download>CSV</a> ·
+<a href="/v1/sweeps/{esc(quote(sweep_id))}/summary">JSON</a></p>
+{table_html}
+
+<h2>Compression curves</h2>
+{_sweep_figures(jobs, varied)}
+"""
+        return page(sw["name"], body, kind="sweep",
+                    data={"id": sweep_id, "state": sw["state"], "done": done},
+                    crumbs=[f"sweep {esc(sw['id'])}"], signed_in=signed)
+
+    return r
+
+
+# ------------------------------------------------------------------ sweep page parts
+
+
+def job_flags(jobs):
+    """{job_id: [flag text, …]} of the jobs that did not converge or have warnings."""
+    out = {}
+    for j in jobs:
+        if not j.get("summary_json"):
+            continue
+        s = json.loads(j["summary_json"])
+        flags = [f"not converged at {w['sigma_v_mpa']:g} MPa" for w in s.get("wetting", [])
+                 if w.get("converged") is False]
+        n = len(s.get("warnings") or [])
+        if n:
+            flags.append(f"{n} warning{'s' if n != 1 else ''}")
+        if flags:
+            out[j["id"]] = flags
+    return out
+
+
+def _flag_cell(flags):
+    return ('<td class="flags">' + " ".join(f'<span class="warn">{esc(f)}</span>'
+                                            for f in flags) + "</td>")
+
+
+def _summary_table(rows, varied, flags=None):
+    if not rows:
+        return '<p class="na">This sweep has no jobs.</p>'
+    flags = flags or {}
+    groups = _split_result_columns(rows)
+    has_error = any(r.get("error") for r in rows)
+    span = ' rowspan="2"' if groups else ""
+    head1 = [f'<th{span} class="stick">Job</th>', f'<th{span}>State</th>']
+    head1 += [f'<th{span} class="param"><code>{esc(p)}</code></th>' for p in varied]
+    head1 += [f'<th colspan="{len(keys)}" class="group">σ<sub>v</sub> = {esc(_mpa(tag))}</th>'
+              for tag, keys in groups.items()]
+    head1.append(f'<th{span} title="did not reach equilibrium, or has warnings">Flags</th>')
+    if has_error:
+        head1.append(f'<th{span}>Error</th>')
+    head2 = [f'<th class="num{" first" if i == 0 else ""}">{_result_header(k)}</th>'
+             for keys in groups.values() for i, k in enumerate(keys)]
+    body = []
+    for r in rows:
+        jid = r["job_id"]
+        cells = [f'<td class="stick"><a href="/jobs/{esc(quote(jid))}"><code>{esc(jid)}</code>'
+                 f'</a></td>',
+                 f'<td class="state">{badge(r["state"])}'
+                 f'<span class="pct" data-f="pct"></span></td>']
+        cells += [f'<td class="param">{fmt(r.get(p))}</td>' for p in varied]
+        for tag, keys in groups.items():
+            cells += [f'<td class="num{" first" if i == 0 else ""}">'
+                      f'{fmt(r.get(f"{k}@{tag}"))}</td>' for i, k in enumerate(keys)]
+        cells.append(_flag_cell(flags.get(jid, [])))
+        if has_error:
+            cells.append(f'<td class="error-cell">{esc(r.get("error") or "")}</td>')
+        body.append(f'<tr data-job="{esc(jid)}"'
+                    f'{" class=flagged" if jid in flags else ""}>{"".join(cells)}</tr>')
+    head = f'<tr>{"".join(head1)}</tr>' + (f'<tr>{"".join(head2)}</tr>' if groups else "")
+    return (f'<div class="scroll"><table id="summary" class="data">'
+            f'<thead>{head}</thead><tbody>{"".join(body)}</tbody></table></div>')
+
+
+def _aggregate_table(rows, varied, over):
+    keep = [p for p in varied if p != over]
+    groups = _split_result_columns(rows)
+    head1 = [f'<th rowspan="2" class="param"><code>{esc(p)}</code></th>' for p in keep]
+    head1 += ['<th rowspan="2">Jobs</th>',
+              f'<th rowspan="2" class="param"><code>{esc(over)}</code></th>']
+    head1 += [f'<th colspan="{len(keys)}" class="group">σ<sub>v</sub> = {esc(_mpa(tag))}'
+              f' <span class="unit">(mean ± 95 % CI half-width)</span></th>'
+              for tag, keys in groups.items()]
+    head2 = [f'<th class="num{" first" if i == 0 else ""}">{_result_header(k)}</th>'
+             for keys in groups.values() for i, k in enumerate(keys)]
+    body = []
+    for r in rows:
+        cells = [f'<td class="param">{fmt(r.get(p))}</td>' for p in keep]
+        cells += [f'<td class="num">{fmt(r.get("n_jobs"))}</td>',
+                  f'<td class="param">{fmt(r.get(over))}</td>']
+        for tag, keys in groups.items():
+            for i, k in enumerate(keys):
+                c = f"{k}@{tag}"
+                mean, high = r.get(f"{c}:mean"), r.get(f"{c}:ci95_high")
+                title = "; ".join(f"{STAT_LABELS[s]} {_plain(r.get(f'{c}:{s}'))}"
+                                  for s in STAT_LABELS)
+                text = fmt(mean) + (f' <span class="ci">± {fmt(high - mean, 2)}</span>'
+                                    if high is not None and mean is not None else "")
+                cells.append(f'<td class="num{" first" if i == 0 else ""}" '
+                             f'title="{esc(title)}">{text}</td>')
+        body.append(f'<tr>{"".join(cells)}</tr>')
+    head = f'<tr>{"".join(head1)}</tr><tr>{"".join(head2)}</tr>'
+    return (f'<div class="scroll"><table id="summary" class="data aggregate">'
+            f'<thead>{head}</thead><tbody>{"".join(body)}</tbody></table></div>')
+
+
+def _plain(v):
+    if isinstance(v, float) and math.isfinite(v):
+        return f"{v:.4g}"
+    return "—" if v is None else str(v)
+
+
+def _trend_figures(sweep_id, rows, varied):
+    """The sweep's trend (and map) figures, from its tidy rows."""
+    from engine import sweep_plots
+    from engine.plots import DPI, FIGSIZES
+
+    names = [n for n in sweep_plots.plot_names(rows, varied)
+             if n.startswith(("trend_", "map_"))]
+    if not names:
+        return '<p class="na">The trend figures appear here as the jobs succeed.</p>'
+    w, h = (round(x * DPI) for x in FIGSIZES["compression"])
+    q = esc(quote(sweep_id))
+    cards = []
+    for n in names:
+        src = f"/v1/sweeps/{q}/plots/{esc(quote(n))}"
+        metric = n.split("_", 1)[1]
+        what = ("mean ± 95 % CI half-width over replicates against σv"
+                if n.startswith("trend_") else "heat map of the replicate mean")
+        cards.append(f'<figure class="card"><a href="{src}.png"><img class="trend" '
+                     f'src="{src}.png" width="{w}" height="{h}" alt="{esc(n)}"></a>'
+                     f'<figcaption><code>{esc(metric)}</code>: {what} · '
+                     f'<a href="{src}.svg">SVG</a> · <a href="{src}.pdf">PDF</a>'
+                     f'</figcaption></figure>')
+    return f'<div class="figures" id="trends">{"".join(cards)}</div>'
+
+
+def _sweep_figures(jobs, varied):
+    from engine.plots import DPI, FIGSIZES
+
+    done = [j for j in jobs if j["state"] == "succeeded" and j["result_path"]]
+    if not done:
+        return '<p class="na">The figures appear here as the jobs succeed.</p>'
+    w, h = (round(x * DPI) for x in FIGSIZES["compression"])
+    cards = []
+    for k, j in enumerate(done[:MAX_SWEEP_FIGURES]):
+        q = esc(quote(j["id"]))
+        label = ", ".join(f"{esc(p)} = {fmt(j['params'].get(p))}" for p in varied)
+        lazy = ' loading="lazy"' if k >= EAGER_FIGURES else ""
+        cards.append(
+            f'<figure class="card"><a href="/jobs/{q}">'
+            f'<img src="/v1/jobs/{q}/plots/compression.png" width="{w}" height="{h}"{lazy} '
+            f'alt="compression curve of job {esc(j["id"])}"></a>'
+            f'<figcaption><a href="/jobs/{q}"><code>{esc(j["id"])}</code></a>'
+            f'{" · " + label if label else ""}</figcaption></figure>')
+    more = ""
+    if len(done) > MAX_SWEEP_FIGURES:
+        more = (f'<p class="na">The first {MAX_SWEEP_FIGURES} of {len(done)} succeeded '
+                f'jobs; the others on their own pages.</p>')
+    return f'<div class="figures">{"".join(cards)}</div>{more}'
