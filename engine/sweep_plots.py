@@ -28,7 +28,7 @@ import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.lines import Line2D
 
-from .plots import FORMATS, _figure, save
+from .plots.figures import FORMATS, _figure, save
 from .replicates import aggregate
 
 REPLICATE = "specimen.seed"

@@ -1,0 +1,74 @@
+"""What every figure shares: the sizes per plot kind, the Agg figure, saving as
+PNG/SVG/PDF without dates, the series colours, plain log ticks."""
+
+import io
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
+
+DPI = 110
+# figure size [in] per plot kind (the PNG is exactly FIGSIZES[kind] * DPI pixels); the
+# specimen and force-chain maps keep the width and fit the height to the box (_map_size)
+FIGSIZES = {
+    "compression": (6.0, 4.5),
+    "stress_path": (6.0, 4.5),
+    "fabric": (6.0, 3.4),
+    "forces": (6.0, 6.0),
+    "wetting": (6.0, 5.0),
+    "gsd": (6.0, 4.5),
+    "fractal": (6.0, 4.5),
+    "specimen": (6.0, 5.0),
+    "forcechains": (6.0, 5.0),
+}
+
+
+def _figure(kind, size=None):
+    fig = Figure(figsize=size or FIGSIZES[kind], dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+FORMATS = ("png", "svg", "pdf")
+_NO_DATE = {"svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
+
+
+def save(fig, fmt="png"):
+    """The figure's bytes as PNG (DPI), SVG or PDF (without a date, so the same data
+    give the same bytes)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown figure format {fmt!r}; use one of {', '.join(FORMATS)}")
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"svg.hashsalt": "wetdem"}):  # stable SVG element ids
+        fig.savefig(buf, format=fmt, dpi=DPI, metadata=_NO_DATE.get(fmt))
+    return buf.getvalue()
+
+
+def _series_color(k):
+    return matplotlib.colormaps["tab10"](k % 10)
+
+
+_PLAIN = FuncFormatter(lambda v, _pos: f"{v:g}")
+
+
+def _plain_log_ticks(axis):
+    """Plain numbers (0.5, 1, 2, …) rather than 10^x on a log axis; the minor ticks are
+    labelled at 2–5 when the view spans at most ~1.3 decades, at 2 and 5 up to 2.5
+    decades, not at all beyond."""
+    axis.set_major_formatter(_PLAIN)
+
+    def minor(v, _pos):
+        lo, hi = sorted(axis.get_view_interval())
+        span = np.log10(hi / lo) if lo > 0 and hi > 0 else np.inf
+        digit = f"{v:.1e}"[0]
+        if span <= 1.3 and digit in "2345" or span <= 2.5 and digit in "25":
+            return f"{v:g}"
+        return ""
+
+    axis.set_minor_formatter(FuncFormatter(minor))
+
+
+def _finite(*values):
+    return all(v is not None and np.isfinite(float(v)) for v in values)
