@@ -3,7 +3,7 @@
 `create_app(settings)` builds the app and does no work at import: middleware (body
 limits, Host/token/Origin guard, JSON checks: service/middleware.py), error handlers
 (service/errors.py), health, metrics, offline /docs, the routers of `service/routes/` (thin handlers over engine.spec, service.sweeps,
-service.queue and engine.results) and the HTML pages of `service/web.py`.
+service.queue and engine.results) and the HTML pages of `service/web/`.
 """
 
 import shutil

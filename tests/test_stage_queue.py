@@ -1,4 +1,4 @@
-"""Stage leases and in-flight reuse in the queue (service/queue.py), on a real database."""
+"""Stage leases and in-flight reuse in the queue (service/queue/), on a real database."""
 
 import pytest
 

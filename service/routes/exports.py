@@ -116,7 +116,7 @@ def router(app, settings):
         return FileResponse(cache, media_type="application/zip",
                             filename=f"{job_id}_{format}{'_' + group if group else ''}.zip")
 
-    @r.api_route("/movie.{ext}", methods=["GET", "HEAD"])
+    @r.get("/movie.{ext}")
     def movie(job_id: str, ext: Literal["mp4", "gif"],
               stage: Literal["compress", "wet", "reference"] = "wet",
               sigma: float | None = Query(None, gt=0, le=1000,
@@ -175,6 +175,8 @@ def router(app, settings):
         threading.Thread(target=proc.wait, name=f"movie-{proc.pid}", daemon=True).start()
         return _rendering(job_id, group)
 
+    # HEAD answers as GET does; only GET is in the schema (one stable operation id)
+    r.add_api_route("/movie.{ext}", movie, methods=["HEAD"], include_in_schema=False)
     return r
 
 
