@@ -36,6 +36,13 @@ def medium_spec(seed, checkpoint_every_s=0.5):
             "numerics": {"checkpoint_every_s": checkpoint_every_s}}
 
 
+def _signal_group(proc, sig):
+    try:
+        os.killpg(proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 class Service:
     def __init__(self, data_dir, env=None, database_url=None):
         self.data_dir = Path(data_dir)
@@ -99,21 +106,23 @@ class Service:
         if burst:
             cmd.append("--burst")
         log = open(self.data_dir / f"worker-{k}.log", "ab")
+        # its own process group: stop() reaches the worker behind a prefix (faketime
+        # forks python and waits for it) and nothing outlives the test
         w = subprocess.Popen(cmd, cwd=ROOT, env=self.worker_env(k, env), stdout=log,
-                             stderr=subprocess.STDOUT)
+                             stderr=subprocess.STDOUT, start_new_session=True)
         self.workers.append(w)
         return w
 
     def stop(self):
         for w in self.workers:
-            if w.poll() is None:
-                w.send_signal(signal.SIGTERM)
+            _signal_group(w, signal.SIGTERM)
         for w in self.workers:
             try:
                 w.wait(15)
             except subprocess.TimeoutExpired:
-                w.kill()
+                _signal_group(w, signal.SIGKILL)
                 w.wait()
+            _signal_group(w, signal.SIGKILL)   # whatever of its group is left
         self.stop_server()
         self.client.close()
 
