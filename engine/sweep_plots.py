@@ -186,10 +186,10 @@ def _trend(rows, params, metric):
             for xi in x:
                 vals = singles.get((key, float(xi)), [])
                 off = (np.arange(len(vals)) - (len(vals) - 1) / 2) * dx / max(len(vals), 1)
-                px += list(xi + dx + off)
+                px += list(xi + dx * (1 + 1.3 * k) + off)   # each line's dots apart
                 py += [v for _, v in vals]
             if px:   # each replicate's own value: the spread behind the mean and its CI
-                ax.plot(px, py, ls="none", marker="o", ms=2.6, alpha=0.5, color=c,
+                ax.plot(px, py, ls="none", marker="o", ms=3.2, alpha=0.55, color=c,
                         markeredgewidth=0, gid=f"{label} per {rep}")
         else:
             lines.append(np.column_stack([x, y]))
@@ -205,9 +205,10 @@ def _trend(rows, params, metric):
     short, ylabel = LABELS.get(metric, (metric, metric))
     ns = sorted({a.get(f"{metric}_n") or 0 for a in agg}) or [0]
     n_text = f"n = {ns[0]}" if len(ns) == 1 else f"n = {ns[0]}–{ns[-1]}"
-    note = (f"mean ± 95 % CI half-width over {rep} ({n_text}); dots: each {rep}" if rep
-            and not many else f"mean ± 95 % CI half-width over {rep} ({n_text})" if rep else
+    note = (f"mean ± 95 % CI half-width over {rep} ({n_text})" if rep else
             "one job per point (no replicates varied)")
+    if rep and not many:
+        note += f"\ndots: each {rep} alone"
     ax.set_title(f"{short} vs σv\n{note}", fontsize=10)
     ax.set_xlabel("wetting stress σv [MPa]")
     ax.set_ylabel(ylabel)
