@@ -2,40 +2,20 @@
 item 8): Swagger UI's assets come from the package, not a CDN; with a token they are
 reached with the session cookie, as /docs is."""
 
-import os
-import shutil
-from pathlib import Path
 from urllib.parse import urlsplit
 
 import httpx
 import pytest
 
+from browser_harness import browser  # noqa: F401  (the browser fixture)
 from service_harness import Service
 
 pytestmark = pytest.mark.integration
 
-REQUIRED = os.environ.get("WETDEM_REQUIRE_BROWSER") == "1"
-if REQUIRED:
-    import playwright.sync_api as sync_api
-else:
-    sync_api = pytest.importorskip("playwright.sync_api")
-
-CHROMIUM = os.environ.get("WETDEM_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]
 TOKEN = "docs-token"
 
 
-@pytest.fixture(scope="module")
-def browser():
-    if not Path(CHROMIUM).exists():
-        if REQUIRED:
-            pytest.fail(f"no Chromium at {CHROMIUM}, and WETDEM_REQUIRE_BROWSER=1")
-        pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
+
 
 
 def offline_context(browser):

@@ -4,7 +4,7 @@ and worker): the player waits while the service renders, then plays the movie.""
 import pytest
 
 from service_harness import Service, tiny_spec
-from test_pages import Watch, browser, shot  # noqa: F401  (the browser fixture)
+from browser_harness import Watch, browser, shot  # noqa: F401  (the browser fixture)
 
 pytestmark = pytest.mark.integration
 
