@@ -256,8 +256,16 @@ def test_a_sweep_on_two_workers_with_their_own_data_dirs(service):
         assert not list((service.worker_dir(k) / "results").iterdir())
     files = [service.data_dir / "results" / f"{j}.h5" for j in sweep["job_ids"]]
     assert all(f.exists() for f in files)
+    trend = service.get(f"/v1/sweeps/{sweep['id']}/plots/trend_delta_e.png")
+    assert trend.status_code == 200
+    checksums = {service.get(f"/v1/jobs/{j}").json()["result_checksum"]
+                 for j in sweep["job_ids"]}
+    caches = [service.data_dir / "plots" / c for c in checksums]
+    caches.append(service.data_dir / "plots" / "sweeps" / sweep["id"])
+    assert all(c.is_dir() and any(c.iterdir()) for c in caches)
     assert service.client.delete(f"/v1/sweeps/{sweep['id']}").status_code == 204
     assert not any(f.exists() for f in files)
+    assert not any(c.exists() for c in caches)   # its figures go with it
     assert service.get(f"/v1/jobs/{sweep['job_ids'][0]}").status_code == 404
 
 
