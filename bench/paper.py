@@ -54,11 +54,12 @@ def main():
                     help="these sweep files instead of examples/sensitivity_*.toml")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--from-json", default=None,
-                    help="print the tables from a --json file of an earlier run")
+                    help="print the tables from a --json file of an earlier --replicates "
+                         "run (its sensitivity tables too, if it ran them); runs nothing")
     ap.add_argument("--data-dir", default=None,
                     help="keep the service's data here (default: a temporary directory)")
     args = ap.parse_args()
-    if args.replicates:
+    if args.replicates or args.from_json:
         return replicates_main(args)
     os.makedirs(args.out, exist_ok=True)
 
@@ -143,6 +144,7 @@ def replicates_main(args):
         saved = json.loads(Path(args.from_json).read_text())
         results, wall = saved["results"], saved["wall_seconds"]
         files = [Path(f) for f in results]
+        args.sensitivity = len(files) > 1   # the tables of whatever that run ran
     else:
         results = run_campaign(files, workers=args.workers, data_dir=args.data_dir)
         wall = time.perf_counter() - t0

@@ -24,6 +24,8 @@ QUANTITIES = [
     ("Δe lubrication, 0.4 MPa", "lubrication", 0.4, "delta_e"),
     ("Δe lubrication, 1.2 MPa", "lubrication", 1.2, "delta_e"),
     ("Δe(1.2) − Δe(0.4) lubrication", "lubrication", None, "delta_e_trend"),
+    ("largest Tr that breaks a grain, 0.4 MPa [MPa]", "breakage", 0.4,
+     "tr_max_breaking_mpa"),
     ("breakage events per grain, 0.4 MPa", "breakage", 0.4, "events_per_grain"),
     ("particles after / before, 0.4 MPa", "breakage", 0.4, "n_ratio"),
     ("fractal B, 0.4 MPa", "breakage", 0.4, "B"),
@@ -32,6 +34,7 @@ QUANTITIES = [
     ("particles after breakage, 1.2 MPa", "breakage", 1.2, "n_particles_after"),
     ("fractal B, 1.2 MPa", "breakage", 1.2, "B"),
     ("Δe breakage, 1.2 MPa", "breakage", 1.2, "delta_e"),
+    ("K0 after breakage, 0.4 MPa", "breakage", 0.4, "k0_after"),
     ("K0 after breakage, 1.2 MPa", "breakage", 1.2, "k0_after"),
 ]
 
