@@ -96,8 +96,9 @@ def sensitivity_rows(replicate_jobs, sweep_jobs):
         groups = group_jobs(jobs)
         for kind in ("lubrication", "breakage"):
             mine = [g for (k, _), g in groups.items() if k == kind]
-            default = next((g for g in mine if g["hashes"] <= rep_hashes), None)
-            if default is None:
+            # the default case: the one made of replicate specs (more seeds may follow)
+            default = max(mine, key=lambda g: len(g["hashes"] & rep_hashes), default=None)
+            if default is None or not default["hashes"] & rep_hashes:
                 continue
             for alt in (g for g in mine if g is not default):
                 label = _label(alt, default)
