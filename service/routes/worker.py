@@ -113,6 +113,16 @@ def router(app, settings):
         with db_of(app).write() as conn:
             return fn(conn)
 
+    async def commit_upload(job_id, tmp, tx):
+        """Run `tx` (which moves the uploaded `tmp` into place only while the lease
+        holds); the temporary file never outlives the request; 409 if the lease is lost."""
+        try:
+            ok = await run_in_threadpool(write, tx)
+        finally:
+            tmp.unlink(missing_ok=True)
+        if not ok:
+            raise lease_lost(job_id)
+
     @r.post("/claim")
     def claim(body: ClaimIn):
         """The most urgent job of the worker's engine identity, with a fresh lease;
@@ -184,12 +194,7 @@ def router(app, settings):
             os.replace(tmp, dest)      # under the job row's lock: no claim races it
             return True
 
-        try:
-            ok = await run_in_threadpool(write, tx)
-        finally:
-            tmp.unlink(missing_ok=True)
-        if not ok:
-            raise lease_lost(job_id)
+        await commit_upload(job_id, tmp, tx)
 
     @r.get("/jobs/{job_id}/checkpoint")
     def get_checkpoint(job_id: str, lease: str = Header(..., alias=LEASE_HEADER)):
@@ -236,12 +241,7 @@ def router(app, settings):
             queue.settle_attached(conn, actor=worker)
             return ok
 
-        try:
-            ok = await run_in_threadpool(write, tx)
-        finally:
-            tmp.unlink(missing_ok=True)
-        if not ok:
-            raise lease_lost(job_id)
+        await commit_upload(job_id, tmp, tx)
         return {"state": "succeeded", "result_checksum": sha256}
 
     @r.post("/jobs/{job_id}/fail")
