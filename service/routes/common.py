@@ -1,8 +1,10 @@
-"""What the route modules share: the 422 shape, the actor name, the database."""
+"""What the route modules share: the 422 shape, the actor name, the database, the
+figure caches' writes."""
 
 from fastapi import HTTPException
 
 from ..db import Database
+from ..uploads import temp_beside
 
 ACTOR = "api"
 
@@ -19,3 +21,11 @@ def spec_errors(exc, prefix):
 
 def db_of(app) -> Database:
     return app.state.db
+
+
+def store_cached(path, data: bytes):
+    """Write a cache file whole or not at all (concurrent renders of it race harmlessly)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_beside(path)
+    tmp.write_bytes(data)
+    tmp.replace(path)

@@ -1,7 +1,6 @@
 """/v1/jobs/{id}/results…, plots and the HDF5 file of a finished job."""
 
 import json
-import secrets
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
@@ -9,7 +8,7 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
 from ..reads import get_job_or_404, load_results, num, result_file
-from .common import db_of
+from .common import db_of, store_cached
 
 INTEGER = ("step", "round", "n_particles")
 MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
@@ -134,10 +133,7 @@ def router(app, settings):
             raise HTTPException(404, f"no plot {name!r} for job {job_id}")
         cache = settings.plots_dir / job["result_checksum"] / f"{name}.{fmt}"
         if not cache.exists():
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(f".{secrets.token_hex(4)}.tmp")
-            tmp.write_bytes(plots.render(res, name, fmt))
-            tmp.replace(cache)
+            store_cached(cache, plots.render(res, name, fmt))
         return FileResponse(cache, media_type=MEDIA[fmt])
 
     @r.get("/hdf5")

@@ -2,7 +2,6 @@
 /v1/sweeps/{id}/plots[/{name}.{png|svg|pdf}]."""
 
 import json
-import secrets
 import threading
 
 from fastapi import APIRouter, HTTPException, Query
@@ -10,7 +9,7 @@ from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
 from .. import queue, tidy
 from ..reads import get_sweep_or_404
-from .common import db_of, unprocessable
+from .common import db_of, store_cached, unprocessable
 
 MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
 
@@ -119,10 +118,7 @@ def router(app, settings):
             curves = curves_of(jobs) if overlay else with_results(jobs)
             if name not in sweep_plots.plot_names(rows, varied, curves):
                 raise HTTPException(404, f"no figure {name!r} for sweep {sweep_id}")
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(f".{secrets.token_hex(4)}.tmp")
-            tmp.write_bytes(sweep_plots.render(name, rows, varied, fmt, curves))
-            tmp.replace(cache)
+            store_cached(cache, sweep_plots.render(name, rows, varied, fmt, curves))
         return FileResponse(cache, media_type=MEDIA[fmt])
 
     return r
