@@ -266,20 +266,26 @@ def cancel_sweep(conn, sweep_id, actor):
 
 
 def delete_sweep(conn, sweep_id):
-    """Remove a finished or cancelled sweep and its jobs. Returns the result paths no
-    remaining job uses (for the caller to delete), or None if jobs are still active."""
+    """Remove a finished or cancelled sweep and its jobs. Returns (the result paths no
+    remaining job uses, the result checksums no remaining job has) for the caller to
+    delete the files and the caches drawn from them, or None if jobs are still active.
+    (A forced rerun's file may have the same bytes, hence the same checksum, as a
+    deleted one: its caches stay.)"""
     active = conn.execute(text(
         "SELECT COUNT(*) FROM jobs WHERE sweep_id = :s AND state IN ('queued', 'running')"),
         {"s": sweep_id}).scalar()
     if active:
         return None
-    paths = set(conn.execute(text(
-        "SELECT DISTINCT result_path FROM jobs WHERE sweep_id = :s "
-        "AND result_path IS NOT NULL"), {"s": sweep_id}).scalars().all())
+    mine = conn.execute(text(
+        "SELECT DISTINCT result_path, result_checksum FROM jobs WHERE sweep_id = :s "
+        "AND result_path IS NOT NULL"), {"s": sweep_id}).all()
     conn.execute(text("DELETE FROM job_events WHERE job_id IN "
                       "(SELECT id FROM jobs WHERE sweep_id = :s)"), {"s": sweep_id})
     conn.execute(text("DELETE FROM jobs WHERE sweep_id = :s"), {"s": sweep_id})
     conn.execute(text("DELETE FROM sweeps WHERE id = :s"), {"s": sweep_id})
-    still = set(conn.execute(text(
-        "SELECT DISTINCT result_path FROM jobs WHERE result_path IS NOT NULL")).scalars())
-    return sorted(paths - still)
+    still = conn.execute(text(
+        "SELECT DISTINCT result_path, result_checksum FROM jobs "
+        "WHERE result_path IS NOT NULL")).all()
+    paths = {p for p, _ in mine} - {p for p, _ in still}
+    checksums = {c for _, c in mine if c} - {c for _, c in still}
+    return sorted(paths), sorted(checksums)

@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 
 from fastapi import APIRouter, Header, HTTPException, Query
-from sqlalchemy import text
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
 from .. import idempotency, queue, table
@@ -20,6 +19,8 @@ from .common import ACTOR, db_of, unprocessable
 
 def create_sweep_in(conn, settings, body: SweepIn, jobs, schedule_id=None, actor=ACTOR):
     """Store a sweep and its (already expanded and validated) jobs on `conn`."""
+    from sqlalchemy import text
+
     sid = queue.new_id("s")
     varied = varied_paths(body.grid, body.zip, body.overrides)
     conn.execute(text(
@@ -87,21 +88,16 @@ def router(app, settings):
     def delete_sweep(sweep_id: str):
         with db_of(app).write() as conn:
             get_sweep_or_404(conn, sweep_id)
-            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10 ** 9)
-            orphans = queue.delete_sweep(conn, sweep_id)
-            checksum_of = {j["result_path"]: j["result_checksum"] for j in jobs}
-            gone = {checksum_of.get(p) for p in orphans or ()} - {None}
-            if gone:   # a forced rerun's file may have the same bytes: its caches stay
-                gone -= set(conn.execute(text(
-                    "SELECT DISTINCT result_checksum FROM jobs WHERE result_checksum "
-                    "IS NOT NULL")).scalars())
-        if orphans is None:
+            ids = [j["id"] for j in queue.list_jobs(conn, sweep=sweep_id, limit=10 ** 9)]
+            deleted = queue.delete_sweep(conn, sweep_id)
+        if deleted is None:
             raise HTTPException(409, f"sweep {sweep_id} still has queued or running jobs; "
                                      f"cancel it first")
+        orphans, gone = deleted
         for p in orphans:
             Path(result_file(settings, p)).unlink(missing_ok=True)
-        for j in jobs:
-            (settings.checkpoints_dir / f"{j['id']}.ckpt").unlink(missing_ok=True)
+        for jid in ids:
+            (settings.checkpoints_dir / f"{jid}.ckpt").unlink(missing_ok=True)
         # the figures, exports and movies drawn from files no job has any more
         for checksum in gone:
             for cache in ("plots", "exports", "movies"):
