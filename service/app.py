@@ -22,6 +22,7 @@ from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
+from .uploads import remove_stale_temps
 
 LOGIN_BODY_BYTES = 16 * 1024
 DISK_FULL_MEMORY_S = 15.0   # /healthz reports a write failed on a full disk this long
@@ -87,6 +88,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app):
         settings.ensure_dirs()
+        # the temporary files of uploads a stopped service did not finish
+        remove_stale_temps([settings.results_dir, settings.checkpoints_dir,
+                            settings.stages_dir])
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db

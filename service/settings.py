@@ -7,8 +7,21 @@ environment finds the service's queue and results.
 from functools import cached_property
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+# The default of WETDEM_MAX_DATASET_BYTES scales engine.h5gate's (256 MiB at the default
+# budget: its largest table, 200,000 particles × 8 fragments × 20 neighbour-list entries ×
+# 8 bytes, with room; honest files are written uncompressed) with WETDEM_MAX_PARTICLES.
+GATE_DEFAULT_BYTES = 256 * 1024 ** 2     # engine.h5gate.DEFAULT_MAX_DATASET_BYTES
+GATE_DEFAULT_PARTICLES = 200_000
+
+
+def default_max_dataset_bytes(max_particles):
+    """256 MiB × max_particles / 200,000, never less than 256 MiB."""
+    return max(GATE_DEFAULT_BYTES,
+               -(-GATE_DEFAULT_BYTES * int(max_particles) // GATE_DEFAULT_PARTICLES))
 
 
 class Settings(BaseSettings):
@@ -52,6 +65,18 @@ class Settings(BaseSettings):
     # hardening of the HTTP side (issue 8)
     max_upload_bytes: int = Field(2 * 1024 ** 3, ge=1024,
                                   description="largest request body under /v1/worker/")
+    max_dataset_bytes: int | None = Field(
+        None, ge=1, description="largest declared size of one dataset in an uploaded or "
+        "stored HDF5 file (results, checkpoints, stage states), checked before anything "
+        "is read; default 256 MiB × max_particles / 200,000 (the largest admitted "
+        "job's particles × 8 fragments × 20 neighbour-list entries × 8 bytes, with "
+        "room), never below 256 MiB")
+    max_concurrent_uploads: int = Field(8, ge=1, description="uploads streaming at once "
+                                        "per worker token (per service process); over "
+                                        "it a 429 with Retry-After")
+    results_cache_bytes: int = Field(256 * 1024 ** 2, ge=0, description="bytes of "
+                                     "results-file data the service keeps in memory "
+                                     "for its routes (least recently used goes first)")
     max_json_depth: int = Field(64, ge=2, le=1000, description="deepest JSON nesting")
     min_free_bytes: int = Field(100 * 1024 ** 2, ge=0, description="below this free space "
                                                                   "in data_dir /healthz "
@@ -64,6 +89,12 @@ class Settings(BaseSettings):
     login_window_s: float = Field(60.0, gt=0)
     idempotency_seconds: float = Field(24 * 3600.0, gt=0, description="how long an "
                                        "Idempotency-Key is remembered")
+
+    @model_validator(mode="after")
+    def _dataset_default(self):
+        if self.max_dataset_bytes is None:
+            self.max_dataset_bytes = default_max_dataset_bytes(self.max_particles)
+        return self
 
     @field_validator("api_token")
     @classmethod

@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+import h5py
+import numpy as np
 import pytest
 
 import engine
@@ -121,6 +123,9 @@ def test_the_worker_token_opens_only_the_worker_routes(tmp_path):
 
 
 def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path):
+    # the results file first: the lease (4 s, no heartbeats here) must outlast the test
+    out = tmp_path / "r.h5"
+    summary = engine.run(tiny_spec(3), out)
     jid = service.post("/v1/jobs", {"spec": tiny_spec(3)}).json()["id"]
     c = client_of(service)
     answer = c.claim()
@@ -134,8 +139,9 @@ def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path
                  lambda: c.release(jid, "bad", "why")):
         with pytest.raises(LeaseLost):
             call()
-    ckpt = tmp_path / "c.ckpt"
-    ckpt.write_bytes(os.urandom(300_000))
+    ckpt = tmp_path / "c.ckpt"      # any HDF5 file the gate passes (engine.h5gate)
+    with h5py.File(ckpt, "w") as f:
+        f.create_dataset("noise", data=np.frombuffer(os.urandom(300_000), np.uint8))
     with pytest.raises(LeaseLost):
         c.put_checkpoint(jid, "bad", ckpt)
     assert not (service.data_dir / "checkpoints" / f"{jid}.ckpt").exists()
@@ -158,8 +164,6 @@ def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path
         c.get_checkpoint(jid, "bad", tmp_path / "x.ckpt")
     # finish: a summary that is not a JSON object, or a results file whose SHA-256 is not
     # the one sent, is refused and nothing is recorded
-    out = tmp_path / "r.h5"
-    summary = engine.run(tiny_spec(3), out)
     body = out.read_bytes()
     base = {"x-wetdem-lease": tok, "authorization": f"Bearer {WORKER_TOKEN}"}
     r = service.client.post(f"/v1/worker/jobs/{jid}/finish", content=b"[1]" + body,

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 
 from engine.identity import ENGINE_IDENTITY
 from service.settings import Settings
-from service.client.worker import LeaseLost, ServiceDown, WorkerClient
+from service.client.worker import (Busy, LeaseLost, ServiceDown, UnsafeCheckpoint,
+                                   WorkerClient)
 
 from .child import run_job
 from .stages import HttpStageStore
@@ -90,7 +91,9 @@ class Supervisor:
         # without a worker token the service guards its worker routes like the rest (by
         # the API token, if it has one)
         self.client_token = settings.worker_token or settings.api_token
-        self.client = WorkerClient(settings.url, self.client_token, self.name, engine)
+        # busy_wait_s=0: a 429 is waited out here, between heartbeats, not in the call
+        self.client = WorkerClient(settings.url, self.client_token, self.name, engine,
+                                   busy_wait_s=0.0)
         self.lease_seconds = settings.lease_seconds      # until the service says
         self.heartbeat_seconds = settings.heartbeat_seconds
         self.failures = 0
@@ -149,6 +152,11 @@ class Supervisor:
         except LeaseLost as exc:
             log.info("%s: lease lost (%s)", what, exc)
             result = LOST
+        except Busy as exc:   # not a failure: the service asks to send again later
+            delay = min(exc.retry_after, max(BACKOFF_FIRST_S, self.lease_seconds / 4))
+            self.retry_at = time.monotonic() + delay
+            log.info("%s: the service is busy (%s); again in %.2f s", what, exc, delay)
+            return DOWN
         except (ServiceDown, OSError) as exc:
             self.failures += 1
             # capped at a quarter of the lease: after a restart the service waits one
@@ -222,15 +230,19 @@ class Supervisor:
         child; called again by _tend while the service cannot be reached."""
         if slot.checkpoint is not None:
             got = self._call(f"job {slot.job_id}: checkpoint download",
-                             lambda: self.client.get_checkpoint(slot.job_id, slot.token,
-                                                                slot.ckpt_path))
+                             lambda: self._download_checkpoint(slot))
             if got is DOWN:
                 return
             if got is LOST:
                 slot.final = ("drop", lambda: "lease lost before it started")
                 return
-            log.info("job %s: resuming from the service's checkpoint (%s bytes, sha256 "
-                     "%s)", slot.job_id, slot.checkpoint["bytes"], (got or "-")[:16])
+            if isinstance(got, UnsafeCheckpoint):   # set aside: start from the beginning
+                log.warning("job %s: %s", slot.job_id, got)
+                slot.events.append(("checkpoint_unsafe", {"error": str(got)[:2000]}))
+            else:
+                log.info("job %s: resuming from the service's checkpoint (%s bytes, "
+                         "sha256 %s)", slot.job_id, slot.checkpoint["bytes"],
+                         (got or "-")[:16])
             slot.checkpoint = None
             slot.sent = file_signature(slot.ckpt_path)
         try:
@@ -250,6 +262,15 @@ class Supervisor:
         slot.last_beat = time.monotonic()
         log.info("job %s: started (attempt %d, pid %d, %d slot%s)", slot.job_id,
                  slot.attempts, slot.process.pid, slot.width, "" if slot.width == 1 else "s")
+
+    def _download_checkpoint(self, slot):
+        try:
+            return self.client.get_checkpoint(
+                slot.job_id, slot.token, slot.ckpt_path,
+                max_dataset_bytes=self.settings.max_dataset_bytes,
+                max_total_bytes=self.settings.max_upload_bytes)
+        except UnsafeCheckpoint as exc:
+            return exc
 
     # -- tending the children
     def _tend(self):

@@ -2,13 +2,17 @@
 
 A worker needs only the service's URL and WETDEM_WORKER_TOKEN. Every call returns the
 decoded answer or raises `LeaseLost` (409, or 404: the job is not this lease's any more;
-stop working on it) or `ServiceDown` (no answer, a 5xx or 429, any other refusal: log it
-and try again later). Files are streamed from and to disk with their SHA-256.
+stop working on it) or `ServiceDown` (no answer, a 5xx, any other refusal: log it and
+try again later). A 429 (too many uploads at once) is waited out as its Retry-After
+says, for up to `busy_wait_s` in all, then raised as `Busy` (a ServiceDown that says
+when to send again). Files are streamed from and to disk with their SHA-256; a
+downloaded checkpoint passes the HDF5 gate (engine.h5gate) before it is used.
 """
 
 import hashlib
 import json
 import os
+import time
 from pathlib import Path
 
 import httpx
@@ -29,6 +33,26 @@ class ServiceDown(Exception):
     """No usable answer now; try again later."""
 
 
+class Busy(ServiceDown):
+    """429: the service takes no more uploads of this token now; send again after
+    `retry_after` seconds (not a failure)."""
+
+    def __init__(self, message, retry_after):
+        super().__init__(message)
+        self.retry_after = retry_after
+
+
+class UnsafeCheckpoint(ValueError):
+    """The service's checkpoint is refused by the HDF5 gate; it was set aside."""
+
+
+def retry_after(resp, default=1.0, cap=60.0):
+    try:
+        return min(cap, max(0.0, float(resp.headers.get("retry-after", default))))
+    except ValueError:
+        return default
+
+
 def sha256_of(f):
     """SHA-256 of an open binary file from its start; leaves it at its start."""
     h = hashlib.sha256()
@@ -37,6 +61,24 @@ def sha256_of(f):
         h.update(block)
     f.seek(0)
     return h.hexdigest()
+
+
+def _rewound(f):
+    f.seek(0)
+    return f
+
+
+def _gate(tmp, dest, max_dataset_bytes, max_total_bytes):
+    """The HDF5 gate on a downloaded file; a refused one is set aside as <dest>.unsafe."""
+    from engine.h5gate import UnsafeHDF5, check
+
+    try:
+        check(tmp, max_dataset_bytes=max_dataset_bytes, max_total_bytes=max_total_bytes)
+    except UnsafeHDF5 as exc:
+        aside = Path(f"{dest}.unsafe")
+        os.replace(tmp, aside)
+        raise UnsafeCheckpoint(f"the service's checkpoint is refused by the HDF5 gate "
+                               f"({exc}); set aside as {aside}") from None
 
 
 def _blocks(f, head=b""):
@@ -48,11 +90,14 @@ def _blocks(f, head=b""):
 
 class WorkerClient:
     def __init__(self, url, token=None, worker="worker", engine=None, transport=None,
-                 timeout=TIMEOUT):
+                 timeout=TIMEOUT, busy_wait_s=30.0):
+        """busy_wait_s: how long in all a call waits out 429s before it raises Busy (0
+        for a caller that must not block, as the supervisor, which heartbeats)."""
         headers = {"user-agent": "wetdem-worker"}
         if token:
             headers["authorization"] = f"Bearer {token}"
         self.worker, self.engine = worker, engine
+        self.busy_wait_s = busy_wait_s
         self.http = httpx.Client(base_url=url.rstrip("/"), headers=headers,
                                  timeout=timeout, transport=transport)
 
@@ -60,15 +105,26 @@ class WorkerClient:
         self.http.close()
 
     # -- plumbing
-    def _send(self, method, path, token=None, headers=None, **kw):
+    def _send(self, method, path, token=None, headers=None, body=None, **kw):
+        """body: a function giving the request's content anew for each attempt."""
         h = dict(headers or {})
         if token is not None:
             h[LEASE_HEADER] = token
-        try:
-            resp = self.http.request(method, path, headers=h, **kw)
-        except httpx.TransportError as exc:
-            raise ServiceDown(f"{type(exc).__name__}: {exc}") from None
-        return self._check(resp, token is not None)
+        waited = 0.0
+        while True:
+            if body is not None:
+                kw["content"] = body()
+            try:
+                resp = self.http.request(method, path, headers=h, **kw)
+            except httpx.TransportError as exc:
+                raise ServiceDown(f"{type(exc).__name__}: {exc}") from None
+            try:
+                return self._check(resp, token is not None)
+            except Busy as exc:
+                if waited + exc.retry_after > self.busy_wait_s:
+                    raise
+                time.sleep(exc.retry_after)
+                waited += exc.retry_after
 
     @staticmethod
     def _check(resp, fenced):
@@ -80,6 +136,8 @@ class WorkerClient:
             detail = resp.text[:300]
         if fenced and resp.status_code in (404, 409):
             raise LeaseLost(str(detail))
+        if resp.status_code == 429:
+            raise Busy(f"HTTP 429: {detail}", retry_after(resp))
         raise ServiceDown(f"HTTP {resp.status_code}: {detail}")
 
     def _json(self, method, path, token=None, **kw):
@@ -111,12 +169,15 @@ class WorkerClient:
             self._send("PUT", f"/v1/worker/jobs/{job_id}/checkpoint", token,
                        headers={SHA_HEADER: digest, "content-length": str(size),
                                 "content-type": "application/octet-stream"},
-                       content=_blocks(f))
+                       body=lambda: _blocks(_rewound(f)))
         return digest
 
-    def get_checkpoint(self, job_id, token, dest):
-        """Download the job's checkpoint to dest (via dest.tmp, its SHA-256 checked);
-        returns the SHA-256, or None if the service has none."""
+    def get_checkpoint(self, job_id, token, dest, max_dataset_bytes=None,
+                       max_total_bytes=None):
+        """Download the job's checkpoint to dest (via dest.tmp, its SHA-256 checked, then
+        the HDF5 gate with these limits); returns the SHA-256, or None if the service has
+        none. UnsafeCheckpoint if the gate refuses it: it is moved to `<dest>.unsafe`
+        and dest is not written."""
         dest = Path(dest)
         tmp = dest.with_name(dest.name + ".download")
         try:
@@ -137,6 +198,7 @@ class WorkerClient:
             if h.hexdigest() != want:
                 raise ServiceDown(f"the checkpoint download's SHA-256 {h.hexdigest()} is "
                                   f"not the service's {want}")
+            _gate(tmp, dest, max_dataset_bytes, max_total_bytes)
             os.replace(tmp, dest)
             return want
         except httpx.TransportError as exc:
@@ -156,7 +218,7 @@ class WorkerClient:
                          "x-wetdem-worker": self.worker,
                          "content-length": str(len(head) + size),
                          "content-type": "application/octet-stream"},
-                content=_blocks(f, head))
+                body=lambda: _blocks(_rewound(f), head))
 
     def fail(self, job_id, token, error):
         return self._json("POST", f"/v1/worker/jobs/{job_id}/fail", token,
@@ -170,13 +232,12 @@ class WorkerClient:
     def get_stage(self, key, job_id, token):
         """A stage state's bytes (SHA-256 checked), or None if the service has none."""
         try:
-            resp = self.http.get(f"/v1/worker/stages/{key}",
-                                 headers={LEASE_HEADER: token, JOB_HEADER: job_id})
-        except httpx.TransportError as exc:
-            raise ServiceDown(f"{type(exc).__name__}: {exc}") from None
-        if resp.status_code == 404 and "no stage" in resp.text:
-            return None
-        self._check(resp, True)
+            resp = self._send("GET", f"/v1/worker/stages/{key}", token,
+                              headers={JOB_HEADER: job_id})
+        except LeaseLost as exc:
+            if "no stage" in str(exc):
+                return None
+            raise
         data = resp.content
         if hashlib.sha256(data).hexdigest() != resp.headers.get(SHA_HEADER):
             raise ServiceDown(f"stage {key}: the download's SHA-256 is not the service's")

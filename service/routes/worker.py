@@ -3,7 +3,9 @@
 Claim, heartbeat (progress, the child's notes), checkpoint upload and download, finish
 (the results file streamed with its SHA-256), fail, release. Every route about a job is
 fenced by its lease token (header `X-Wetdem-Lease`): a worker that lost its lease is
-answered 409 and changes nothing. Files are stored by the service under its own data
+answered 409 and changes nothing; an upload is answered 404/409 before any of its body
+is read, at most WETDEM_MAX_CONCURRENT_UPLOADS stream at once per worker token (429 with
+Retry-After), and no HDF5 file is kept unless the gate (engine/h5gate.py) passes it. Files are stored by the service under its own data
 directory and recorded relative to it (`results/<job>.h5`), so every results route, a
 reused result and the deletion of a sweep work wherever the worker ran. Leases are on the
 database's clock (queue.db_now); for one lease period after the service starts no
@@ -22,8 +24,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from .. import queue
-from ..uploads import SHA_HEADER, Upload, check_sha, file_sha256
+from .. import queue, summary_check
+from ..uploads import SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha, file_sha256
 from .common import db_of
 
 LEASE_HEADER = "x-wetdem-lease"
@@ -31,6 +33,7 @@ JOB_HEADER = "x-wetdem-job"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 MAX_SUMMARY_BYTES = 64 * 1024 * 1024
 SEEN_SECONDS = 300.0   # /metrics counts the workers heard from this recently
+CLOSE = {"Connection": "close"}   # an answer before the body is read ends the connection
 
 
 class ClaimIn(BaseModel):
@@ -72,9 +75,10 @@ class ReleaseIn(BaseModel):
     reason: str = Field("worker stopping", max_length=2000)
 
 
-def lease_lost(job_id):
+def lease_lost(job_id, headers=None):
     return HTTPException(409, f"job {job_id}: this lease is not the job's any more "
-                              f"(expired and taken over, cancelled or finished)")
+                              f"(expired and taken over, cancelled or finished)",
+                         headers=headers)
 
 
 class WorkersSeen:
@@ -112,6 +116,30 @@ def router(app, settings):
     def write(fn):
         with db_of(app).write() as conn:
             return fn(conn)
+
+    slots = app.state.upload_slots = UploadSlots(settings.max_concurrent_uploads)
+
+    def before_body(job_id, lease):
+        """Before any byte of an upload is read: 404 without the job, 409 unless this
+        lease holds it (re-checked under the row lock when the file moves into place)."""
+        def tx(conn):
+            if queue.holds_lease(conn, job_id, lease):
+                return True
+            return None if queue.get_job(conn, job_id) is None else False
+
+        ok = write(tx)
+        if ok is None:
+            raise HTTPException(404, f"no job {job_id}", headers=CLOSE)
+        if not ok:
+            raise lease_lost(job_id, CLOSE)
+
+    async def gated(tmp, what):
+        """The HDF5 gate on an arrived file; a refused one is removed at once."""
+        try:
+            await run_in_threadpool(check_hdf5, tmp, what, settings)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     async def commit_upload(job_id, tmp, tx):
         """Run `tx` (which moves the uploaded `tmp` into place only while the lease
@@ -183,18 +211,22 @@ def router(app, settings):
     async def put_checkpoint(job_id: str, request: Request,
                              lease: str = Header(..., alias=LEASE_HEADER),
                              sha256: str = Header(..., alias=SHA_HEADER)):
-        """The job's checkpoint, replacing the last one; kept while the lease holds."""
+        """The job's checkpoint, replacing the last one; kept while the lease holds and
+        if the HDF5 gate passes it (422 naming the problem otherwise)."""
         check_sha(sha256)
-        dest = checkpoint_file(job_id)
-        tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256)
+        with slots.hold(request):
+            await run_in_threadpool(before_body, job_id, lease)
+            dest = checkpoint_file(job_id)
+            tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256)
 
-        def tx(conn):
-            if not queue.holds_lease(conn, job_id, lease):
-                return False
-            os.replace(tmp, dest)      # under the job row's lock: no claim races it
-            return True
+            def tx(conn):
+                if not queue.holds_lease(conn, job_id, lease):
+                    return False
+                os.replace(tmp, dest)      # under the job row's lock: no claim races it
+                return True
 
-        await commit_upload(job_id, tmp, tx)
+            await gated(tmp, "checkpoint")
+            await commit_upload(job_id, tmp, tx)
 
     @r.get("/jobs/{job_id}/checkpoint")
     def get_checkpoint(job_id: str, lease: str = Header(..., alias=LEASE_HEADER)):
@@ -215,33 +247,36 @@ def router(app, settings):
                      worker: str = Header("worker", alias="x-wetdem-worker",
                                           max_length=200)):
         """Body: the summary JSON (its length in X-Wetdem-Summary-Bytes), then the HDF5
-        results file (its SHA-256 in X-Wetdem-Sha256). The job succeeds with both; the
-        worker's child is gone (as after fail and release)."""
+        results file (its SHA-256 in X-Wetdem-Sha256). The summary is checked against
+        its contract (service/summary_check.py) before the file is read, the file by
+        the HDF5 gate before it is kept: a 422 naming the field or the HDF5 object, and
+        nothing stored. The job succeeds with both; the worker's child is gone (as
+        after fail and release)."""
         check_sha(sha256)
-        upload = Upload(request, settings.max_upload_bytes)
-        raw = await upload.head(summary_bytes)
-        try:
-            summary = json.loads(raw)
-        except ValueError:
-            summary = None
-        if not isinstance(summary, dict):
-            raise HTTPException(422, [{"loc": ["body", "summary"], "type": "value_error",
-                                       "msg": "the summary is not a JSON object"}])
-        rel = Path("results") / f"{job_id}.h5"
-        dest = data_dir / rel
-        tmp = await upload.save(dest, sha256)
+        with slots.hold(request):
+            await run_in_threadpool(before_body, job_id, lease)
+            upload = Upload(request, settings.max_upload_bytes)
+            summary, problems = summary_check.parse_upload(
+                await upload.head(summary_bytes), settings.max_json_depth)
+            if problems:
+                raise HTTPException(422, [{"loc": loc, "type": "value_error", "msg": msg}
+                                          for loc, msg in problems], headers=CLOSE)
+            rel = Path("results") / f"{job_id}.h5"
+            dest = data_dir / rel
+            tmp = await upload.save(dest, sha256)
 
-        def tx(conn):
-            ok = queue.finish(conn, job_id, lease, worker, rel.as_posix(), sha256,
-                              json.dumps(summary))
-            if ok:
-                os.replace(tmp, dest)  # only the lease holder gets here
-                checkpoint_file(job_id).unlink(missing_ok=True)
-            queue.child_ended(conn, job_id, lease, worker, "finished")
-            queue.settle_attached(conn, actor=worker)
-            return ok
+            def tx(conn):
+                ok = queue.finish(conn, job_id, lease, worker, rel.as_posix(), sha256,
+                                  json.dumps(summary))
+                if ok:
+                    os.replace(tmp, dest)  # only the lease holder gets here
+                    checkpoint_file(job_id).unlink(missing_ok=True)
+                queue.child_ended(conn, job_id, lease, worker, "finished")
+                queue.settle_attached(conn, actor=worker)
+                return ok
 
-        await commit_upload(job_id, tmp, tx)
+            await gated(tmp, "results")
+            await commit_upload(job_id, tmp, tx)
         return {"state": "succeeded", "result_checksum": sha256}
 
     @r.post("/jobs/{job_id}/fail")
@@ -322,12 +357,13 @@ def router(app, settings):
         await run_in_threadpool(fenced, job, lease)
         st = store()
         dest = st.path / key
-        tmp = await Upload(request, settings.max_upload_bytes).save(
-            dest, sha256, head=MAGIC + bytes.fromhex(sha256))
-        try:
-            os.replace(tmp, dest)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with slots.hold(request):
+            tmp = await Upload(request, settings.max_upload_bytes).save(
+                dest, sha256, head=MAGIC + bytes.fromhex(sha256))
+            try:
+                os.replace(tmp, dest)
+            finally:
+                tmp.unlink(missing_ok=True)
         await run_in_threadpool(st.evict, key)
 
     @r.post("/jobs/{job_id}/stage-leases")
