@@ -258,6 +258,13 @@ class Results:
     def labels(self):
         return list(self.states)
 
+    def n_particles(self, label):
+        """Disks of a state (None without that state or its radii)."""
+        st = self.states.get(label)
+        if st is None or "r" not in st:
+            return None
+        return int(np.size(st["r"]))
+
     # pandas views (engine.frames; pandas imported on first use)
     def compression(self, reference=False):
         """DataFrame of the compression (or reference) curve, one row per ramp level."""
@@ -292,7 +299,8 @@ def _read_group(g):
 
 
 def load(path):
-    """Read a results file written by engine.run."""
+    """Read a results file written by engine.run, whole (a trusted file: one from the
+    network goes through engine.h5gate first, as engine.lazy_results reads it)."""
     with h5py.File(os.fspath(path), "r") as f:
         return Results(
             spec=json.loads(f["spec"][()]), summary=json.loads(f["summary"][()]),

@@ -1,14 +1,20 @@
 """Reads shared by the JSON API and the HTML pages: a job or sweep by id (404 without
-it), a sweep's public form, a results file loaded once per checksum, the engine version.
+it), a sweep's public form, the results files of finished jobs (`ResultsReader`: opened
+through the HDF5 gate, read by parts, the parts kept in memory up to
+WETDEM_RESULTS_CACHE_BYTES), the engine version.
 """
 
 import json
-from functools import lru_cache
+import threading
+from collections import OrderedDict
+from contextlib import contextmanager
 
 from fastapi import HTTPException
 
-from . import queue
+from . import queue, summary_check
 from .schemas import iso, sweep_state
+
+MISSING = object()
 
 
 def version():
@@ -48,11 +54,93 @@ def result_file(settings, path):
     return str(p if p.is_absolute() else (settings.data_dir / p).resolve())
 
 
-@lru_cache(maxsize=16)
-def load_results(path, checksum):
-    from engine import results
+class BytesLRU:
+    """Values by key; the least recently used go first once their sizes pass
+    `max_bytes` (a value larger than that alone is not kept)."""
 
-    return results.load(path)
+    def __init__(self, max_bytes):
+        self.max_bytes, self.total = max_bytes, 0
+        self.items, self.lock = OrderedDict(), threading.Lock()
+
+    def get(self, key, default=None):
+        with self.lock:
+            if key not in self.items:
+                return default
+            self.items.move_to_end(key)
+            return self.items[key][0]
+
+    def put(self, key, value, size):
+        with self.lock:
+            if key in self.items:
+                self.total -= self.items.pop(key)[1]
+            if size > self.max_bytes:
+                return
+            self.items[key] = (value, size)
+            self.total += size
+            while self.total > self.max_bytes:
+                self.total -= self.items.popitem(last=False)[1][1]
+
+
+def value_bytes(v):
+    if hasattr(v, "nbytes"):
+        return int(v.nbytes) + 100
+    if isinstance(v, (bytes, str)):
+        return len(v) + 50
+    return 100
+
+
+class ResultsReader:
+    """Finished jobs' results files for the routes and pages. `open(path, checksum)`
+    yields an engine.lazy_results.LazyResults: its index and each dataset it is asked
+    for come from the cache (by checksum) or from the file, opened through the HDF5 gate
+    at most once per request (so a stored file the gate refuses is never inflated: 409);
+    its summary is the file's, cleaned by the summary contract."""
+
+    def __init__(self, settings):
+        self.settings = settings
+        self.cache = BytesLRU(settings.results_cache_bytes)
+
+    def _open_file(self, path):
+        from engine.h5gate import open_checked
+
+        return open_checked(path, max_dataset_bytes=self.settings.max_dataset_bytes,
+                            max_total_bytes=self.settings.max_upload_bytes)
+
+    @contextmanager
+    def open(self, path, checksum, job_id=""):
+        from engine import lazy_results
+        from engine.h5gate import UnsafeHDF5
+
+        files = []
+
+        def file():
+            if not files:
+                files.append(self._open_file(path))
+            return files[0]
+
+        def read(h5path):
+            value = self.cache.get((checksum, h5path), MISSING)
+            if value is MISSING:
+                value = lazy_results.read_dataset(file(), h5path)
+                self.cache.put((checksum, h5path), value, value_bytes(value))
+            return value
+
+        try:
+            idx = self.cache.get((checksum, None), MISSING)
+            if idx is MISSING:
+                idx = lazy_results.index(file())
+                idx["summary"] = summary_check.clean(idx["summary"])
+                idx["spec"] = idx["spec"] if isinstance(idx["spec"], dict) else {}
+                size = lazy_results.index_bytes({"members": idx["tree"]}) + len(
+                    json.dumps([idx["spec"], idx["summary"]], default=str))
+                self.cache.put((checksum, None), idx, size)
+            yield lazy_results.LazyResults(idx, read)
+        except UnsafeHDF5 as exc:
+            raise HTTPException(409, f"the results file of job {job_id} is refused by "
+                                     f"the HDF5 gate: {exc}"[:500]) from None
+        finally:
+            for f in files:
+                f.close()
 
 
 def num(v):

@@ -3,9 +3,10 @@ every wetting stress; and the aggregate over replicate seeds (mean, std, n, 95 %
 
 import csv
 import io
-import json
 import math
 from collections import OrderedDict
+
+from .summary_check import wetting_of
 
 KEYS = ("delta_e", "e_before", "e_after", "k0_before", "k0_after", "sigma_h_before_mpa",
         "sigma_h_after_mpa", "n_particles_before", "n_particles_after",
@@ -19,11 +20,13 @@ def t95(df):
 
 
 def job_row(job, summary, varied):
+    """`summary`: the job's stored summary (its JSON text, or a dict), or None; read
+    through the summary contract, so that a malformed one gives nulls, not an error."""
     row = OrderedDict(job_id=job["id"], state=job["state"], error=job.get("error"))
     for p in varied:
         row[p] = job["params"].get(p)
     if summary:
-        for w in summary["wetting"]:
+        for w in wetting_of(summary)[0]:
             tag = f"{w['sigma_v_mpa']:g}MPa"
             for k in KEYS:
                 row[f"{k}@{tag}"] = w.get(k)
@@ -37,8 +40,7 @@ def job_row(job, summary, varied):
 
 def sweep_rows(jobs, varied):
     """One row per job, in the sweep's own order (seq)."""
-    return [job_row(j, json.loads(j["summary_json"]) if j["summary_json"] else None, varied)
-            for j in sorted(jobs, key=lambda j: j["seq"])]
+    return [job_row(j, j["summary_json"], varied) for j in sorted(jobs, key=lambda j: j["seq"])]
 
 
 def aggregate(rows, over, varied):

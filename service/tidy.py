@@ -6,8 +6,12 @@ fold over replicates (engine.replicates: mean, std, n, 95 % CI with scipy's t qu
 import csv
 import io
 import json
+import math
+from types import SimpleNamespace
 
 from engine.replicates import aggregate as fold
+
+from .summary_check import stored
 
 METRICS = ("delta_e", "e_before", "e_after", "vertical_strain", "k0_before", "k0_after",
            "k0_eq10_after", "sigma_h_before_mpa", "sigma_h_after_mpa", "n_particles_before",
@@ -34,7 +38,50 @@ def read(conn, sweep_id, varied, compression=False):
     from . import queue
 
     lean = queue.sweep_result_rows(conn, sweep_id, PATHS, compression=compression)
+    if lean is None:   # a summary the database cannot parse: pick the values here
+        lean = lean_rows(queue.sweep_summaries(conn, sweep_id), compression)
     return lean, rows(lean, varied)
+
+
+def _pick(entry, path):
+    for part in path.split("."):
+        entry = entry.get(part) if isinstance(entry, dict) else None
+    return entry
+
+
+def lean_rows(jobs, compression=False):
+    """What queue.sweep_result_rows gives, from the jobs' summary texts (through the
+    summary contract: what it refuses reads as null)."""
+    out = []
+    for j in jobs:
+        s = stored(j.summary_json)
+        base = {"id": j.id, "state": j.state, "params": j.params, "seq": j.seq,
+                "result_checksum": j.result_checksum,
+                "n_warnings": len(s["warnings"]) if s.get("warnings") is not None
+                else None}
+        if compression:
+            base["compression"] = s.get("compression")
+        entries = s.get("wetting") or [None]
+        for w in entries:
+            vals = None if w is None else json.dumps([_pick(w, p) for p in PATHS])
+            out.append(SimpleNamespace(**base, vals=vals))
+    return out
+
+
+def _number(v):
+    return v if isinstance(v, (int, float)) and not isinstance(v, bool) and \
+        math.isfinite(v) else None
+
+
+def _clean(v):
+    """The picked values of one wetting entry with the types of the tidy columns (a
+    malformed stored summary gives nulls); None if its sigma_v_mpa is no number."""
+    if not isinstance(v, list) or len(v) != len(PATHS) or _number(v[0]) is None:
+        return None
+    out = [_number(x) for x in v[:-2]]
+    out.append(v[-2] if isinstance(v[-2], bool) else None)
+    out.append(v[-1] if isinstance(v[-1], str) else None)
+    return out
 
 
 def _all_json(texts):
@@ -58,17 +105,19 @@ def rows(lean, varied):
             params[j.id] = p or {}
     params.update(zip(texts, _all_json(texts.values())))
     vals = iter(_all_json([j.vals for j in lean if j.vals]))
-    out = []
-    for j in lean:
-        pv = params[j.id] or {}
-        if j.vals:
-            v = next(vals)
+    out, done = [], set()
+    for k, j in enumerate(lean):
+        pv = params[j.id] if isinstance(params[j.id], dict) else {}
+        v = _clean(next(vals)) if j.vals else None
+        if v is not None:
             if v[-1] == "lubrication":
-                for k in _LUBRICATION_NULL:
-                    v[k] = None
+                for i in _LUBRICATION_NULL:
+                    v[i] = None
             out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
-                                        *v[:-1], j.n_warnings])))
-        else:
+                                        *v[:-1], _number(j.n_warnings)])))
+            done.add(j.id)
+        elif j.id not in done and (k + 1 == len(lean) or lean[k + 1].id != j.id):
+            # no (usable) wetting entry: one row of nulls for the job
             out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
                                         *empty, None])))
     return out

@@ -58,6 +58,9 @@ def _letter(k):
 
 
 def _n_particles(results, label):
+    count = getattr(results, "n_particles", None)   # a lazily read file: from the shape
+    if count is not None:
+        return count(label)
     st = results.states.get(label)
     return None if st is None else int(np.size(st["r"]))
 

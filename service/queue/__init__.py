@@ -32,7 +32,8 @@ from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, del
                         enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
                         retry, store_experiments, waiting_by_engine)
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
-                      spec_of, sweep_counts, sweep_result_rows, sweep_results_mark)
+                      spec_of, sweep_counts, sweep_result_rows, sweep_results_mark,
+                      sweep_summaries)
 from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import job_force, lease_stages, stage_leases
 from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seconds
@@ -45,5 +46,5 @@ __all__ = [
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",
-    "sweep_result_rows", "sweep_results_mark", "waiting_by_engine",
+    "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "waiting_by_engine",
 ]

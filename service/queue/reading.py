@@ -4,6 +4,7 @@ sweep and the mark that says when its results changed."""
 import json
 
 from sqlalchemy import text
+from sqlalchemy.exc import DataError
 
 from ..models import FINISHED, JobState
 from .common import JOB_COLUMNS, _row
@@ -74,32 +75,56 @@ def sweep_result_rows(conn, sweep_id, fields, compression=False):
     json_array_elements), so that Python parses a few numbers, not 8 KB per job. A job
     without results has one row with vals None. With compression, also the summary's
     `compression` curve (JSON text). Rows as the driver gives them (attribute access;
-    params and vals as JSON text, or params decoded by the PostgreSQL driver)."""
+    params and vals as JSON text, or params decoded by the PostgreSQL driver). None on
+    PostgreSQL when a stored summary of the sweep is not JSON at all (then
+    sweep_summaries gives the texts to parse in Python)."""
     for f in fields:
         if not all(part.isidentifier() for part in f.split(".")):
             raise ValueError(f"not a field path: {f!r}")
     pg = conn.dialect.name == "postgresql"
+    # guarded: a stored summary of another shape (no wetting list, entries that are not
+    # objects, warnings not a list) gives nulls, not an error
     if pg:
+        doc = "j.summary_json::json"
         pick = ", ".join("w.value" + "".join(f" -> '{p}'" for p in f.split("."))
                          for f in fields)
-        cols = (f"json_build_array({pick})::text AS vals, "
-                f"json_array_length(j.summary_json::json -> 'warnings') AS n_warnings")
-        source = ("jobs j LEFT JOIN LATERAL json_array_elements(j.summary_json::json -> "
-                  "'wetting') WITH ORDINALITY AS w(value, k) ON true")
-        curve = "(j.summary_json::json -> 'compression')::text"
+        cols = (f"CASE WHEN w.value IS NULL THEN NULL ELSE json_build_array({pick})::text "
+                f"END AS vals, CASE WHEN json_typeof({doc} -> 'warnings') = 'array' THEN "
+                f"json_array_length({doc} -> 'warnings') END AS n_warnings")
+        source = (f"jobs j LEFT JOIN LATERAL (SELECT e.value, e.k FROM json_array_elements("
+                  f"CASE WHEN json_typeof({doc} -> 'wetting') = 'array' THEN {doc} -> "
+                  f"'wetting' END) WITH ORDINALITY AS e(value, k) WHERE json_typeof(e.value)"
+                  f" = 'object') w ON true")
+        curve = f"({doc} -> 'compression')::text"
     else:
+        doc = "CASE WHEN json_valid(j.summary_json) THEN j.summary_json END"
         pick = ", ".join(f"'$.{f}'" for f in fields)
         cols = (f"CASE WHEN w.value IS NULL THEN NULL ELSE json_extract(w.value, {pick}) "
-                f"END AS vals, json_array_length(j.summary_json, '$.warnings') AS n_warnings")
-        source = "jobs j LEFT JOIN json_each(j.summary_json, '$.wetting') w"
-        curve = "json_extract(j.summary_json, '$.compression')"
+                f"END AS vals, CASE WHEN json_type({doc}, '$.warnings') = 'array' THEN "
+                f"json_array_length({doc}, '$.warnings') END AS n_warnings")
+        source = (f"jobs j LEFT JOIN json_each(CASE WHEN json_type({doc}, '$.wetting') = "
+                  f"'array' THEN j.summary_json END, '$.wetting') w ON w.type = 'object'")
+        curve = f"json_extract({doc}, '$.compression')"
     if compression:
         cols += f", {curve} AS compression"
-    rows = conn.execute(text(
+    query = text(
         f"SELECT j.id, j.state, j.params, j.seq, j.result_checksum, {cols} FROM {source} "
-        f"WHERE j.sweep_id = :s ORDER BY j.seq, j.id, {'w.k' if pg else 'w.key'}"),
-        {"s": sweep_id})
-    return rows.all()
+        f"WHERE j.sweep_id = :s ORDER BY j.seq, j.id, {'w.k' if pg else 'w.key'}")
+    if not pg:
+        return conn.execute(query, {"s": sweep_id}).all()
+    try:
+        with conn.begin_nested():
+            return conn.execute(query, {"s": sweep_id}).all()
+    except DataError:
+        return None    # a stored summary that is not JSON: PostgreSQL cannot cast it
+
+
+def sweep_summaries(conn, sweep_id):
+    """id, state, params, seq, result_checksum and summary_json of a sweep's jobs in seq
+    order (what sweep_result_rows picks from, for a reader that parses it itself)."""
+    return conn.execute(text(
+        "SELECT id, state, params, seq, result_checksum, summary_json FROM jobs "
+        "WHERE sweep_id = :s ORDER BY seq, id"), {"s": sweep_id}).all()
 
 
 def sweep_results_mark(conn, sweep_id):

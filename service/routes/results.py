@@ -1,13 +1,19 @@
-"""/v1/jobs/{id}/results…, plots and the HDF5 file of a finished job."""
+"""/v1/jobs/{id}/results…, plots and the HDF5 file of a finished job.
 
-import json
+Each route reads only what it serves: the stored summary (as the summary contract sees
+it: service/summary_check.py), or the results file's datasets it names, through
+app.state.results (reads.ResultsReader: the HDF5 gate, a cache bounded in bytes).
+"""
+
+from contextlib import contextmanager
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
-from ..reads import get_job_or_404, load_results, num, result_file
+from ..reads import ResultsReader, get_job_or_404, num, result_file
+from ..summary_check import stored
 from .common import db_of, store_cached
 
 INTEGER = ("step", "round", "n_particles")
@@ -16,6 +22,7 @@ MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
 
 def router(app, settings):
     r = APIRouter(prefix="/v1/jobs/{job_id}", tags=["results"])
+    reader = app.state.results = ResultsReader(settings)
 
     def finished(job_id):
         with db_of(app).read() as conn:
@@ -26,24 +33,28 @@ def router(app, settings):
         job["result_path"] = result_file(settings, job["result_path"])
         return job
 
+    @contextmanager
     def loaded(job_id):
         job = finished(job_id)
         if not Path(job["result_path"]).exists():
             raise HTTPException(410, f"the results file of job {job_id} is gone")
-        return job, load_results(job["result_path"], job["result_checksum"])
+        with reader.open(job["result_path"], job["result_checksum"], job_id) as res:
+            yield job, res
 
     @r.get("/results")
     def summary(job_id: str):
-        return JSONResponse(json.loads(finished(job_id)["summary_json"]))
+        return JSONResponse(stored(finished(job_id)["summary_json"]))
 
     def curves(job_id, curve_keys, wetting_keys):
         """The named columns of the compression (and reference) curves and of every
-        wetting entry of a job's summary."""
-        s = json.loads(finished(job_id)["summary_json"])
-        out = {"compression": {k: s["compression"][k] for k in curve_keys},
-               "wetting": [{k: w.get(k) for k in wetting_keys} for w in s["wetting"]]}
-        if "reference_compression" in s:
-            out["reference_compression"] = {k: s["reference_compression"][k]
+        wetting entry of a job's summary (null where the summary has none)."""
+        s = stored(finished(job_id)["summary_json"])
+        comp = s.get("compression") or {}
+        out = {"compression": {k: comp.get(k) for k in curve_keys},
+               "wetting": [{k: w.get(k) for k in wetting_keys}
+                           for w in s.get("wetting") or []]}
+        if s.get("reference_compression"):
+            out["reference_compression"] = {k: s["reference_compression"].get(k)
                                             for k in curve_keys}
         return out
 
@@ -69,56 +80,57 @@ def router(app, settings):
         """Per wetting stress, the series of equilibrium checks while wetting."""
         from engine.results import WETTING_COLUMNS
 
-        job, res = loaded(job_id)
-        stored = res.curves.get("wetting") or {}
-        out = []
-        for w in json.loads(job["summary_json"])["wetting"]:
-            label = f"{float(w['sigma_v_mpa']):.3f}MPa"
-            curve = stored.get(label, {})
-            out.append({"sigma_v_mpa": w["sigma_v_mpa"], "label": label, "kind": w["kind"],
-                        "converged": w.get("converged"),
-                        "breakage_rounds": w.get("breakage_rounds"),
-                        "series": {k: [int(v) if k in INTEGER else num(v)
-                                       for v in curve[k].tolist()] if k in curve else []
-                                   for k in WETTING_COLUMNS}})
+        with loaded(job_id) as (job, res):
+            series = res.curves.get("wetting") or {}
+            out = []
+            for w in stored(job["summary_json"]).get("wetting") or []:
+                label = f"{float(w['sigma_v_mpa']):.3f}MPa"
+                curve = series.get(label) or {}
+                out.append({"sigma_v_mpa": w["sigma_v_mpa"], "label": label,
+                            "kind": w.get("kind"), "converged": w.get("converged"),
+                            "breakage_rounds": w.get("breakage_rounds"),
+                            "series": {k: [int(v) if k in INTEGER else num(v)
+                                           for v in curve[k].tolist()] if k in curve
+                                       else [] for k in WETTING_COLUMNS}})
         return {"wetting": out}
 
     @r.get("/results/gsd")
     def gsd(job_id: str):
-        _, res = loaded(job_id)
-        return {label: {k: res.analysis[label]["gsd"][k].tolist() for k in
-                        ("diameter_mm", "count", "percent_finer_by_mass",
-                         "percent_finer_by_number")} for label in res.analysis}
+        with loaded(job_id) as (_, res):
+            return {label: {k: an["gsd"][k].tolist() for k in
+                            ("diameter_mm", "count", "percent_finer_by_mass",
+                             "percent_finer_by_number")}
+                    for label, an in res.analysis.items()}
 
     @r.get("/results/fractal")
     def fractal(job_id: str):
-        _, res = loaded(job_id)
         out = {}
-        for label, an in res.analysis.items():
-            f = an["fractal"]
-            out[label] = {"A": num(f["A"]), "B": num(f["B"]), "r2": num(f["r2"]),
-                          "cutoff_mm": num(f["cutoff_mm"]),
-                          "points": f["points"].tolist()}
+        with loaded(job_id) as (_, res):
+            for label, an in res.analysis.items():
+                f = an["fractal"]
+                out[label] = {"A": num(f["A"]), "B": num(f["B"]), "r2": num(f["r2"]),
+                              "cutoff_mm": num(f["cutoff_mm"]),
+                              "points": f["points"].tolist()}
         return out
 
     @r.get("/results/fabric")
     def fabric(job_id: str):
-        _, res = loaded(job_id)
         out = {}
-        for label, an in res.analysis.items():
-            fab = an["fabric"]
-            out[label] = {**{k: [num(v) for v in fab[k].tolist()] for k in
-                             ("theta_deg", "count", "density", "mean_fn", "mean_ft")},
-                          "a_kn": num(an["a"] / 1e3), "b_kn": num(an["b"] / 1e3),
-                          "c_kn": num(an["c"] / 1e3), "k0_eq10": num(an["k0_eq10"])}
+        with loaded(job_id) as (_, res):
+            for label, an in res.analysis.items():
+                fab = an["fabric"]
+                out[label] = {**{k: [num(v) for v in fab[k].tolist()] for k in
+                                 ("theta_deg", "count", "density", "mean_fn", "mean_ft")},
+                              "a_kn": num(an["a"] / 1e3), "b_kn": num(an["b"] / 1e3),
+                              "c_kn": num(an["c"] / 1e3), "k0_eq10": num(an["k0_eq10"])}
         return out
 
     @r.get("/plots")
     def plot_names(job_id: str):
         from engine import plots
 
-        _, res = loaded(job_id)
-        return {"plots": plots.plot_names(res)}
+        with loaded(job_id) as (_, res):
+            return {"plots": plots.plot_names(res)}
 
     @r.get("/plots/{filename}")
     def plot(job_id: str, filename: str):
@@ -128,12 +140,12 @@ def router(app, settings):
         if fmt not in MEDIA or not name:
             raise HTTPException(404, f"no plot {filename!r}: ask for <name>.png, .svg or "
                                      f".pdf (names at /v1/jobs/{job_id}/plots)")
-        job, res = loaded(job_id)
-        if name not in plots.plot_names(res):
-            raise HTTPException(404, f"no plot {name!r} for job {job_id}")
-        cache = settings.plots_dir / job["result_checksum"] / f"{name}.{fmt}"
-        if not cache.exists():
-            store_cached(cache, plots.render(res, name, fmt))
+        with loaded(job_id) as (job, res):
+            if name not in plots.plot_names(res):
+                raise HTTPException(404, f"no plot {name!r} for job {job_id}")
+            cache = settings.plots_dir / job["result_checksum"] / f"{name}.{fmt}"
+            if not cache.exists():
+                store_cached(cache, plots.render(res, name, fmt))
         return FileResponse(cache, media_type=MEDIA[fmt])
 
     @r.get("/hdf5")

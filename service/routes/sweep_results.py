@@ -9,6 +9,7 @@ from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
 from .. import queue, tidy
 from ..reads import get_sweep_or_404
+from ..summary_check import stored
 from .common import db_of, store_cached, unprocessable
 
 MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
@@ -35,8 +36,20 @@ def curves_of(jobs):
     for j in jobs:
         c = j.compression
         if c and j.id not in out:
-            out[j.id] = json.loads(c) if isinstance(c, str) else c
+            curve = stored({"compression": _decoded(c)}).get("compression") or {}
+            sv, e = curve.get("sigma_v_mpa"), curve.get("e")
+            if isinstance(sv, list) and isinstance(e, list) and len(sv) == len(e):
+                out[j.id] = curve
     return out
+
+
+def _decoded(c):
+    if not isinstance(c, str):
+        return c
+    try:
+        return json.loads(c)
+    except ValueError:
+        return None
 
 
 def with_results(jobs):

@@ -13,6 +13,7 @@ from fastapi.responses import HTMLResponse
 from .. import queue, reads
 from ..movies_page import movies_section
 from ..schemas import job_out
+from ..summary_check import stored
 from .layout import (_mpa, _version, badge, bar, duration, esc, fmt, not_found, page,
                      params_text, when)
 
@@ -42,7 +43,7 @@ def router(app, settings) -> APIRouter:
                 except HTTPException:
                     pass
         out = job_out(job, time.time())
-        summary = json.loads(job["summary_json"]) if job["summary_json"] else None
+        summary = stored(job["summary_json"])
         succeeded = job["state"] == "succeeded" and job["result_path"]
         q = quote(job_id)
         crumbs = []
@@ -60,8 +61,9 @@ def router(app, settings) -> APIRouter:
             path = reads.result_file(settings, job["result_path"])
             if Path(path).exists():
                 try:
-                    res = reads.load_results(path, job["result_checksum"])
-                    figures = _job_figures(job_id, res)
+                    with app.state.results.open(path, job["result_checksum"],
+                                                job_id) as res:
+                        figures = _job_figures(job_id, res)
                     figures += movies_section(job_id, path, _version())
                 except Exception as exc:  # a damaged file: say so, keep the page
                     results_note = (f'<p class="error">The results file cannot be read: '

@@ -1,7 +1,6 @@
 """A sweep's page (/sweeps/{sweep_id}): status, trend figures, the summary table (per
 job or aggregated over a varied parameter) and the jobs' compression curves."""
 
-import json
 import math
 from urllib.parse import quote
 
@@ -9,6 +8,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import HTMLResponse
 
 from .. import queue, reads, table, tidy
+from ..summary_check import wetting_of
 from .layout import (TERMINAL, _mpa, badge, bar, counts_text, esc, fmt, not_found, page,
                      when)
 
@@ -144,10 +144,10 @@ def job_flags(jobs):
     for j in jobs:
         if not j.get("summary_json"):
             continue
-        s = json.loads(j["summary_json"])
-        flags = [f"not converged at {w['sigma_v_mpa']:g} MPa" for w in s.get("wetting", [])
+        wetting, warnings = wetting_of(j["summary_json"])
+        flags = [f"not converged at {w['sigma_v_mpa']:g} MPa" for w in wetting
                  if w.get("converged") is False]
-        n = len(s.get("warnings") or [])
+        n = len(warnings)
         if n:
             flags.append(f"{n} warning{'s' if n != 1 else ''}")
         if flags:
