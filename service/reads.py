@@ -93,8 +93,9 @@ class ResultsReader:
     """Finished jobs' results files for the routes and pages. `open(path, checksum)`
     yields an engine.lazy_results.LazyResults: its index and each dataset it is asked
     for come from the cache (by checksum) or from the file, opened through the HDF5 gate
-    at most once per request (so a stored file the gate refuses is never inflated: 409);
-    its summary is the file's, cleaned by the summary contract."""
+    at most once per request (so a stored file the gate refuses is never inflated: 409,
+    as for a dataset that cannot be read); its summary is the file's, cleaned by the
+    summary contract."""
 
     def __init__(self, settings):
         self.settings = settings
@@ -138,6 +139,9 @@ class ResultsReader:
         except UnsafeHDF5 as exc:
             raise HTTPException(409, f"the results file of job {job_id} is refused by "
                                      f"the HDF5 gate: {exc}"[:500]) from None
+        except OSError as exc:   # a dataset HDF5 cannot read (damaged, unknown filter)
+            raise HTTPException(409, f"the results file of job {job_id} cannot be "
+                                     f"read: {exc}"[:500]) from None
         finally:
             for f in files:
                 f.close()

@@ -4,7 +4,7 @@ sweep and the mark that says when its results changed."""
 import json
 
 from sqlalchemy import text
-from sqlalchemy.exc import DataError
+from sqlalchemy.exc import DBAPIError
 
 from ..models import FINISHED, JobState
 from .common import JOB_COLUMNS, _row
@@ -115,8 +115,12 @@ def sweep_result_rows(conn, sweep_id, fields, compression=False):
     try:
         with conn.begin_nested():
             return conn.execute(query, {"s": sweep_id}).all()
-    except DataError:
-        return None    # a stored summary that is not JSON: PostgreSQL cannot cast it
+    except DBAPIError as exc:
+        # a stored summary that is not JSON (22: data exception) or nests too deep for
+        # PostgreSQL's parser (54: program limit exceeded)
+        if (getattr(exc.orig, "sqlstate", None) or "")[:2] not in ("22", "54"):
+            raise
+        return None
 
 
 def sweep_summaries(conn, sweep_id):
