@@ -69,9 +69,17 @@ def _rewound(f):
 
 
 def _gate(tmp, dest, max_dataset_bytes, max_total_bytes):
-    """The HDF5 gate on a downloaded file; a refused one is set aside as <dest>.unsafe."""
+    """The HDF5 gate on a downloaded file; a refused one is set aside as <dest>.unsafe.
+    A file HDF5 cannot open at all (garbage, empty, truncated) goes on: the engine sets
+    it aside as unreadable (`checkpoint_corrupt`) and starts over."""
+    import h5py
+
     from engine.h5gate import UnsafeHDF5, check
 
+    try:
+        h5py.File(tmp, "r").close()
+    except OSError:
+        return
     try:
         check(tmp, max_dataset_bytes=max_dataset_bytes, max_total_bytes=max_total_bytes)
     except UnsafeHDF5 as exc:
