@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse, Response
 
 from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
-from .middleware import BodyLimit, Guard, JsonGuard
+from .middleware import BodyLimit, Forwarded, Guard, JsonGuard
 from .reads import version as _version
 from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
 from .routes import schedules as schedule_routes
@@ -109,13 +109,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "experiments, sweeps and their results.")
     app.state.settings = settings
     errors.install(app)
-    # added innermost first: BodyLimit sees the request first, JsonGuard last
+    # added innermost first: Forwarded sees the request first, JsonGuard last
     app.add_middleware(JsonGuard, max_depth=settings.max_json_depth,
                        max_bytes=settings.max_body_bytes)
     app.add_middleware(Guard, settings=settings)
     app.add_middleware(BodyLimit, default=settings.max_body_bytes,
                        limits=[("/v1/worker/", settings.max_upload_bytes),
                                ("/login", LOGIN_BODY_BYTES)])
+    app.add_middleware(Forwarded, trusted=settings.forwarded_allow_ips)
 
     @app.get("/healthz", tags=["health"])
     def healthz():

@@ -1,7 +1,12 @@
-"""The login form, POST /login (rate-limited per client address) and POST /logout.
+"""The login form, POST /login (wrong tokens rate-limited per client address) and
+POST /logout.
 
-With WETDEM_API_TOKEN set, the pages redirect here; a right token sets the session cookie
-(HttpOnly, SameSite=Strict, 12 h; service.security), POST /logout clears it. Without a
+With WETDEM_API_TOKEN set, the pages redirect here; a right token opens a session
+(service.sessions) and sets its cookie (HttpOnly, SameSite=Strict, 12 h;
+service.security). The token is checked first, in constant time: the right one always
+signs in, even from an address locked out by wrong ones; a wrong one is counted, and
+past the limit answered 429. POST /logout revokes the session in the database (a copy
+of the cookie no longer works on any service process) and clears the cookie. Without a
 token both redirect home. The form body is at most 16 KiB (service.middleware.BodyLimit).
 """
 
@@ -10,8 +15,9 @@ from urllib.parse import parse_qs, urlsplit
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from starlette.concurrency import run_in_threadpool
 
-from . import security
+from . import security, sessions
 from .web.layout import esc, page
 
 
@@ -24,18 +30,16 @@ def router(app, settings) -> APIRouter:
             return RedirectResponse("/", status_code=303)
         return _login_page(safe_next(next))
 
-    limiter = security.LoginLimiter(settings.login_max_failures, settings.login_window_s)
+    def refuse(nxt, wait):
+        wait = math.ceil(wait)
+        return _login_page(nxt, error=f"Too many wrong tokens from this address: try again "
+                                      f"in {wait} s.", status=429,
+                           headers={"Retry-After": str(wait)})
 
     @r.post("/login")
     async def login(request: Request):
         if not settings.api_token:
             return RedirectResponse("/", status_code=303)
-        addr = request.client.host if request.client else "?"
-        wait = limiter.retry_after(addr)
-        if wait is not None:
-            return _login_page("/", error=f"Too many wrong tokens from this address: try "
-                                          f"again in {math.ceil(wait)} s.", status=429,
-                               headers={"Retry-After": str(math.ceil(wait))})
         raw = await request.body()      # at most 16 KiB: service.middleware.BodyLimit
         try:
             form = parse_qs(raw.decode("utf-8", "replace"), keep_blank_values=True,
@@ -44,18 +48,34 @@ def router(app, settings) -> APIRouter:
             return Response("malformed login form", status_code=400)
         given = (form.get("token") or [""])[0]
         nxt = safe_next((form.get("next") or ["/"])[0])
-        if not given or not security.token_ok(given, settings.api_token):
-            limiter.failed(addr)
-            return _login_page(nxt, error="That is not the service's API token.", status=401)
-        resp = RedirectResponse(nxt, status_code=303)
-        resp.set_cookie(security.SESSION_COOKIE, security.make_session(settings.api_token),
-                        max_age=security.SESSION_SECONDS, path="/", httponly=True,
-                        samesite="strict", secure=request.url.scheme == "https")
-        return resp
+        db = request.app.state.db
+        if given and security.token_ok(given, settings.api_token):
+            cookie = security.make_session(settings.api_token)
+            expires = int(cookie.split(".", 1)[0])
+            await run_in_threadpool(sessions.create, db, security.session_id(cookie),
+                                    expires)
+            await run_in_threadpool(sessions.purge, db, settings.login_window_s)
+            resp = RedirectResponse(nxt, status_code=303)
+            resp.set_cookie(security.SESSION_COOKIE, cookie,
+                            max_age=security.SESSION_SECONDS, path="/", httponly=True,
+                            samesite="strict", secure=request.url.scheme == "https")
+            return resp
+        wait = await run_in_threadpool(
+            sessions.count_failure, db, sessions.client_address(request),
+            settings.login_max_failures, settings.login_window_s)
+        await run_in_threadpool(sessions.purge, db, settings.login_window_s)
+        if wait is not None:
+            return refuse(nxt, wait)
+        return _login_page(nxt, error="That is not the service's API token.", status=401)
 
     @r.post("/logout")
-    def logout(request: Request):
-        """Clears the session cookie; back to the login form (or home without a token)."""
+    async def logout(request: Request):
+        """Revokes the session (if its cookie is this service's) and clears the cookie;
+        back to the login form (or home without a token)."""
+        cookie = request.cookies.get(security.SESSION_COOKIE)
+        if settings.api_token and security.session_ok(cookie, settings.api_token):
+            await run_in_threadpool(sessions.revoke, request.app.state.db,
+                                    security.session_id(cookie))
         resp = RedirectResponse("/login" if settings.api_token else "/", status_code=303)
         resp.delete_cookie(security.SESSION_COOKIE, path="/", httponly=True,
                            samesite="strict", secure=request.url.scheme == "https")

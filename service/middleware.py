@@ -1,12 +1,17 @@
 """Pure ASGI middleware of the service, outermost first (design.md "Security"):
 
+- `Forwarded`: only with WETDEM_FORWARDED_ALLOW_IPS set, and only for a peer it names,
+  the client address and scheme come from X-Forwarded-For and X-Forwarded-Proto
+  (uvicorn's ProxyHeadersMiddleware); otherwise no proxy header is believed (`wetdem
+  serve` starts uvicorn with its own proxy-header handling off).
 - `BodyLimit`: counts the bytes of the `http.request` messages as they arrive (chunked
   bodies included) and answers 413 as soon as the total passes the limit of the path's
   prefix, without reading the rest; a `Content-Length` over the limit is answered before
   anything is read.
 - `Guard`: the Host check (no DNS rebinding on a tokenless bind), the worker token on
-  /v1/worker/ (security.worker_gate), the token (bearer or session cookie) and the
-  Origin check of cookie-authenticated state-changing requests.
+  /v1/worker/ (security.worker_gate), the token (bearer, or a session cookie that is
+  signed, unexpired and not revoked in the database: service.sessions) and the Origin
+  check of cookie-authenticated state-changing requests.
 - `JsonGuard`: a JSON body (already bounded by BodyLimit) is checked by
   `service.jsonbody` — depth, non-finite numbers, lone surrogates — and refused with a
   422 naming the place before FastAPI parses it; an accepted body is replayed as is.
@@ -14,10 +19,11 @@
 
 from urllib.parse import quote
 
+from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import Headers
 from starlette.responses import JSONResponse, RedirectResponse
 
-from . import jsonbody, security
+from . import jsonbody, security, sessions
 
 BODY_METHODS = ("POST", "PUT", "PATCH", "DELETE")
 
@@ -86,6 +92,20 @@ class BodyLimit:
             await _too_large(limit)(scope, receive, send)
 
 
+class Forwarded:
+    """`trusted`: WETDEM_FORWARDED_ALLOW_IPS (None: pass requests on untouched)."""
+
+    def __init__(self, app, trusted=None):
+        if trusted:
+            from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
+
+            app = ProxyHeadersMiddleware(app, trusted_hosts=trusted)
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        await self.app(scope, receive, send)
+
+
 class Guard:
     """Host (tokenless), token, Origin; `settings` gives the token."""
 
@@ -110,6 +130,10 @@ class Guard:
         if gate == "worker":
             return await self.app(scope, receive, send)
         auth = security.authenticate(scope["path"], headers, token)
+        if auth == "cookie":            # signed and unexpired: is it still live?
+            sid = security.session_id(security.session_cookie(headers))
+            if not await run_in_threadpool(sessions.alive, scope["app"].state.db, sid):
+                auth = None
         if auth is None:
             if scope["method"] == "GET" and "text/html" in headers.get("accept", ""):
                 target = scope["path"]

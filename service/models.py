@@ -150,3 +150,24 @@ class IdempotencyKey(Base):
     created_at: Mapped[float] = mapped_column(Float)
     __table_args__ = (UniqueConstraint("route", "key", name="uq_idempotency_route_key"),
                       Index("ix_idempotency_created", "created_at"))
+
+
+class LoginSession(Base):
+    """A signed-in browser: the SHA-256 of its session id (the cookie holds the id);
+    POST /logout sets revoked_at, and then no service process accepts the cookie."""
+
+    __tablename__ = "login_sessions"
+    id_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    expires_at: Mapped[float] = mapped_column(Float, index=True)
+    revoked_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class LoginFailure(Base):
+    """Wrong logins of one client address in its current window (from window_start,
+    login_window_s long), counted by one atomic upsert."""
+
+    __tablename__ = "login_failures"
+    address: Mapped[str] = mapped_column(String(100), primary_key=True)
+    window_start: Mapped[float] = mapped_column(Float, index=True)
+    failures: Mapped[int] = mapped_column(Integer)

@@ -1,15 +1,19 @@
-"""Access control (design.md "Security").
+"""Access control (design.md "Security"): the pure checks; the session and login-limit
+rows they rely on live in service/sessions.py.
 
 The service binds to 127.0.0.1 by default; on any other address it refuses to start
 without WETDEM_API_TOKEN. With a token set, every request but /healthz (and the login
 form) needs it: `Authorization: Bearer <token>` for the API and the CLI, compared in
 constant time, or — for the HTML pages and the page's own requests — a session cookie
-(HttpOnly, SameSite=Strict) that the login form sets after checking the token.
+(HttpOnly, SameSite=Strict) that the login form sets after checking the token. The cookie
+is `<expires>.<session id>.<signature>`, signed with a key derived from the token; the
+session id must also be live in the database (POST /logout revokes it).
 """
 
 import hashlib
 import hmac
 import ipaddress
+import secrets
 import time
 
 SESSION_COOKIE = "wetdem_session"
@@ -53,22 +57,29 @@ def _sign(token: str, payload: str) -> str:
     return hmac.new(key, payload.encode(), hashlib.sha256).hexdigest()
 
 
-def make_session(token: str, now: float | None = None) -> str:
+def make_session(token: str, now: float | None = None, sid: str | None = None) -> str:
+    """A signed cookie value for session `sid` (a fresh random id if None)."""
     expires = int((now or time.time()) + SESSION_SECONDS)
-    return f"{expires}.{_sign(token, str(expires))}"
+    sid = sid or secrets.token_urlsafe(24)
+    return f"{expires}.{sid}.{_sign(token, f'{expires}.{sid}')}"
+
+
+def session_id(cookie: str | None) -> str | None:
+    """The session id of a well-formed cookie value (its signature unchecked)."""
+    parts = (cookie or "").split(".")
+    return parts[1] if len(parts) == 3 and parts[1] else None
 
 
 def session_ok(cookie: str | None, token: str, now: float | None = None) -> bool:
-    if not cookie or "." not in cookie:
+    """Signed with this token and not expired (whether it is revoked is the database's)."""
+    parts = (cookie or "").split(".")
+    if (len(parts) != 3 or not (parts[0].isascii() and parts[0].isdigit())
+            or len(parts[0]) > 12 or not 0 < len(parts[1]) <= 64):
         return False
-    expires, sig = cookie.split(".", 1)
-    if not expires.isdigit() or int(expires) < (now or time.time()):
+    expires, sid, sig = parts
+    if int(expires) < (now or time.time()):
         return False
-    return hmac.compare_digest(sig, _sign(token, expires))
-
-
-def authorized(request, token: str | None) -> bool:
-    return authenticate(request.url.path, request.headers, token) is not None
+    return hmac.compare_digest(sig.encode(), _sign(token, f"{expires}.{sid}").encode())
 
 
 def _cookie(headers, name):
@@ -77,9 +88,14 @@ def _cookie(headers, name):
     return cookie_parser(headers.get("cookie", "")).get(name)
 
 
+def session_cookie(headers) -> str | None:
+    return _cookie(headers, SESSION_COOKIE)
+
+
 def authenticate(path, headers, token: str | None):
     """How a request is let in: "none" (no token set), "bearer", "open" (/healthz,
-    /login, /logout: the cookie grants nothing there), "cookie", or None (refused)."""
+    /login, /logout: the cookie grants nothing there), "cookie" (a signed, unexpired
+    cookie: the caller still asks the database whether it was revoked), or None."""
     if not token:
         return "none"
     if token_ok(bearer(headers.get("authorization")), token):
@@ -130,40 +146,6 @@ def origin_problem(scope, headers, auth) -> str | None:
         return (f"cross-site request refused: Origin {source[:200]!r} is not this "
                 f"service's origin")
     return None
-
-
-class LoginLimiter:
-    """Wrong logins per client address: past `max_failures` within `window` seconds,
-    refuse (429) until the oldest of them is `window` old. In memory, per process."""
-
-    MAX_ADDRESSES = 10_000
-
-    def __init__(self, max_failures=10, window=60.0):
-        self.max_failures, self.window = max_failures, window
-        self.failures = {}      # address → failure times, oldest first
-
-    def _recent(self, addr, now):
-        times = [t for t in self.failures.get(addr, ()) if now - t < self.window]
-        if times:
-            self.failures[addr] = times
-        else:
-            self.failures.pop(addr, None)
-        return times
-
-    def retry_after(self, addr, now=None) -> float | None:
-        """Seconds to wait, or None if this address may try now."""
-        now = time.time() if now is None else now
-        times = self._recent(addr, now)
-        if len(times) < self.max_failures:
-            return None
-        return max(times[-self.max_failures] + self.window - now, 0.001)
-
-    def failed(self, addr, now=None):
-        now = time.time() if now is None else now
-        if len(self.failures) >= self.MAX_ADDRESSES:
-            for a in list(self.failures):
-                self._recent(a, now)
-        self.failures.setdefault(addr, []).append(now)
 
 
 WORKER_PREFIX = "/v1/worker/"

@@ -47,7 +47,10 @@ def serve(settings: Settings, host: str, port: int, log_level: str = "info"):
 
     check_tokens(host, settings.api_token, settings.worker_token)
     settings.ensure_dirs()
-    uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level)
+    # proxy headers are the app's (service.middleware.Forwarded, by
+    # WETDEM_FORWARDED_ALLOW_IPS): uvicorn's own would believe any loopback client
+    uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level,
+                proxy_headers=False)
 
 
 def start_workers(settings: Settings, concurrency: int, burst: bool = False, env=None):

@@ -4,6 +4,7 @@
 environment finds the service's queue and results.
 """
 
+import ipaddress
 from functools import cached_property
 from pathlib import Path
 
@@ -84,6 +85,28 @@ class Settings(BaseSettings):
             raise ValueError("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set "
                              "a real token, or unset the variable on a loopback bind")
         return v
+
+    forwarded_allow_ips: str | None = Field(
+        None, description="proxies whose X-Forwarded-For and X-Forwarded-Proto are "
+                          "believed: comma-separated addresses or networks, or *; unset: "
+                          "no proxy header is believed")
+
+    @field_validator("forwarded_allow_ips")
+    @classmethod
+    def _forwarded_ips(cls, v):
+        if v is None:
+            return v
+        if v.strip() == "*":
+            return "*"
+        entries = [e.strip() for e in v.split(",")]
+        for e in entries:
+            try:
+                ipaddress.ip_network(e, strict=False) if "/" in e else ipaddress.ip_address(e)
+            except ValueError:
+                raise ValueError(f"WETDEM_FORWARDED_ALLOW_IPS: {e!r} is not an IP address or "
+                                 f"network (give the proxies' addresses, comma-separated, "
+                                 f"or *)") from None
+        return ",".join(entries)
 
     @cached_property
     def sqlalchemy_url(self) -> str:

@@ -62,8 +62,11 @@ class Service:
     def start(self):
         self.log = open(self.data_dir / f"server-{time.time():.0f}.log", "ab")
         self.server = subprocess.Popen(
+            # as `wetdem serve` runs it: proxy headers are the app's (by
+            # WETDEM_FORWARDED_ALLOW_IPS), uvicorn's own would believe any loopback client
             [sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app",
-             "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
+             "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning",
+             "--no-proxy-headers"],
             cwd=ROOT, env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 30
         while time.time() < deadline:

@@ -135,13 +135,17 @@ def test_wrong_logins_are_rate_limited_per_address(tmp_path):
             assert set(codes) == {401, 429}
             # at most 10 failures let through per 3 s window, however slow the machine
             assert codes.count(401) <= 10 * (1 + int(elapsed / 3))
-            r = c.post("/login", content=f"token={TOKEN}".encode(), headers=FORM)
-            assert r.status_code == 429            # even the right token, until it lapses
+            # (a window may have lapsed at the very end: at most 10 more 401s)
+            r = next(r for r in (c.post("/login", content=b"token=wrong", headers=FORM)
+                                 for _ in range(11)) if r.status_code == 429)
             wait = int(r.headers["retry-after"])
             assert 1 <= wait <= 3 and "try again in" in r.text
-            time.sleep(wait + 0.2)
+            # the right token signs in all the same (only wrong ones are refused)
             r = c.post("/login", content=f"token={TOKEN}".encode(), headers=FORM)
             assert r.status_code == 303 and "wetdem_session" in c.cookies
+            time.sleep(wait + 0.2)
+            r = c.post("/login", content=b"token=wrong", headers=FORM)
+            assert r.status_code == 401           # the window lapsed
     finally:
         svc.stop()
 
@@ -165,7 +169,7 @@ def test_a_blank_token_refuses_to_start(tmp_path, token):
     assert p.returncode != 0 and "WETDEM_API_TOKEN is blank" in p.stderr
 
 
-def test_host_names_of_the_loopback_and_the_login_limiter():
+def test_host_names_of_the_loopback():
     from service import security
 
     for host in ("127.0.0.1", "127.0.0.1:8000", "localhost", "LOCALHOST:1", "[::1]",
@@ -174,10 +178,3 @@ def test_host_names_of_the_loopback_and_the_login_limiter():
     for host in (None, "", ":8000", "evil.example", "localhost.evil.example:80",
                  "[::2]:80", "10.0.0.1", "0.0.0.0:8000", "127.0.0.1@evil.example"):
         assert not security.host_is_loopback(host), host
-    lim = security.LoginLimiter(max_failures=3, window=10.0)
-    for t in (0.0, 1.0, 2.0):
-        assert lim.retry_after("a", now=t) is None
-        lim.failed("a", now=t)
-    assert lim.retry_after("a", now=2.5) == pytest.approx(7.5)   # until the first is 10 s old
-    assert lim.retry_after("b", now=2.5) is None                 # per address
-    assert lim.retry_after("a", now=10.01) is None
