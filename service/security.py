@@ -172,13 +172,19 @@ def worker_gate(path, headers, worker_token, api_token=None):
 
 def check_tokens(host: str, token: str | None, worker_token: str | None):
     """check_bind, and the worker token's rules: needed on a non-loopback bind, and not
-    the API token."""
+    the API token (not even with other whitespace around it)."""
     check_bind(host, token)
     if not is_loopback(host) and not worker_token:
         raise InsecureBind(
             f"refusing to listen on {host}: set WETDEM_WORKER_TOKEN (the workers' token "
             f"for the /v1/worker/ routes) to serve workers beyond this machine, or bind "
             f"to 127.0.0.1")
-    if worker_token and token and token_ok(worker_token, token):
-        raise InsecureBind("WETDEM_WORKER_TOKEN must differ from WETDEM_API_TOKEN (the "
-                           "worker token opens only the worker routes)")
+    if worker_token and token and same_token(worker_token, token):
+        raise InsecureBind("WETDEM_WORKER_TOKEN must differ from WETDEM_API_TOKEN (compared "
+                           "without surrounding whitespace; the worker token opens only the "
+                           "worker routes)")
+
+
+def same_token(a: str, b: str) -> bool:
+    """Equal once surrounding whitespace is stripped (so "t" and "t\\n" are one token)."""
+    return hmac.compare_digest(a.strip().encode(), b.strip().encode())

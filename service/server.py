@@ -2,7 +2,8 @@
 
 The service never imports `worker` (design.md): workers are started as processes,
 `python -m worker …`. They reach the service as remote workers do: WETDEM_URL and
-WETDEM_WORKER_TOKEN only (no database URL), each with its own data directory.
+WETDEM_WORKER_TOKEN only (no API token, no database URL), each with its own data
+directory.
 """
 
 import os
@@ -13,26 +14,23 @@ import sys
 from .settings import Settings
 
 
-def settings_env(settings: Settings) -> dict:
-    """The environment that gives a child process the same settings."""
-    env = dict(os.environ)
-    env["WETDEM_DATA_DIR"] = str(settings.data_dir.resolve())
-    if settings.database_url:
-        env["WETDEM_DATABASE_URL"] = settings.database_url
-    if settings.api_token:
-        env["WETDEM_API_TOKEN"] = settings.api_token
-    for name in ("lease_seconds", "heartbeat_seconds", "max_attempts", "max_particles",
-                 "max_ramp_levels", "max_wetting_stresses", "max_particle_steps",
-                 "job_wall_seconds"):
-        env[f"WETDEM_{name.upper()}"] = str(getattr(settings, name))
-    return env
+# what a worker reads of WETDEM_*: its service, its token, its own files and niceness,
+# the engine's budget and identity; the API token, the database URL and every other
+# service setting stay with the service
+WORKER_VARIABLES = ("WETDEM_URL", "WETDEM_WORKER_TOKEN", "WETDEM_DATA_DIR",
+                    "WETDEM_WORKER_NICE", "WETDEM_LEASE_SECONDS", "WETDEM_HEARTBEAT_SECONDS",
+                    "WETDEM_ENGINE_IDENTITY", "WETDEM_MAX_PARTICLES", "WETDEM_MAX_RAMP_LEVELS",
+                    "WETDEM_MAX_WETTING_STRESSES", "WETDEM_MAX_PARTICLE_STEPS")
 
 
 def worker_env(settings: Settings, url: str, data_dir) -> dict:
     """The environment of a worker of this service: its URL and worker token, its own
-    data directory, and no database URL."""
-    env = {k: v for k, v in os.environ.items() if k != "WETDEM_DATABASE_URL"}
+    data directory, and of the other WETDEM_* variables only WORKER_VARIABLES (no API
+    token, no database URL)."""
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith("WETDEM_") or k in WORKER_VARIABLES}
     env.update(WETDEM_URL=url, WETDEM_DATA_DIR=str(data_dir))
+    env.pop("WETDEM_WORKER_TOKEN", None)
     if settings.worker_token:
         env["WETDEM_WORKER_TOKEN"] = settings.worker_token
     return env
@@ -53,12 +51,13 @@ def serve(settings: Settings, host: str, port: int, log_level: str = "info"):
                 proxy_headers=False)
 
 
-def start_workers(settings: Settings, concurrency: int, burst: bool = False, env=None):
-    """Start one worker supervisor process with `concurrency` job slots."""
+def start_workers(concurrency: int, env: dict, burst: bool = False):
+    """Start one worker supervisor process with `concurrency` job slots (env: from
+    worker_env)."""
     cmd = [sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
     if burst:
         cmd.append("--burst")
-    return subprocess.Popen(cmd, env=env if env is not None else settings_env(settings))
+    return subprocess.Popen(cmd, env=env)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0):
@@ -90,7 +89,7 @@ def up(settings: Settings, host: str, port: int, workers: int):
         local = f"[{local}]"
     env = worker_env(settings, f"http://{local}:{port}",
                      (settings.data_dir / "worker").resolve())
-    proc = start_workers(settings, workers, env=env)
+    proc = start_workers(workers, env)
     # uvicorn handles SIGTERM, then re-raises it with this handler back in place: make
     # that an exit through `finally`, so the workers are stopped (their jobs released)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))

@@ -8,7 +8,7 @@ import ipaddress
 from functools import cached_property
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -80,10 +80,15 @@ class Settings(BaseSettings):
 
     @field_validator("worker_token")
     @classmethod
-    def _worker_token_not_blank(cls, v):
+    def _worker_token_not_blank(cls, v, info: ValidationInfo):
         if v is not None and not v.strip():
             raise ValueError("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set "
                              "a real token, or unset the variable on a loopback bind")
+        api = info.data.get("api_token")
+        if v is not None and api is not None and v.strip() == api.strip():
+            raise ValueError("WETDEM_WORKER_TOKEN must differ from WETDEM_API_TOKEN "
+                             "(compared without surrounding whitespace): the worker token "
+                             "opens only the worker routes")
         return v
 
     forwarded_allow_ips: str | None = Field(
