@@ -18,9 +18,14 @@ import pytest
 
 import engine
 from service.cli.slurm import render_script, walltime_seconds
+from service.cli.slurm_script import exports
 from service_harness import ROOT, Service, medium_spec, tiny_spec
 
 TOKEN = "wt-" + "5f3c9e1a" * 4  # the workers' token in the submitting environment
+API_TOKEN = "api-" + "7d0b4c2e" * 4  # the submitter's API token: it must stay there
+SHELL_SECRETS = {"WETDEM_API_TOKEN": API_TOKEN,
+                 "WETDEM_DATABASE_URL": "postgresql+psycopg://u:dbpass-9c1e@db/wetdem",
+                 "AWS_SECRET_ACCESS_KEY": "aws-" + "e1f2" * 6}
 NAME = f"wetdem-test-{os.getpid()}"  # this session's arrays only
 
 
@@ -62,10 +67,11 @@ def service(tmp_path, slurm):
 
 
 def submit_env(service):
-    """The submitting shell: the service's URL and the worker token, no database URL."""
+    """The submitting shell: the service's URL and the worker token, and secrets that
+    must not reach the tasks (an API token, a database URL, a cloud key)."""
     env = {k: v for k, v in service.env.items()
            if k not in ("WETDEM_DATABASE_URL", "WETDEM_API_TOKEN", "WETDEM_DATA_DIR")}
-    env.update(WETDEM_URL=service.url, WETDEM_WORKER_TOKEN=TOKEN)
+    env.update(WETDEM_URL=service.url, WETDEM_WORKER_TOKEN=TOKEN, **SHELL_SECRETS)
     return env
 
 
@@ -107,10 +113,15 @@ def wait_tasks(array, states, timeout=60, count=None):
         time.sleep(0.3)
 
 
+def environ_of(pid):
+    """A process's environment, from /proc."""
+    entries = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+    return dict(e.decode().split("=", 1) for e in entries if b"=" in e)
+
+
 def slurm_job_of(pid):
     """The SLURM_JOB_ID in a process's environment (the task that runs it)."""
-    env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-    return next(e.split(b"=", 1)[1].decode() for e in env if e.startswith(b"SLURM_JOB_ID="))
+    return environ_of(pid)["SLURM_JOB_ID"]
 
 
 # ------------------------------------------------------------------ the script
@@ -127,15 +138,18 @@ def test_the_script_holds_the_array_directives_and_the_worker_but_no_token(tmp_p
     directives = re.findall(r"^#SBATCH (\S+)$", text, re.M)
     assert directives == [
         "--job-name=wetdem-worker", "--array=0-2", "--nodes=1", "--ntasks=1",
-        "--cpus-per-task=4", "--time=02:00:00", "--signal=B:TERM@300", "--export=ALL",
+        "--cpus-per-task=4", "--time=02:00:00", "--signal=B:TERM@300",
+        "--export=WETDEM_URL,WETDEM_WORKER_TOKEN,PATH,HOME",
         "--chdir=/home/u/.wetdem/slurm/x", "--output=/home/u/.wetdem/slurm/x/task-%A_%a.out",
         "--partition=short"]
+    assert "ALL" not in text and "PYTHONPATH" not in text
     assert text.startswith("#!/bin/bash\n")
     assert "\n/opt/wetdem/bin/python3 -m service.cli worker --concurrency 4 --burst &\n" \
         in text
     assert "\nexport WETDEM_URL=http://head:8000\n" in text
     assert "# also given to sbatch: --qos=long" in text
-    assert "TOKEN" not in text.replace("WETDEM_WORKER_TOKEN with it", "")
+    # the token's name only: in the header and the --export list, never a value
+    assert text.count("TOKEN") == text.count("WETDEM_WORKER_TOKEN") == 2
     assert "WETDEM_DATA_DIR=\"$scratch\"" in text and "mktemp -d" in text
     (tmp_path / "s.sh").write_text(text)
     assert subprocess.run(["bash", "-n", str(tmp_path / "s.sh")]).returncode == 0
@@ -143,6 +157,13 @@ def test_the_script_holds_the_array_directives_and_the_worker_but_no_token(tmp_p
     text = render(burst=False, data_dir=Path("/scratch/my dir"))
     assert "--partition" not in text and "--burst" not in text
     assert "export WETDEM_DATA_DIR='/scratch/my dir'" in text and "mktemp" not in text
+    # VIRTUAL_ENV where the submitter has it; a checkout's code on the tasks' PYTHONPATH
+    text = render(export=exports({"VIRTUAL_ENV": "/opt/wetdem", "WETDEM_API_TOKEN": "x"}),
+                  pythonpath=Path("/src/wet dem"))
+    assert re.findall(r"^#SBATCH --export=(\S+)$", text, re.M) == [
+        "WETDEM_URL,WETDEM_WORKER_TOKEN,PATH,HOME,VIRTUAL_ENV"]
+    assert "\nexport PYTHONPATH='/src/wet dem'\n" in text
+    assert exports({}) == "WETDEM_URL,WETDEM_WORKER_TOKEN,PATH,HOME"
 
 
 @pytest.mark.parametrize("handler, status", [("sys.exit(7)", 7), (None, 143)])
@@ -175,7 +196,8 @@ def test_walltimes_and_bad_options_are_refused_before_anything_is_written(tmp_pa
     for bad in ("90", "1:30", "00:00:30", "01:60:00", "x"):
         with pytest.raises(ValueError):
             walltime_seconds(bad)
-    env = dict(os.environ, WETDEM_URL="http://head:8000", WETDEM_WORKER_TOKEN=TOKEN)
+    env = dict(os.environ, WETDEM_URL="http://head:8000", WETDEM_WORKER_TOKEN=TOKEN,
+               WETDEM_API_TOKEN=API_TOKEN)
     base = ["slurm", "submit", "--workers", "2", "--cpus-per-task", "1",
             "--dir", str(tmp_path / "d")]
     cases = [(["--time", "1:00"], {}, "--time must be HH:MM:SS"),
@@ -184,10 +206,26 @@ def test_walltimes_and_bad_options_are_refused_before_anything_is_written(tmp_pa
              (["--time", "00:05:00", "--partition", "a\n#SBATCH --x"], {}, "--partition"),
              (["--time", "00:05:00"], {"WETDEM_WORKER_TOKEN": "  "}, "is blank"),
              (["--time", "00:05:00", f"--sbatch-arg=--comment={TOKEN}"], {},
-              "holds the worker token")]
+              "an --sbatch-arg holds the worker token"),
+             (["--time", "00:05:00", f"--sbatch-arg=--comment={API_TOKEN}"], {},
+              "an --sbatch-arg holds the API token (WETDEM_API_TOKEN)"),
+             (["--time", "00:05:00", "--sbatch-arg", f"--job-name=x{API_TOKEN}"], {},
+              "an --sbatch-arg holds the API token"),
+             (["--time", "00:05:00", "--url", f"http://u:{API_TOKEN}@head:8000"], {},
+              "--url (or WETDEM_URL) holds the API token"),
+             (["--time", "00:05:00"], {"WETDEM_URL": f"http://head:8000/?t={TOKEN}"},
+              "--url (or WETDEM_URL) holds the worker token"),
+             (["--time", "00:05:00", "--sbatch-arg=--export=ALL"], {},
+              "--sbatch-arg '--export': the script exports exactly"),
+             (["--time", "00:05:00"], {"WETDEM_WORKER_TOKEN": API_TOKEN + "\n"},
+              "WETDEM_WORKER_TOKEN is WETDEM_API_TOKEN"),
+             (["--time", "00:05:00", "--job-name", API_TOKEN.replace("-", "_")],
+              {"WETDEM_API_TOKEN": API_TOKEN.replace("-", "_")},
+              "a token would be written into the script")]
     for args, extra, message in cases:
         p = wetdem(*base, *args, env={**env, **extra})
         assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
+        assert API_TOKEN not in p.stdout and TOKEN not in p.stdout
     assert not (tmp_path / "d").exists()
 
 
@@ -259,6 +297,11 @@ def test_a_task_cancelled_mid_job_hands_it_to_the_other_task_which_resumes_it(
     at_cancel = job["progress"]
     first = next(e["actor"] for e in job["events"] if e["event"] == "claimed")
     victim = slurm_job_of(int(first.rsplit(":", 1)[1]))
+    # the task's worker got the worker token and none of the shell's other secrets
+    env = environ_of(int(first.rsplit(":", 1)[1]))
+    assert env["WETDEM_WORKER_TOKEN"] == TOKEN and env["WETDEM_URL"] == service.url
+    assert not set(SHELL_SECRETS) & set(env), sorted(env)
+    assert not any(v in "\0".join(env.values()) for v in SHELL_SECRETS.values())
     task = next(r for r in ls(sub["job_id"]) if r["raw_job_id"] == victim)
     p = wetdem("slurm", "cancel", "--job-name", NAME, task["job_id"])
     assert p.returncode == 0, p.stderr

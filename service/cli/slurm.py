@@ -1,11 +1,12 @@
 """`wetdem slurm submit|ls|cancel`: workers as a Slurm job array.
 
-`submit` writes an sbatch script (render_script, a pure function) into a private
-directory (0700; the script 0600) and submits it: N array tasks, each one
+`submit` writes an sbatch script (service/cli/slurm_script.py, a pure rendering) into a
+private directory (0700; the script 0600) and submits it: N array tasks, each one
 `wetdem worker --concurrency C [--burst]` of this same installation (the absolute path
-of this interpreter) against the service of WETDEM_URL. The worker token is never in
-the script: sbatch passes the submitting environment to the tasks (--export=ALL), and
-WETDEM_WORKER_TOKEN travels there. Before the walltime Slurm sends SIGTERM to the task's
+of this interpreter) against the service of WETDEM_URL. The tasks get only
+WETDEM_URL, WETDEM_WORKER_TOKEN, PATH and HOME (and VIRTUAL_ENV) of the submitting
+environment (--export, never ALL); no token is in the script, and a token in --url or
+an --sbatch-arg is refused. Before the walltime Slurm sends SIGTERM to the task's
 shell (--signal=B:TERM@margin), which hands it to the worker: the worker ends its job
 processes, hands their checkpoints back and releases the jobs, and another worker
 resumes them. `scancel` does the same (SIGTERM to every process of the task).
@@ -26,98 +27,20 @@ import typer
 
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_NOT_FOUND, EXIT_UNREACHABLE, err
 from .common import JsonOption, print_json
+from .slurm_script import (DEFAULT_STOP_S, JOB_NAME, default_stop_before, exports,
+                           render_script, source_root, walltime_seconds)
 from .tables import table
 
 app = typer.Typer(no_args_is_help=True, help="Workers as a Slurm job array.")
 
-JOB_NAME = "wetdem-worker"
 DEFAULT_DIR = Path("~/.wetdem/slurm")
-DEFAULT_STOP_S = 120
 ACTIVE = ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUEUED",
           "RESIZING", "SIGNALING", "STAGE_OUT", "STOPPED", "RESV_DEL_HOLD",
           "REQUEUE_HOLD", "REQUEUE_FED", "SPECIAL_EXIT")
 JOB_ID = re.compile(r"^[0-9]+(_[0-9]+)?$")
-WALLTIME = re.compile(r"^(?:([0-9]+)-)?([0-9]{1,3}):([0-5][0-9]):([0-5][0-9])$")
 SQUEUE_FIELDS = ("job_id", "raw_job_id", "array_job_id", "task_id", "state", "elapsed",
                  "time_limit", "node", "reason", "name")
 SQUEUE_FORMAT = "|".join(("%i", "%A", "%F", "%K", "%T", "%M", "%l", "%N", "%r", "%j"))
-
-
-HEADER = """\
-# wetdem workers on Slurm, written by `wetdem slurm submit`. The worker token is not
-# in this file: sbatch passes the submitting environment (--export=ALL) and
-# WETDEM_WORKER_TOKEN with it. Before the walltime Slurm sends SIGTERM to this shell,
-# which hands it to the worker: it releases its jobs, which resume elsewhere from
-# their checkpoints.""".splitlines()
-TAIL = """\
-pid=$!
-stop() {
-    signalled=1
-    echo "$(date -u +%FT%TZ) SIG$1: stopping the worker; it releases its jobs" >&2
-    kill -TERM "$pid" 2>/dev/null
-}
-trap 'stop TERM' TERM
-trap 'stop INT' INT
-while :; do  # a trapped signal ends `wait` early: then wait on for the worker's status
-    signalled=0
-    wait "$pid"; rc=$?
-    [ "$signalled" = 1 ] || break
-done
-[ -n "$scratch" ] && rm -rf "$scratch"
-exit $rc""".splitlines()
-
-
-def walltime_seconds(text):
-    """[D-]HH:MM:SS as seconds; ValueError naming the form otherwise."""
-    m = WALLTIME.match(text.strip())
-    if not m:
-        raise ValueError(f"--time must be HH:MM:SS or D-HH:MM:SS, got {text!r}")
-    days, h, mi, s = (int(g) if g else 0 for g in m.groups())
-    total = ((days * 24 + h) * 60 + mi) * 60 + s
-    if total < 60:
-        raise ValueError(f"--time {text!r} is under a minute (Slurm counts minutes)")
-    return total
-
-
-def default_stop_before(walltime_s):
-    """The SIGTERM margin: DEFAULT_STOP_S, or half the walltime if that is shorter."""
-    return min(DEFAULT_STOP_S, walltime_s // 2)
-
-
-def render_script(*, python, workers, cpus_per_task, time_limit, stop_before_s, url,
-                  directory, partition=None, burst=True, data_dir=None,
-                  job_name=JOB_NAME, extra_args=()):
-    """The sbatch script of a worker array, as text. Pure: names no secret (the worker
-    token reaches the tasks through the environment sbatch exports), reads nothing.
-
-    python: the interpreter whose `-m service.cli worker` the tasks run; directory: where
-    the tasks start and write their logs (task-<array>_<task>.out); data_dir: the
-    workers' WETDEM_DATA_DIR (default: a fresh directory per task under $TMPDIR,
-    removed when the task ends); extra_args: the sbatch arguments given on its command
-    line too, recorded in a comment.
-    """
-    q = shlex.quote
-    directives = [f"--job-name={job_name}", f"--array=0-{workers - 1}", "--nodes=1",
-                  "--ntasks=1", f"--cpus-per-task={cpus_per_task}", f"--time={time_limit}",
-                  f"--signal=B:TERM@{stop_before_s}", "--export=ALL",
-                  f"--chdir={directory}", f"--output={directory}/task-%A_%a.out"]
-    if partition:
-        directives.append(f"--partition={partition}")
-    worker = [python, "-m", "service.cli", "worker", "--concurrency", str(cpus_per_task)]
-    if burst:
-        worker.append("--burst")
-    lines = ["#!/bin/bash", *HEADER, *(f"#SBATCH {d}" for d in directives)]
-    if extra_args:
-        lines.append("# also given to sbatch: " + shlex.join(extra_args).replace("\n", " "))
-    lines += ["set -u", f"export WETDEM_URL={q(url)}"]
-    if data_dir is None:
-        lines += ['tmp="${TMPDIR:-/tmp}"',
-                  'scratch=$(mktemp -d "$tmp/wetdem-worker-$SLURM_JOB_ID.XXXXXX")',
-                  'export WETDEM_DATA_DIR="$scratch"']
-    else:
-        lines += ["scratch=", f"export WETDEM_DATA_DIR={q(str(data_dir))}"]
-    lines += [f"{shlex.join(worker)} &", *TAIL]
-    return "\n".join(lines) + "\n"
 
 
 def private_dir(root: Path):
@@ -166,6 +89,30 @@ def reachable(url):
 def bad(text):
     err(f"error: {text}")
     raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def check_secrets(url, extra, worker_token, api_token):
+    """Refuse (exit 2) a token in --url or an --sbatch-arg (the script, Slurm's record of
+    the job and `ps` would show it), an --sbatch-arg that changes what the tasks get
+    of the environment, and a worker token that is the API token."""
+    api = api_token.strip() if api_token and api_token.strip() else None
+    worker = worker_token.strip() if worker_token and worker_token.strip() else None
+    if api and worker and api == worker:
+        bad("WETDEM_WORKER_TOKEN is WETDEM_API_TOKEN: the tasks would get the API token; "
+            "give the workers the service's worker token")
+    for name, secret in (("the API token (WETDEM_API_TOKEN)", api),
+                         ("the worker token", worker)):
+        if secret and secret in url:
+            bad(f"--url (or WETDEM_URL) holds {name}: give the service's address only "
+                f"(the workers send the worker token in a header)")
+        if secret and any(secret in a for a in extra):
+            bad(f"an --sbatch-arg holds {name}; the worker token reaches the tasks "
+                f"through their environment (and an argument would be stored in the "
+                f"job's record)")
+    for a in extra:
+        if re.match(r"^--?(export|get-user-env)\b", a.strip()):
+            bad(f"--sbatch-arg {a.split('=', 1)[0]!r}: the script exports exactly what a "
+                f"worker needs ({exports(os.environ)}); it cannot be changed")
 
 
 @app.command("submit")
@@ -224,31 +171,36 @@ def submit(
     if token is not None and not token.strip():
         bad("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set the service's "
             "worker token, or unset it for a service that needs none")
-    if token and any(token in a for a in extra):
-        bad("an --sbatch-arg holds the worker token; it reaches the tasks through the "
-            "environment (and would be stored in the job's record)")
+    check_secrets(url, extra, token, os.environ.get("WETDEM_API_TOKEN"))
     python = os.path.abspath(sys.executable)
     where = directory.expanduser().absolute()
     if re.search(r"[\s'\"\\%]", str(where)):
         bad(f"--dir {str(where)!r}: choose a path without spaces, quotes, backslashes or % "
             f"(sbatch directives and file patterns cannot hold them)")
+    export = exports(os.environ)
     kw = dict(python=python, workers=workers, cpus_per_task=cpus_per_task,
               time_limit=time_limit.strip(), stop_before_s=stop, url=url.strip(),
               partition=partition, burst=burst, job_name=job_name, extra_args=extra,
-              data_dir=data_dir.expanduser().absolute() if data_dir else None)
+              data_dir=data_dir.expanduser().absolute() if data_dir else None,
+              export=export, pythonpath=source_root())
+    probe = render_script(directory=where / "<submission>", **kw)
+    for secret in (token, os.environ.get("WETDEM_API_TOKEN")):
+        if secret and secret.strip() and secret.strip() in probe:
+            bad("a token would be written into the script (in --dir, --data-dir or "
+                "--job-name): choose names that do not hold it")
     if dry_run:
-        typer.echo(render_script(directory=where / "<submission>", **kw), nl=False)
+        typer.echo(probe, nl=False)
         return
     if not token:
         err("warning: WETDEM_WORKER_TOKEN is not set: the workers will send no token "
             "(only a service on a loopback bind without one accepts that)")
     reachable(url.strip())
     d = private_dir(where)
-    text = render_script(directory=d, **kw)
-    assert not token or token not in text  # noqa: S101 - never in the file
     script = d / "worker.sbatch"
-    write_private(script, text)
-    out = slurm(["sbatch", "--parsable", *extra, str(script)], "submit")
+    write_private(script, render_script(directory=d, **kw))
+    # --export on the command line too: it wins over an SBATCH_EXPORT of the shell
+    out = slurm(["sbatch", "--parsable", f"--export={export}", *extra, str(script)],
+                "submit")
     job_id = out.strip().split(";")[0]
     (d / "job_id").write_text(job_id + "\n")
     if as_json:
