@@ -4,10 +4,11 @@
 environment finds the service's queue and results.
 """
 
+import ipaddress
 from functools import cached_property
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -79,11 +80,38 @@ class Settings(BaseSettings):
 
     @field_validator("worker_token")
     @classmethod
-    def _worker_token_not_blank(cls, v):
+    def _worker_token_not_blank(cls, v, info: ValidationInfo):
         if v is not None and not v.strip():
             raise ValueError("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set "
                              "a real token, or unset the variable on a loopback bind")
+        api = info.data.get("api_token")
+        if v is not None and api is not None and v.strip() == api.strip():
+            raise ValueError("WETDEM_WORKER_TOKEN must differ from WETDEM_API_TOKEN "
+                             "(compared without surrounding whitespace): the worker token "
+                             "opens only the worker routes")
         return v
+
+    forwarded_allow_ips: str | None = Field(
+        None, description="proxies whose X-Forwarded-For and X-Forwarded-Proto are "
+                          "believed: comma-separated addresses or networks, or *; unset: "
+                          "no proxy header is believed")
+
+    @field_validator("forwarded_allow_ips")
+    @classmethod
+    def _forwarded_ips(cls, v):
+        if v is None:
+            return v
+        if v.strip() == "*":
+            return "*"
+        entries = [e.strip() for e in v.split(",")]
+        for e in entries:
+            try:
+                ipaddress.ip_network(e, strict=False) if "/" in e else ipaddress.ip_address(e)
+            except ValueError:
+                raise ValueError(f"WETDEM_FORWARDED_ALLOW_IPS: {e!r} is not an IP address or "
+                                 f"network (give the proxies' addresses, comma-separated, "
+                                 f"or *)") from None
+        return ",".join(entries)
 
     @cached_property
     def sqlalchemy_url(self) -> str:
