@@ -100,6 +100,10 @@ class ResultsReader:
     def __init__(self, settings):
         self.settings = settings
         self.cache = BytesLRU(settings.results_cache_bytes)
+        # HDF5 shares an open dataset between the handles of one file in a process, and
+        # refuses to open it with other access prefixes meanwhile (the gate's walk uses
+        # the default, its reads an empty one): one file's accesses take turns
+        self.locks = [threading.Lock() for _ in range(32)]
 
     def _open_file(self, path):
         from engine.h5gate import open_checked
@@ -113,6 +117,7 @@ class ResultsReader:
         from engine.h5gate import UnsafeHDF5
 
         files = []
+        lock = self.locks[hash(str(path)) % len(self.locks)]
 
         def file():
             if not files:
@@ -122,14 +127,16 @@ class ResultsReader:
         def read(h5path):
             value = self.cache.get((checksum, h5path), MISSING)
             if value is MISSING:
-                value = lazy_results.read_dataset(file(), h5path)
+                with lock:
+                    value = lazy_results.read_dataset(file(), h5path)
                 self.cache.put((checksum, h5path), value, value_bytes(value))
             return value
 
         try:
             idx = self.cache.get((checksum, None), MISSING)
             if idx is MISSING:
-                idx = lazy_results.index(file())
+                with lock:
+                    idx = lazy_results.index(file())
                 idx["summary"] = summary_check.clean(idx["summary"])
                 idx["spec"] = idx["spec"] if isinstance(idx["spec"], dict) else {}
                 size = lazy_results.index_bytes({"members": idx["tree"]}) + len(

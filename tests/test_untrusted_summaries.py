@@ -211,3 +211,27 @@ def test_stored_summaries_read_as_well_typed_values():
                '"warnings": [1, "w"], "timing": {"wall_seconds": NaN}, "new": {"k": 1}}')
     assert s == {"wetting": [{"sigma_v_mpa": 0.2, "steps": 2.0, "delta_e": None}],
                  "warnings": ["w"], "timing": {"wall_seconds": None}, "new": {"k": 1}}
+
+
+def test_concurrent_reads_of_one_file_through_the_gate(svc, honest, tmp_path):
+    # the gate's walk and its confined reads of one file in parallel requests: HDF5
+    # refuses a dataset open with other prefixes while another handle has it open
+    from concurrent.futures import ThreadPoolExecutor
+
+    import httpx
+
+    def get(route):
+        with httpx.Client(base_url=svc.url, timeout=120) as c:
+            return route, c.get(route).status_code
+
+    names = plots.plot_names(engine.results.load(honest[0]))
+    for k in range(3):     # each a file never read: every request opens it
+        path = tampered(honest[0], tmp_path / f"{k}.h5", lambda f: f.attrs.create("n", k))
+        jid, lease = claimed_job(svc)
+        assert finish(svc, jid, lease, json.dumps(honest[1]).encode(),
+                      path).status_code == 200
+        routes = [f"/v1/jobs/{jid}/plots/{n}.png" for n in names] + [
+            f"/v1/jobs/{jid}/results/{r}" for r in ("gsd", "fabric", "fractal", "wetting")]
+        with ThreadPoolExecutor(16) as pool:
+            got = list(pool.map(get, routes))
+        assert [g for g in got if g[1] != 200] == []
