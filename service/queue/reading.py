@@ -85,13 +85,14 @@ def sweep_result_rows(conn, sweep_id, fields, compression=False):
     # guarded: a stored summary of another shape (no wetting list, entries that are not
     # objects, warnings not a list) gives nulls, not an error
     if pg:
-        doc = "j.summary_json::json"
+        doc = "s.doc"     # parsed once per job (OFFSET 0: not inlined into each use)
         pick = ", ".join("w.value" + "".join(f" -> '{p}'" for p in f.split("."))
                          for f in fields)
         cols = (f"CASE WHEN w.value IS NULL THEN NULL ELSE json_build_array({pick})::text "
                 f"END AS vals, CASE WHEN json_typeof({doc} -> 'warnings') = 'array' THEN "
                 f"json_array_length({doc} -> 'warnings') END AS n_warnings")
-        source = (f"jobs j LEFT JOIN LATERAL (SELECT e.value, e.k FROM json_array_elements("
+        source = (f"jobs j CROSS JOIN LATERAL (SELECT j.summary_json::json AS doc OFFSET 0)"
+                  f" s LEFT JOIN LATERAL (SELECT e.value, e.k FROM json_array_elements("
                   f"CASE WHEN json_typeof({doc} -> 'wetting') = 'array' THEN {doc} -> "
                   f"'wetting' END) WITH ORDINALITY AS e(value, k) WHERE json_typeof(e.value)"
                   f" = 'object') w ON true")
