@@ -231,8 +231,8 @@ def wetting_of(text) -> tuple[list[dict], list[str]]:
     """(wetting entries, warnings) of a stored summary, each well typed; for the readers
     that need only those (the sweep's wide table, its flags)."""
     if isinstance(text, (str, bytes)):
-        try:
-            text = _loads(text)
+        try:   # json's own floats (NaN, 1e999 in a known key fail the model: null)
+            text = json.loads(text)
         except (ValueError, RecursionError):
             return [], []
     s = clean(text, _WettingOnly)
