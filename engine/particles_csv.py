@@ -4,6 +4,8 @@ A spec carries the CSV inline (`specimen.particles_csv`); a string is never take
 file path, so a spec cannot make the engine or the service read a file.
 """
 
+import contextlib
+import contextvars
 import math
 import re
 
@@ -48,7 +50,39 @@ def _header_problem(first):
     return msg
 
 
+_MEMO = contextvars.ContextVar("particles_csv_memo", default=None)
+
+
+@contextlib.contextmanager
+def parse_once():
+    """Within it, parse() reads each distinct text once (the jobs of a sweep share one
+    CSV): later calls get the same read-only array, or the same error."""
+    token = _MEMO.set({})
+    try:
+        yield
+    finally:
+        _MEMO.reset(token)
+
+
 def parse(text):
+    """parse_text, remembered per text inside parse_once()."""
+    memo = _MEMO.get()
+    if memo is None or not isinstance(text, str):
+        return parse_text(text)
+    hit = memo.get(text)
+    if hit is None:
+        try:
+            values = parse_text(text)
+            values.flags.writeable = False
+            hit = memo[text] = (values, None)
+        except CsvError as exc:
+            hit = memo[text] = (None, exc.problems)
+    if hit[1] is not None:
+        raise CsvError(hit[1])
+    return hit[0]
+
+
+def parse_text(text):
     """The disks of a particles CSV text as an (n, 3) float array [mm]: x, y, r.
 
     The header `x_mm,y_mm,r_mm` is required, then at least one row of three finite

@@ -74,12 +74,37 @@ class Job(Base):
     summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     reused_from: Mapped[str | None] = mapped_column(String(32), nullable=True)
     force: Mapped[bool] = mapped_column(Boolean, default=False)  # runs without the caches
+    events_dropped: Mapped[int] = mapped_column(Integer, default=0)  # worker events not kept
 
     __table_args__ = (
         Index("ix_jobs_claim", "state", "priority", "created_at"),
         Index("ix_jobs_sweep", "sweep_id"),
         Index("ix_jobs_reuse", "spec_hash", "engine_version", "state"),
     )
+
+
+class SpecText(Base):
+    """A large text of specs (an inline particles_csv), stored once by its SHA-256 and
+    referenced from experiments.spec_json as {"sha256": …} (service/queue/spec_store.py)."""
+
+    __tablename__ = "spec_texts"
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    text: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[float] = mapped_column(Float)
+
+
+class RenderLock(Base):
+    """A movie render or an export running now, by its output (`key`): held by one
+    service process (`owner`) while it renews `expires_at`; a holder that died stops
+    counting once it expires (service/queue/render_locks.py)."""
+
+    __tablename__ = "render_locks"
+    key: Mapped[str] = mapped_column(String(300), primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    owner: Mapped[str] = mapped_column(String(200))
+    pid: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    acquired_at: Mapped[float] = mapped_column(Float)
+    expires_at: Mapped[float] = mapped_column(Float, index=True)
 
 
 class StageLease(Base):

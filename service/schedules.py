@@ -171,7 +171,8 @@ def fire_due(db, settings, create_sweep_in, now=None, actor=ACTOR):
             jobs = expand(body.base, body.grid, body.zip, body.overrides,
                           max_jobs=settings.max_sweep_jobs,
                           max_particles=settings.max_particles,
-                          budget=budget_of(settings))
+                          budget=budget_of(settings),
+                          max_spec_bytes=settings.max_sweep_spec_bytes)
         except (SweepError, ValidationError) as exc:  # a template stored by an older
             error = str(exc)[:2000]                   # version no longer validates
         try:

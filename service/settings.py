@@ -41,7 +41,16 @@ class Settings(BaseSettings):
                                                 "time passes this fails")
     worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' job "
                                                           "processes (the API stays responsive)")
-    max_renders: int = Field(2, ge=1, description="movie renders running at once")
+    max_renders: int = Field(2, ge=1, description="movie renders and exports running at "
+                                                  "once, over every service process of "
+                                                  "the database")
+    render_lock_seconds: float = Field(30.0, gt=0, description="a render or export whose "
+                                       "service process stopped renewing its lock for "
+                                       "this long no longer counts (and is started "
+                                       "again on request)")
+    max_sweep_spec_bytes: int = Field(64 * 1024 ** 2, ge=1024, description="what one "
+                                      "sweep's distinct specs may store (a shared "
+                                      "particles_csv counted once)")
     stage_cache_bytes: int = Field(10 * 1024 ** 3, ge=0,
                                    description="size cap of the stage cache "
                                                "(<data_dir>/stages/); least recently "

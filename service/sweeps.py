@@ -6,13 +6,16 @@ at their dotted paths (design.md "Sweeps").
 """
 
 import copy
+import dataclasses
+import hashlib
 import itertools
 import json
 
-import dataclasses
-
 from engine import budget as work_budget
-from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+from engine import particles_csv
+from engine.spec import SpecError, canonical_json, load_spec
+
+from .queue.spec_store import stored_bytes
 
 
 class SweepError(ValueError):
@@ -65,14 +68,22 @@ def _check_axes(grid, zip_):
 
 
 def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_particles=None,
-           budget=None):
+           budget=None, max_spec_bytes=None):
     """Every job of a sweep as (params, Experiment, canonical JSON, hash), or SweepError
     naming every bad field (with the job index) before anything is stored.
 
     Every job is checked against the work budget: `budget` (an engine.budget.Budget,
     e.g. service.budget_check.budget_of(settings)); None = Budget.from_env(), the
     WETDEM_* limits the settings read. max_particles, if given, overrides its
-    max_particles."""
+    max_particles. max_spec_bytes (WETDEM_MAX_SWEEP_SPEC_BYTES) bounds what the
+    sweep's distinct specs would store (a shared particles_csv counted once). Each
+    distinct particles_csv is parsed once, whatever the number of jobs sharing it."""
+    with particles_csv.parse_once():
+        return _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget,
+                       max_spec_bytes)
+
+
+def _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget, max_spec_bytes):
     if budget is None:
         budget = work_budget.Budget.from_env()
     if max_particles is not None:
@@ -97,6 +108,7 @@ def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_part
     out, errors = [], []
     k = 0
     labels = set()
+    spec_bytes, hashes, texts = 0, set(), {}
     for oi, over in enumerate(overrides or [{}]):
         if not isinstance(over, dict):
             raise SweepError([(["body", "overrides", oi], "must be a partial spec (a table)")])
@@ -127,13 +139,28 @@ def expand(base, grid=None, zip_=None, overrides=None, max_jobs=10_000, max_part
                         errors.append((["body", "jobs", k] + (path.split(".") if path else []),
                                        msg))
                 else:
-                    out.append((params, exp, canonical_json(exp), spec_hash(exp)))
+                    js = canonical_json(exp)
+                    h = hashlib.sha256(js.encode()).hexdigest()   # engine.spec.spec_hash
+                    out.append((params, exp, js, h))
+                    if h not in hashes:
+                        hashes.add(h)
+                        spec_bytes += stored_bytes(js, exp.specimen.particles_csv, texts)
+                    if max_spec_bytes is not None and spec_bytes > max_spec_bytes:
+                        raise SweepError([(["body"], _too_many_bytes(
+                            spec_bytes, k + 1, total, max_spec_bytes))])
                 k += 1
                 if len(errors) > 50:
                     raise SweepError(errors)
     if errors:
         raise SweepError(errors)
     return out
+
+
+def _too_many_bytes(spec_bytes, k, total, limit):
+    upto = "its" if k == total else f"the first {k} of its"
+    return (f"the sweep's specs would store {spec_bytes} bytes ({upto} {total} jobs, a "
+            f"shared particles_csv counted once), more than WETDEM_MAX_SWEEP_SPEC_BYTES = "
+            f"{limit}")
 
 
 def split_label(over, oi):

@@ -22,6 +22,7 @@ The statements by role (this package re-exports every public name, so callers us
                   record_event; cancel, retry, cancel_sweep, delete_sweep
     reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
     stages.py     stage leases (the stage cache, one holder at a time)
+    spec_store.py how specs are stored and read back (a particles_csv text once)
     sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
     reading.py    jobs, events, specs and sweeps as the API and the pages read them
 """
@@ -30,9 +31,10 @@ from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUN
                      SUCCEEDED, db_now, new_id)
 from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, delete_sweep,
                         enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
-                        retry, store_experiments, waiting_by_engine)
+                        retry, waiting_by_engine)
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
-                      spec_of, sweep_counts, sweep_result_rows, sweep_results_mark)
+                      sweep_counts, sweep_result_rows, sweep_results_mark)
+from .spec_store import pack_body, spec_of, store_experiments
 from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import job_force, lease_stages, stage_leases
 from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seconds

@@ -9,24 +9,10 @@ from sqlalchemy import text
 
 from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now, new_id
 from .reuse import inflight_jobs, reusable_results
+from .spec_store import expand, store_experiments
 
 
 # ------------------------------------------------------------------ submitting
-
-
-def store_experiments(conn, specs):
-    """Insert (spec_hash, canonical JSON) pairs that are not stored yet."""
-    now = db_now(conn)
-    rows = [{"h": h, "s": s, "t": now} for h, s in specs]
-    if not rows:
-        return
-    if conn.dialect.name == "sqlite":
-        sql = ("INSERT OR IGNORE INTO experiments (spec_hash, spec_json, created_at) "
-               "VALUES (:h, :s, :t)")
-    else:
-        sql = ("INSERT INTO experiments (spec_hash, spec_json, created_at) "
-               "VALUES (:h, :s, :t) ON CONFLICT (spec_hash) DO NOTHING")
-    conn.execute(text(sql), rows)
 
 
 def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
@@ -107,8 +93,9 @@ def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
     r = conn.execute(text(sql), args).fetchone()
     if r is None:
         return None
-    spec = conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
-                        {"h": r.spec_hash}).scalar_one()
+    spec = expand(conn, conn.execute(text(
+        "SELECT spec_json FROM experiments WHERE spec_hash = :h"),
+        {"h": r.spec_hash}).scalar_one())
     _event(conn, r.id, worker, "claimed", {"attempt": r.attempts, **(detail or {})}, at=now)
     return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
             "spec_json": spec, "lease_token": token}

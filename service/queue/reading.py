@@ -1,4 +1,4 @@
-"""Reads: jobs, their events and specs, sweeps and their counts, the lean tidy rows of a
+"""Reads: jobs, their events, sweeps and their counts, the lean tidy rows of a
 sweep and the mark that says when its results changed."""
 
 import json
@@ -33,11 +33,6 @@ def job_events(conn, job_id):
                              "WHERE job_id = :id ORDER BY id"), {"id": job_id})
     return [{"at": r.at, "actor": r.actor, "event": r.event,
              "detail": json.loads(r.detail) if r.detail else None} for r in rows]
-
-
-def spec_of(conn, spec_hash):
-    return conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
-                        {"h": spec_hash}).scalar()
 
 
 SWEEP_COLUMNS = "id, name, n_jobs, varied, cancelled, created_at"

@@ -29,7 +29,8 @@ def _check_schedule(settings, cron, timezone, sweep):
             jobs = expand(body.base, body.grid, body.zip, body.overrides,
                           max_jobs=settings.max_sweep_jobs,
                           max_particles=settings.max_particles,
-                          budget=budget_of(settings))
+                          budget=budget_of(settings),
+                          max_spec_bytes=settings.max_sweep_spec_bytes)
             if len(jobs) > settings.max_queued_per_schedule:
                 errors.append((["body", "sweep"], f"the sweep has {len(jobs)} jobs, more "
                                f"than WETDEM_MAX_QUEUED_PER_SCHEDULE = "

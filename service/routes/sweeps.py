@@ -27,7 +27,8 @@ def create_sweep_in(conn, settings, body: SweepIn, jobs, schedule_id=None, actor
         "INSERT INTO sweeps (id, name, body_json, varied, n_jobs, cancelled, "
         "schedule_id, created_at) VALUES (:id, :name, :body, :varied, :n, :c, :sch, "
         ":t)"), {"id": sid, "name": body.name,
-                 "body": body_json(body.base, body.grid, body.zip, body.overrides),
+                 "body": queue.pack_body(conn, body_json(body.base, body.grid, body.zip,
+                                                          body.overrides)),
                  "varied": json.dumps(varied), "n": len(jobs), "c": False,
                  "sch": schedule_id, "t": time.time()})
     rows = queue.enqueue(conn, [{"spec_hash": h, "spec_json": js,
@@ -55,7 +56,8 @@ def router(app, settings):
             jobs = expand(body.base, body.grid, body.zip, body.overrides,
                           max_jobs=settings.max_sweep_jobs,
                           max_particles=settings.max_particles,
-                          budget=budget_of(settings))
+                          budget=budget_of(settings),
+                          max_spec_bytes=settings.max_sweep_spec_bytes)
         except SweepError as exc:
             raise unprocessable(exc.errors)
         return idempotency.run_once(
