@@ -18,6 +18,7 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Guard, JsonGuard
 from .reads import version as _version
+from .renders import Renders
 from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
@@ -90,6 +91,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
+        app.state.renders = Renders(db, settings.max_renders, settings.render_lock_seconds)
         app.state.grace_until = time.monotonic() + settings.lease_seconds
         sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds,
                           settings.job_wall_seconds, grace=settings.lease_seconds,
@@ -101,6 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         yield
         sweeper.stop.set()
         scheduler.stop.set()
+        app.state.renders.stop()
         db.dispose()
 
     app = FastAPI(title="wetdem", version=_version(), lifespan=lifespan,

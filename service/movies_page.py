@@ -3,7 +3,9 @@
 Each card holds a <video data-movie="…/movie.mp4?…"> (a GIF <img> where the browser
 cannot play H.264); `static/movie.js` asks the movie route for each in turn, shows
 "rendering" while it answers 202 and plays the movie once it answers 200, so opening
-a page starts at most one render at a time.
+a page starts at most one render at a time. The "ParaView files" link (data-export)
+works the same way: a click asks the export route until it answers 200, then downloads
+the zip.
 """
 
 from html import escape
@@ -48,6 +50,7 @@ def movies_section(job_id, result_path, version):
             f'<span class="movie-state" data-movie-state>waiting</span> · '
             f'<a href="{escape(mp4)}">MP4</a> · <a href="{escape(gif)}">GIF</a> · '
             f'<a href="/v1/jobs/{q}/export?{urlencode({"format": "vtk", **_query(group)})}"'
-            f'>ParaView files</a><code>{escape(group)}</code></figcaption></figure>')
+            f' data-export>ParaView files</a> <span class="movie-state" data-export-state>'
+            f'</span><code>{escape(group)}</code></figcaption></figure>')
     return (f'<h2>Movies</h2><div class="figures movies">{"".join(cards)}</div>'
             f'<script src="/static/movie.js?v={escape(version)}" defer></script>')

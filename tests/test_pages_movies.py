@@ -55,3 +55,37 @@ def test_job_page_plays_the_movie_once_rendered(browser, movie_job):  # noqa: F8
         watch.assert_clean()
     finally:
         context.close()
+
+
+def test_the_export_link_waits_for_the_export_then_downloads_it(browser, movie_job):  # noqa: F811
+    import zipfile
+
+    svc, jid, _ = movie_job
+    context = browser.new_context(viewport={"width": 1300, "height": 900},
+                                  accept_downloads=True)
+    watch = Watch(context)
+    try:
+        page = context.new_page()
+        asked = []
+        page.on("response", lambda r: "/export" in r.url and
+                asked.append((r.request.method, r.status)))
+        page.goto(f"{svc.url}/jobs/{jid}")
+        link = page.locator("a[data-export]")
+        assert link.count() == 1 and link.inner_text() == "ParaView files"
+        # the service answers 202 first: the page says so, asks again, then downloads
+        with page.expect_download(timeout=240_000) as dl:
+            link.click()
+            page.wait_for_function(
+                "document.querySelector('[data-export-state]').textContent"
+                " === 'preparing …' || document.querySelector('a[data-export][data-ready]')",
+                timeout=30_000)
+        download = dl.value
+        assert asked[0] == ("HEAD", 202) and ("HEAD", 200) in asked, asked
+        assert download.suggested_filename == f"{jid}_vtk_wet_0.100MPa.zip"
+        with zipfile.ZipFile(download.path()) as z:
+            assert f"{jid}/wet_0.100MPa.pvd" in z.namelist()
+        assert page.get_attribute("a[data-export]", "data-ready") == "1"
+        assert page.text_content("[data-export-state]") == ""
+        watch.assert_clean()
+    finally:
+        context.close()

@@ -1,18 +1,21 @@
 """The export and movie routes on a real service (uvicorn, a worker process, SQLite):
-zips that read back, movies rendered in a background process while the API answers,
-cached by result checksum, and the 4xx of bad queries."""
+zips that read back and movies, both written in a background process while the API
+answers (202 with Retry-After, then the file), cached by result checksum, under one
+render limit with identical requests sharing one render; and the 4xx of bad queries."""
 
 import io
 import json
 import shutil
 import subprocess
+import threading
 import time
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from service_harness import Service, tiny_spec
+from service_harness import Service, children_of, tiny_spec
 from test_exports import parse_lammps_dump, read_vtp
 
 pytestmark = pytest.mark.integration
@@ -35,10 +38,88 @@ def svc(tmp_path_factory):
     s.stop()
 
 
+def renderers(servers, what):
+    """PIDs of the `python -m engine.<what>` children of the service processes (`what`:
+    a name or a tuple of names)."""
+    names = {f"engine.{w}".encode() for w in ((what,) if isinstance(what, str) else what)}
+    out = set()
+    for server in servers:
+        for pid in children_of(server.pid):
+            try:
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if names & set(argv):
+                out.add(pid)
+    return out
+
+
+class RenderWatch(threading.Thread):
+    """Samples the renderer children of some service processes until stopped: every
+    pid seen, and the most seen at once."""
+
+    def __init__(self, servers, what):
+        super().__init__(daemon=True)
+        self.servers, self.what = servers, what
+        self.seen, self.most, self.done = set(), 0, threading.Event()
+
+    def run(self):
+        while not self.done.is_set():
+            now = renderers(self.servers, self.what)
+            self.seen |= now
+            self.most = max(self.most, len(now))
+            time.sleep(0.01)
+
+    def __exit__(self, *exc):
+        self.done.set()
+        self.join()
+
+    def __enter__(self):
+        self.start()
+        return self
+
+
+def wait_idle(s, database_url=None, timeout=60):
+    """Until no render lock is held (a render that wrote its file may be exiting)."""
+    import sqlalchemy as sa
+
+    engine = sa.create_engine(database_url or f"sqlite:///{s.data_dir / 'wetdem.db'}")
+    try:
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            with engine.connect() as c:
+                if not c.execute(sa.text("SELECT COUNT(*) FROM render_locks")).scalar():
+                    return
+            time.sleep(0.05)
+        raise TimeoutError("render locks still held")
+    finally:
+        engine.dispose()
+
+
+def fetch(s, url, params, timeout=240, state="rendering"):
+    """Poll like a client: 202 + Retry-After until 200; the API answers meanwhile. (No
+    other render holds the one slot when it starts.)"""
+    wait_idle(s)
+    first = s.get(url, params=params)
+    assert first.status_code == 202, first.text
+    assert first.headers["retry-after"] == "2" and first.json()["state"] == state
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        t0 = time.perf_counter()
+        assert s.get("/healthz").status_code == 200
+        assert time.perf_counter() - t0 < 2.0       # the work is not in this process
+        r = s.get(url, params=params)
+        if r.status_code == 200:
+            return r
+        assert r.status_code == 202, r.text
+        time.sleep(0.2)
+    raise TimeoutError(url)
+
+
 def test_vtk_and_lammps_exports_are_zips_that_read_back(svc, tmp_path):
     s, jid, _ = svc
-    r = s.get(f"/v1/jobs/{jid}/export", params={"format": "vtk"})
-    assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
+    r = fetch(s, f"/v1/jobs/{jid}/export", {"format": "vtk"})
+    assert r.headers["content-type"] == "application/zip"
     z = zipfile.ZipFile(io.BytesIO(r.content))
     names = z.namelist()
     assert f"{jid}/states.pvd" in names and f"{jid}/wet_0.100MPa.pvd" in names
@@ -56,9 +137,8 @@ def test_vtk_and_lammps_exports_are_zips_that_read_back(svc, tmp_path):
     # the same result again comes from the cache, byte for byte
     assert s.get(f"/v1/jobs/{jid}/export", params={"format": "vtk"}).content == r.content
     # one series, as a LAMMPS dump
-    r = s.get(f"/v1/jobs/{jid}/export",
-              params={"format": "lammps-dump", "stage": "wet", "sigma": 0.1})
-    assert r.status_code == 200
+    r = fetch(s, f"/v1/jobs/{jid}/export",
+              {"format": "lammps-dump", "stage": "wet", "sigma": 0.1})
     z = zipfile.ZipFile(io.BytesIO(r.content))
     assert z.namelist() == [f"{jid}/wet_0.100MPa.dump"]
     dump = parse_lammps_dump(z.read(f"{jid}/wet_0.100MPa.dump").decode())
@@ -92,22 +172,43 @@ def test_missing_snapshots_and_jobs_are_404(svc):
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "color_by"]
 
 
-def fetch_movie(s, url, params, timeout=240):
-    """Poll like a client: 202 + Retry-After until 200; the API answers meanwhile."""
-    first = s.get(url, params=params)
-    assert first.status_code == 202, first.text
-    assert first.headers["retry-after"] == "2" and first.json()["state"] == "rendering"
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        t0 = time.perf_counter()
-        assert s.get("/healthz").status_code == 200
-        assert time.perf_counter() - t0 < 2.0       # the render is not in this process
-        r = s.get(url, params=params)
-        if r.status_code == 200:
-            return r
-        assert r.status_code == 202, r.text
-        time.sleep(0.5)
-    raise TimeoutError(url)
+def test_identical_concurrent_exports_share_one_render(svc):
+    # Given six identical export requests at once (before: six engine.export processes)
+    s, jid, _ = svc
+    wait_idle(s)
+    url, params = f"/v1/jobs/{jid}/export", {"format": "lammps-dump"}
+    answers = []
+    barrier = threading.Barrier(6)
+
+    def ask():
+        barrier.wait()
+        answers.append(s.client.get(url, params=params))
+
+    with RenderWatch([s.server], "export") as watch:
+        threads = [threading.Thread(target=ask) for _ in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        # Then each is told to come back (202, Retry-After) and one process writes it
+        assert [(a.status_code, a.headers["retry-after"], a.json()["state"])
+                for a in answers] == [(202, "2", "rendering")] * 6
+        deadline = time.time() + 240
+        while (r := s.get(url, params=params)).status_code == 202:
+            assert time.time() < deadline
+            time.sleep(0.2)
+    assert r.status_code == 200, r.text
+    assert len(watch.seen) == 1 and watch.most == 1
+    z = zipfile.ZipFile(io.BytesIO(r.content))
+    assert f"{jid}/wet_0.100MPa.dump" in z.namelist()
+    # and once written it is served at once, to everyone, with no new process
+    with RenderWatch([s.server], "export") as watch:
+        again = [s.get(url, params=params) for _ in range(3)]
+    assert [a.status_code for a in again] == [200] * 3 and not watch.seen
+    assert all(a.content == r.content for a in again)
+
+
+fetch_movie = fetch
 
 
 @pytest.mark.skipif(shutil.which("ffprobe") is None, reason="ffmpeg is not installed")
@@ -138,31 +239,42 @@ def test_movie_is_rendered_in_the_background_and_cached(svc, tmp_path):
 
 
 def test_renders_beyond_the_limit_wait_their_turn(svc):
-    # Given WETDEM_MAX_RENDERS=1 and two movies asked for at once
+    # Given WETDEM_MAX_RENDERS=1 and two movies and an export asked for at once
     s, jid, _ = svc
+    wait_idle(s)
     url = f"/v1/jobs/{jid}/movie.mp4"
-    a = s.get(url, params={"sigma": 0.1, "color_by": "omega"})
-    b = s.get(url, params={"sigma": 0.1, "color_by": "speed"})
-    # Then the first renders, the second waits (202 too), and both arrive in turn
-    assert (a.status_code, a.json()["state"]) == (202, "rendering")
-    assert (b.status_code, b.json()["state"]) == (202, "queued")
-    deadline = time.time() + 240
-    pending = {"omega", "speed"}
-    while pending and time.time() < deadline:
-        for field in sorted(pending):
-            r = s.get(url, params={"sigma": 0.1, "color_by": field})
-            assert r.status_code in (200, 202), r.text
-            if r.status_code == 200:
-                assert r.content[4:8] == b"ftyp"          # an MP4 container
-                pending.discard(field)
-        time.sleep(0.5)
-    assert not pending
+    export = (f"/v1/jobs/{jid}/export", {"format": "vtk", "stage": "wet", "sigma": 0.1})
+    with RenderWatch([s.server], ("movie", "export")) as watch:
+        a = s.get(url, params={"sigma": 0.1, "color_by": "omega"})
+        b = s.get(url, params={"sigma": 0.1, "color_by": "speed"})
+        c = s.get(export[0], params=export[1])
+        # Then the first renders, the others wait (202 too), and all arrive in turn
+        assert (a.status_code, a.json()["state"]) == (202, "rendering")
+        assert (b.status_code, b.json()["state"]) == (202, "queued")
+        assert (c.status_code, c.json()["state"]) == (202, "queued")
+        assert c.headers["retry-after"] == "2"
+        deadline = time.time() + 240
+        pending = {"omega", "speed", "export"}
+        while pending and time.time() < deadline:
+            for field in sorted(pending):
+                r = (s.get(export[0], params=export[1]) if field == "export" else
+                     s.get(url, params={"sigma": 0.1, "color_by": field}))
+                assert r.status_code in (200, 202), r.text
+                if r.status_code == 200:
+                    assert r.content[:2] == b"PK" if field == "export" else \
+                        r.content[4:8] == b"ftyp"          # a zip, an MP4 container
+                    pending.discard(field)
+            time.sleep(0.2)
+        assert not pending
+    # three renders, one after the other: movies and exports share the one slot
+    assert len(watch.seen) == 3 and watch.most == 1
 
 
 def test_gif_movie(svc):
     from PIL import Image
 
     s, jid, _ = svc
+    wait_idle(s)
     r = fetch_movie(s, f"/v1/jobs/{jid}/movie.gif", {"stage": "wet", "sigma": 0.1})
     assert r.headers["content-type"] == "image/gif"
     with Image.open(io.BytesIO(r.content)) as im:

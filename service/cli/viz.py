@@ -5,7 +5,6 @@ routes)."""
 
 import io
 import sys
-import time
 import zipfile
 from pathlib import Path
 from typing import Annotated
@@ -88,6 +87,8 @@ def export(
         "--format", help="vtk (ParaView: .vtp + .pvd) or lammps-dump (OVITO)")] = "vtk",
     stage: StageOption = None,
     sigma: SigmaOption = None,
+    timeout: Annotated[float, typer.Option(
+        "--timeout", help="how long to wait for the service's export [s]")] = 3600.0,
     url: UrlOption = None,
 ):
     """Write a run's states and snapshots for ParaView (vtk) or OVITO (lammps-dump).
@@ -96,10 +97,9 @@ def export(
     (point data radius, velocity, omega, diameter_mm) and OUT/<series>_contacts.pvd (the
     contact network as lines, cell data fn, ft). lammps-dump: OUT/<series>.dump. Series:
     `states` and each snapshot group (compress, wet_<σ>MPa, reference); --stage/--sigma
-    pick one.
+    pick one. For a job of the service, the service writes the files (in the
+    background, once per result) and this waits for them.
     """
-    import httpx
-
     from engine import export as ex
 
     if format not in ex.FORMATS:
@@ -108,16 +108,11 @@ def export(
     group = _group(stage, sigma)
     path = _local(job_or_file)
     if path is None:
-        params = {"format": format}
-        if group is not None:
-            params.update(stage=stage or "wet", **({"sigma": sigma} if sigma else {}))
-        with connect(url) as c:
-            err(f"exporting job {job_or_file} on the service …")
-            # the service writes a large export while the request waits
-            resp = c._send("GET", f"/v1/jobs/{job_or_file}/export", params=params,
-                           timeout=httpx.Timeout(3600.0, connect=5.0))
+        content = _remote(job_or_file, timeout, url, "export", lambda c, wait: c.export(
+            job_or_file, format, stage=None if group is None else stage or "wet",
+            sigma=sigma if group is not None else None, timeout=timeout, on_wait=wait))
         prefix = f"{job_or_file}/"
-        with zipfile.ZipFile(io.BytesIO(resp.content)) as z:
+        with zipfile.ZipFile(io.BytesIO(content)) as z:
             names = [n for n in z.namelist() if n.startswith(prefix)]
             for n in names:
                 target = out / n[len(prefix):]
@@ -192,24 +187,34 @@ def movie(
     typer.echo(str(out))
 
 
+def _remote(job_id, timeout, url, what, fetch):
+    """fetch(client, on_wait) of a job's export or movie, saying once that the service
+    is at it; EXIT_TIMEOUT if it still is after `timeout` s."""
+    from ..client import StillRendering
+
+    told = []
+
+    def on_wait(answer):
+        if not told:
+            told.append(1)
+            err(f"the service is writing the {what} of job {job_id} …"
+                if answer.get("state") != "queued" else
+                f"the {what} of job {job_id} waits for a free renderer of the service …")
+
+    with connect(url) as c:
+        try:
+            return fetch(c, on_wait)
+        except StillRendering:
+            err(f"error: the {what} was still being written after {timeout:.0f} s")
+            raise typer.Exit(EXIT_TIMEOUT)
+
+
 def _remote_movie(job_id, out, stage, sigma, color_by, force_chains, timeout, url):
     from .common import write_atomic
 
-    params = {"stage": stage, "color_by": color_by, "force_chains": str(force_chains).lower()}
-    if sigma is not None:
-        params["sigma"] = sigma
-    route = f"/v1/jobs/{job_id}/movie{out.suffix}"
-    deadline = time.monotonic() + timeout
-    with connect(url) as c:
-        while True:
-            resp = c._send("GET", route, params=params)
-            if resp.status_code == 200:
-                break
-            if time.monotonic() > deadline:
-                err(f"error: the movie was still rendering after {timeout:.0f} s")
-                raise typer.Exit(EXIT_TIMEOUT)
-            err("the service is rendering the movie …")
-            time.sleep(float(resp.headers.get("retry-after", 2)))
-    write_atomic(out, resp.content)
-    err(f"{len(resp.content)} bytes")
+    content = _remote(job_id, timeout, url, "movie", lambda c, wait: c.movie(
+        job_id, out.suffix.lstrip("."), stage, sigma, color_by, force_chains,
+        timeout=timeout, on_wait=wait))
+    write_atomic(out, content)
+    err(f"{len(content)} bytes")
     typer.echo(str(out))

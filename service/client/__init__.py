@@ -8,6 +8,7 @@ sends.
 
 import hashlib
 import os
+import time
 import uuid
 from pathlib import Path
 from urllib.parse import quote
@@ -30,6 +31,10 @@ class Unreachable(ClientError):
 
 class BadURL(ClientError):
     pass
+
+
+class StillRendering(ClientError):
+    """An export or movie was still being written when the caller's timeout passed."""
 
 
 class APIError(ClientError):
@@ -216,6 +221,48 @@ class Client:
         """The bytes of one plot (png, svg or pdf)."""
         return self._send("GET", f"/v1/jobs/{job_id}/plots/{quote(name)}.{fmt}").content
 
+    def export(self, job_id, format="vtk", stage=None, sigma=None, timeout=3600.0,
+               on_wait=None):
+        """The zip (bytes) of a job's states and snapshots for ParaView (vtk) or OVITO
+        (lammps-dump), one series with stage (and sigma for wet). The service writes it
+        in the background: this asks again after each 202's Retry-After, calling
+        on_wait(answer) each time, for up to `timeout` s (then StillRendering)."""
+        params = {"format": format}
+        if stage is not None:
+            params["stage"] = stage
+        if sigma is not None:
+            params["sigma"] = sigma
+        return self._rendered(f"/v1/jobs/{job_id}/export", params, timeout, on_wait)
+
+    def movie(self, job_id, ext="mp4", stage="wet", sigma=None, color_by="size",
+              force_chains=False, timeout=3600.0, on_wait=None):
+        """The bytes of a movie of one snapshot series (mp4 or gif), waiting for the
+        service's render as export does."""
+        params = {"stage": stage, "color_by": color_by,
+                  "force_chains": str(bool(force_chains)).lower()}
+        if sigma is not None:
+            params["sigma"] = sigma
+        return self._rendered(f"/v1/jobs/{job_id}/movie.{ext}", params, timeout, on_wait)
+
+    def _rendered(self, path, params, timeout, on_wait):
+        deadline = time.monotonic() + timeout
+        while True:
+            resp = self._send("GET", path, params=params)
+            if resp.status_code == 200:
+                return resp.content
+            if resp.status_code != 202:
+                raise APIError(resp.status_code, f"unexpected answer to GET {path}")
+            try:
+                answer = resp.json()
+            except ValueError:
+                answer = {}
+            if time.monotonic() >= deadline:
+                raise StillRendering(f"{path} was still {answer.get('state', 'rendering')} "
+                                     f"after {timeout:g} s")
+            if on_wait is not None:
+                on_wait(answer)
+            time.sleep(min(_retry_after(resp), max(deadline - time.monotonic(), 0.05)))
+
     def download(self, job_id, out, on_chunk=None, expect_sha256=None):
         """Stream the job's HDF5 file to `out`: written as out.tmp, checked against
         `expect_sha256` if given, then renamed. Returns (path, sha256 hex, bytes).
@@ -269,6 +316,15 @@ def _check(resp):
         detail = (f"{resp.reason_phrase or 'error'} for {resp.request.url.path} (not an "
                   f"answer of the wetdem API: is {base} a wetdem service?)")
     raise APIError(resp.status_code, detail)
+
+
+def _retry_after(resp, default=2.0):
+    """The seconds of a Retry-After header, within [0.1, 60]."""
+    try:
+        wait = float(resp.headers.get("retry-after", default))
+    except ValueError:
+        wait = default
+    return min(max(wait, 0.1), 60.0) if wait == wait else default
 
 
 def _reason(exc):

@@ -1,23 +1,22 @@
 """/v1/jobs/{id}/export (ParaView/OVITO files as a zip) and /v1/jobs/{id}/movie.{mp4|gif}.
 
 Both are cached by the result's checksum under the data directory (`exports/`,
-`movies/`), so a result is exported or rendered once, and both run in child processes:
-an export is `python -m engine.export …`, which the request waits for (the serving
-process only zips its files). A movie is rendered outside the
-request-serving process: the first request starts `python -m engine.movie …` in the
-background and answers 202 with Retry-After; later requests answer 202 while it renders
-and 200 with the file once it is there (at most WETDEM_MAX_RENDERS renders run at once;
-further movies wait, 202 too). A `.rendering` marker (created exclusively, with
-the renderer's pid) keeps several requests, or several service processes, from starting
-the same render twice; a renderer that died without a movie is started again.
+`movies/`), so a result is exported or rendered once, and both are written outside the
+request-serving process: the first request starts `python -m engine.export …` (then
+zips its files) or `python -m engine.movie …` in the background (service/renders.py)
+and answers 202 with Retry-After; later requests answer 202 while it works and 200 with
+the file once it is there. Exports and movies share one limit, WETDEM_MAX_RENDERS, over
+every service process of the database, and one output is written once however many
+ask for it at once: a render lock per output, in the database
+(service/queue/render_locks.py). Past the limit a request answers 202 `queued` and
+starts nothing. A failed render is reported once (500) and tried again on the next
+request.
 """
 
-import json
 import os
 import subprocess
 import sys
 import tempfile
-import threading
 import zipfile
 from pathlib import Path
 from typing import Literal
@@ -27,10 +26,10 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
 from ..reads import get_job_or_404, result_file
+from ..renders import QUEUED
 from .common import db_of, unprocessable
 
 RETRY_AFTER_S = 2
-EXPORT_TIMEOUT_S = 3600
 
 
 def _group(stage, sigma):
@@ -47,17 +46,15 @@ def _group(stage, sigma):
         raise unprocessable([(["query", field], str(exc))]) from None
 
 
-def _alive(pid):
+def _failed_before(error, what):
+    """A failure recorded by the last render: reported once (the next request tries
+    again)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:  # a zombie has finished
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        msg = error.read_text()
     except OSError:
-        return True
+        return
+    error.unlink(missing_ok=True)
+    raise HTTPException(500, f"{what} failed: {msg}")
 
 
 def router(app, settings):
@@ -84,37 +81,54 @@ def router(app, settings):
                                          f"(it has: {listed})")
         return job, path
 
+    def renders():
+        return app.state.renders
+
     @r.get("/export")
     def export_zip(job_id: str, format: Literal["vtk", "lammps-dump"] = "vtk",
                    stage: Literal["compress", "wet", "reference"] | None = None,
                    sigma: float | None = Query(None, gt=0, le=1000,
                                                description="wetting stress [MPa]")):
         """The job's states and snapshots as ParaView (.vtp + .pvd) or LAMMPS dump files,
-        zipped; `stage` (and `sigma` for wet) limits it to one snapshot series."""
+        zipped; `stage` (and `sigma` for wet) limits it to one snapshot series. 200 with
+        the zip once written, 202 with Retry-After while it is written (the first
+        request starts it)."""
         group = _group(stage, sigma)
         job, path = result_of(job_id, group)
         name = f"{format}_{group or 'all'}.zip"
-        cache = exports_dir / job["result_checksum"] / name
-        if not cache.exists():
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=cache.parent) as tmp:
-                # in a child process: this one only waits (and zips), so it keeps serving
+        folder = exports_dir / job["result_checksum"]
+        cache, error = folder / name, folder / f"{name}.error"
+        if cache.exists():
+            return FileResponse(cache, media_type="application/zip",
+                                filename=f"{job_id}_{format}"
+                                         f"{'_' + group if group else ''}.zip")
+        _failed_before(error, "the export")
+
+        def work(run_child):
+            if cache.exists():
+                return
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder, prefix=f".{name}.") as tmp:
+                tmp = Path(tmp)
                 cmd = [sys.executable, "-m", "engine.export", str(path), "--format", format,
-                       "--out", str(Path(tmp) / "files")]
+                       "--out", str(tmp / "files")]
                 if group is not None:
                     cmd += ["--only", group]
-                done = subprocess.run(cmd, capture_output=True, text=True,
-                                      stdin=subprocess.DEVNULL, timeout=EXPORT_TIMEOUT_S)
-                if done.returncode != 0:
-                    raise HTTPException(500, f"the export failed: {done.stderr.strip()}")
-                files = done.stdout.split()
-                part = Path(tmp) / name
+                with open(tmp / "out", "wb") as out, open(tmp / "err", "wb") as err:
+                    code = run_child(cmd, stdout=out, stderr=err)
+                if code != 0:
+                    if code > 0:
+                        msg = (tmp / "err").read_text(errors="replace").strip()[-2000:]
+                        error.write_text(msg or f"engine.export exited with {code}")
+                    return
+                part = tmp / name
                 with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
-                    for f in files:
-                        z.write(Path(tmp) / "files" / f, f"{job_id}/{f}")
+                    for f in (tmp / "out").read_text().split():
+                        z.write(tmp / "files" / f, f"{job_id}/{f}")
                 os.replace(part, cache)
-        return FileResponse(cache, media_type="application/zip",
-                            filename=f"{job_id}_{format}{'_' + group if group else ''}.zip")
+
+        state = renders().start(f"export:{job['result_checksum']}/{name}", "export", work)
+        return _pending("export", job_id, group, state)
 
     @r.get("/movie.{ext}")
     def movie(job_id: str, ext: Literal["mp4", "gif"],
@@ -130,74 +144,44 @@ def router(app, settings):
         stem = f"{group}_{color_by}{'_chains' if force_chains else ''}"
         folder = movies_dir / job["result_checksum"]
         out = folder / f"{stem}.{ext}"
-
-        def done():
+        if out.exists():
             return FileResponse(out, media_type="video/mp4" if ext == "mp4" else "image/gif",
                                 headers={"ETag": f'"{job["result_checksum"]}-{stem}"'})
+        error = folder / f"{stem}.{ext}.error"
+        _failed_before(error, "rendering the movie")
 
-        if out.exists():
-            return done()
-        folder.mkdir(parents=True, exist_ok=True)
-        marker, error = folder / f"{stem}.{ext}.rendering", folder / f"{stem}.{ext}.error"
-        if error.exists():
-            msg = error.read_text()
-            error.unlink(missing_ok=True)   # the next request tries again
-            marker.unlink(missing_ok=True)
-            raise HTTPException(500, f"rendering the movie failed: {msg}")
-        if marker.exists():
-            try:
-                pid = int(json.loads(marker.read_text())["pid"])
-            except (ValueError, KeyError, OSError):
-                pid = None
-            if pid is not None and _alive(pid):
-                return _rendering(job_id, group)
+        def work(run_child):
             if out.exists():
-                return done()
-            marker.unlink(missing_ok=True)  # the renderer died without a movie
-        if _renders(movies_dir) >= settings.max_renders:
-            return _rendering(job_id, group, queued=True)
-        try:
-            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:           # another request started it just now
-            return _rendering(job_id, group)
-        cmd = [sys.executable, "-m", "engine.movie", str(path), "--stage", stage,
-               "--out", str(out), "--color-by", color_by, "--error-file", str(error)]
-        if sigma is not None:
-            cmd += ["--sigma", repr(sigma)]
-        if force_chains:
-            cmd.append("--force-chains")
-        log = open(folder / f"{stem}.{ext}.log", "ab")
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
-        log.close()
-        with os.fdopen(fd, "w") as f:
-            json.dump({"pid": proc.pid}, f)
-        threading.Thread(target=proc.wait, name=f"movie-{proc.pid}", daemon=True).start()
-        return _rendering(job_id, group)
+                return
+            folder.mkdir(parents=True, exist_ok=True)
+            cmd = [sys.executable, "-m", "engine.movie", str(path), "--stage", stage,
+                   "--out", str(out), "--color-by", color_by, "--error-file", str(error)]
+            if sigma is not None:
+                cmd += ["--sigma", repr(sigma)]
+            if force_chains:
+                cmd.append("--force-chains")
+            with open(folder / f"{stem}.{ext}.log", "ab") as log:
+                code = run_child(cmd, stdout=log, stderr=subprocess.STDOUT)
+            if code > 0 and not error.exists():
+                error.write_text(f"engine.movie exited with {code} (see {stem}.{ext}.log)")
+
+        state = renders().start(f"movie:{job['result_checksum']}/{stem}.{ext}", "movie",
+                                work)
+        return _pending("movie", job_id, group, state)
 
     # HEAD answers as GET does; only GET is in the schema (one stable operation id)
     r.add_api_route("/movie.{ext}", movie, methods=["HEAD"], include_in_schema=False)
+    r.add_api_route("/export", export_zip, methods=["HEAD"], include_in_schema=False)
     return r
 
 
-def _renders(movies_dir):
-    """Movie renders running now (live .rendering markers of movies not yet written)."""
-    n = 0
-    for m in movies_dir.glob("*/*.rendering"):
-        if m.with_suffix("").exists():   # written: the renderer is only exiting
-            m.unlink(missing_ok=True)
-            continue
-        try:
-            n += _alive(int(json.loads(m.read_text())["pid"]))
-        except (ValueError, KeyError, OSError):
-            continue
-    return n
-
-
-def _rendering(job_id, group, queued=False):
-    what = "waits for a free renderer" if queued else "is being rendered"
+def _pending(what, job_id, group, state):
+    """202 with Retry-After: `state` rendering (started, by this request or another) or
+    queued (waits for a free renderer: ask again)."""
+    queued = state == QUEUED
+    doing = ("waits for a free renderer" if queued else
+             "is being rendered" if what == "movie" else "is being written")
     return JSONResponse(status_code=202, headers={"Retry-After": str(RETRY_AFTER_S)},
                         content={"state": "queued" if queued else "rendering", "job": job_id,
-                                 "group": group, "detail": f"the movie {what}; ask again "
+                                 "group": group, "detail": f"the {what} {doing}; ask again "
                                                            f"in {RETRY_AFTER_S} s"})
-

@@ -3,7 +3,8 @@
  * Each <video data-movie> asks its movie route with HEAD: 202 while the service renders
  * it (ask again after Retry-After), 200 when it is there (then it plays). One movie at
  * a time, so that opening a page starts at most one render. Browsers that cannot play
- * H.264 get the GIF instead.
+ * H.264 get the GIF instead. An export link (a[data-export]) asks its route the same way
+ * when clicked ("preparing …" while 202) and downloads the zip once it answers 200.
  */
 (function () {
   "use strict";
@@ -73,6 +74,55 @@
     if (k >= videos.length) return;
     load(videos[k], function () { next(k + 1); });
   }
+
+  function exportState(link, text, bad) {
+    var s = link.parentNode.querySelector("[data-export-state]");
+    if (!s) return;
+    s.textContent = text;
+    s.className = bad ? "movie-state bad" : "movie-state";
+  }
+
+  function fetchExport(link) {
+    var url = link.getAttribute("href");
+    fetch(url, { method: "HEAD", credentials: "same-origin", cache: "no-store" })
+      .then(function (r) {
+        if (r.status === 200) {
+          exportState(link, "");
+          link.removeAttribute("data-busy");
+          link.setAttribute("data-ready", "1");
+          var a = document.createElement("a");   // the zip, as a download
+          a.href = url;
+          a.setAttribute("download", "");
+          document.body.appendChild(a);
+          a.click();
+          a.remove();
+        } else if (r.status === 202) {
+          exportState(link, "preparing …");
+          var wait = parseFloat(r.headers.get("Retry-After") || "2");
+          setTimeout(function () { fetchExport(link); }, 1000 * (wait > 0 ? wait : 2));
+        } else if (r.status >= 500) {     // reported once: a new click tries again
+          link.removeAttribute("data-busy");
+          exportState(link, "the export failed (HTTP " + r.status + "); click to try again",
+                      true);
+        } else {
+          link.removeAttribute("data-busy");
+          detail(url).then(function (d) { exportState(link, "no export: " + d, true); });
+        }
+      })
+      .catch(function () {
+        link.removeAttribute("data-busy");
+        exportState(link, "the service cannot be reached", true);
+      });
+  }
+
+  Array.prototype.forEach.call(document.querySelectorAll("a[data-export]"), function (link) {
+    link.addEventListener("click", function (ev) {
+      ev.preventDefault();
+      if (link.getAttribute("data-busy")) return;
+      link.setAttribute("data-busy", "1");
+      fetchExport(link);
+    });
+  });
 
   next(0);
 })();
