@@ -1,5 +1,10 @@
 """GET /metrics in Prometheus text format (prometheus-client), computed from the database
-at each scrape, so every service process reports the same numbers."""
+at each scrape, so every service process reports the same numbers.
+
+Worker names and engine identities are chosen by workers, so their series are bounded:
+the MAX_WORKER_SERIES most recently heard workers (and MAX_ENGINE_SERIES engines) have
+their own label, the rest are folded into one series labelled `other`
+(wetdem_workers_folded says how many)."""
 
 import shutil
 import time
@@ -12,6 +17,17 @@ from sqlalchemy import text
 from .models import JobState
 
 DURATION_BUCKETS = (1, 5, 15, 30, 60, 120, 300, 600, 1800, 3600, 7200, float("inf"))
+MAX_WORKER_SERIES = 200
+MAX_ENGINE_SERIES = 20
+OTHER = "other"
+
+
+def _fold(names, limit):
+    """name → its label: the first `limit` distinct names (in the order given, most
+    recent first) keep theirs, the others get OTHER."""
+    keep = list(dict.fromkeys(names))[:limit]
+    keep = set(keep)
+    return lambda name: name if name in keep else OTHER
 
 
 class _Collector:
@@ -27,9 +43,9 @@ class _Collector:
                 "SELECT finished_at - started_at FROM jobs WHERE state = 'succeeded' "
                 "AND reused_from IS NULL AND started_at IS NOT NULL"))]
             beats = conn.execute(text(
-                "SELECT lease_owner, MAX(heartbeat_at), COUNT(*) FROM jobs "
+                "SELECT lease_owner, MAX(heartbeat_at) AS last, COUNT(*) FROM jobs "
                 "WHERE state = 'running' AND lease_owner IS NOT NULL "
-                "GROUP BY lease_owner")).fetchall()
+                "GROUP BY lease_owner ORDER BY last DESC")).fetchall()
             by_engine = conn.execute(text(
                 "SELECT engine_version, COUNT(DISTINCT lease_owner), COUNT(*) FROM jobs "
                 "WHERE state = 'running' GROUP BY engine_version")).fetchall()
@@ -52,9 +68,15 @@ class _Collector:
                                "Seconds since each worker's last heartbeat", labels=["worker"])
         running = GaugeMetricFamily("wetdem_worker_running_jobs",
                                     "Jobs each worker is running", labels=["worker"])
-        for owner, last, n in beats:
-            hb.add_metric([owner], max(now - (last or now), 0.0))
-            running.add_metric([owner], n)
+        label = _fold([owner for owner, _, _ in beats], MAX_WORKER_SERIES)
+        ages, counts = {}, {}
+        for owner, last, n in beats:    # a folded series: its stalest age, all its jobs
+            key = label(owner)
+            ages[key] = max(ages.get(key, 0.0), max(now - (last or now), 0.0))
+            counts[key] = counts.get(key, 0) + n
+        for key in ages:
+            hb.add_metric([key], ages[key])
+            running.add_metric([key], counts[key])
         yield hb
         yield running
         yield GaugeMetricFamily("wetdem_workers_active", "Workers holding a lease",
@@ -96,17 +118,31 @@ class _Collector:
         last = GaugeMetricFamily("wetdem_worker_last_seen_seconds",
                                  "Seconds since each worker's last claim or heartbeat",
                                  labels=["worker", "engine"])
-        counts, idles = {}, {}
-        for worker, engine, age, why in (self.workers.recent(now) if self.workers else []):
+        recent = self.workers.recent(now) if self.workers else []   # most recent first
+        worker_of = _fold([w for w, _, _, _ in recent], MAX_WORKER_SERIES)
+        engine_of = _fold([e for _, e, _, _ in recent], MAX_ENGINE_SERIES)
+        counts, idles, ages, folded = {}, {}, {}, set()
+        for worker, engine, age, why in recent:
+            engine = engine_of(engine)
             counts[engine] = counts.get(engine, 0) + 1
             idles[engine] = idles.get(engine, 0) + (why is not None)
-            last.add_metric([worker, engine], max(age, 0.0))
+            key = (worker_of(worker), engine)
+            if key[0] == OTHER:           # one series for them all, whatever the engine
+                folded.add(worker)
+                key = (OTHER, OTHER)
+            ages.setdefault(key, max(age, 0.0))      # the most recent of a folded series
+        for key, age in ages.items():
+            last.add_metric(list(key), age)
         for engine in sorted(counts):
             seen.add_metric([engine], counts[engine])
             idle.add_metric([engine], idles[engine])
         yield seen
         yield idle
         yield last
+        yield GaugeMetricFamily("wetdem_workers_folded",
+                                f"Workers heard from lately beyond the {MAX_WORKER_SERIES} "
+                                f"most recent, counted under worker=\"{OTHER}\"",
+                                value=len(folded))
 
 
 def render(db, data_dir=None, workers=None):

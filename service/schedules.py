@@ -9,6 +9,7 @@ start, for its latest due tick, not once per missed tick.
 
 import datetime as dt
 import json
+import re
 import threading
 import time
 import zoneinfo
@@ -28,9 +29,10 @@ INTERVAL_SAMPLES = 500     # ticks looked at for the shortest interval
 
 
 def check(cron, timezone, min_interval_s=None, now=None):
-    """(field, message) pairs for a bad cron expression or time zone: not cron, never
-    firing (no tick within 5 years, e.g. `0 0 30 2 *`), firing faster than
-    `min_interval_s` (WETDEM_MIN_SCHEDULE_INTERVAL_S), or an unknown zone."""
+    """(field, message) pairs for a bad cron expression or time zone: not cron, with a
+    random (R) or hashed (H) field, never firing (no tick within 5 years, e.g.
+    `0 0 30 2 *`), firing faster than `min_interval_s` (WETDEM_MIN_SCHEDULE_INTERVAL_S),
+    or an unknown zone."""
     zone, zone_errors = None, []
     if not isinstance(timezone, str) or len(timezone) > 64:
         zone_errors.append(("timezone", "must be an IANA time zone name of at most 64 "
@@ -44,7 +46,28 @@ def check(cron, timezone, min_interval_s=None, now=None):
     return _cron_errors(cron, zone, min_interval_s, now) + zone_errors
 
 
+FIELDS = ("minute", "hour", "day of month", "month", "day of week", "second", "year")
+_NAMES = re.compile(r"JAN|FEB|MAR|APR|MAY|JUN|JUL|AUG|SEP|OCT|NOV|DEC|"
+                    r"SUN|MON|TUE|WED|THU|FRI|SAT", re.IGNORECASE)
+
+
+def _random_fields(cron):
+    """(field name, value) of the fields with croniter's R (random) or H (hashed) values:
+    each croniter picks its own, so the ticks would move at every computation (a
+    schedule `* * * * * R` would fire seconds apart)."""
+    if cron.lstrip().startswith("@"):
+        return []
+    return [(FIELDS[k] if k < len(FIELDS) else f"field {k + 1}", f)
+            for k, f in enumerate(cron.split()) if re.search("[RH]", _NAMES.sub("", f),
+                                                             re.IGNORECASE)]
+
+
 def _cron_errors(cron, zone, min_interval_s, now):
+    if isinstance(cron, str) and len(cron) <= 200:
+        bad = _random_fields(cron)
+        if bad:
+            return [("cron", f"the {name} field {value!r} of {cron!r} is random (R) or "
+                             f"hashed (H): give fixed values") for name, value in bad]
     if not isinstance(cron, str) or len(cron) > 200 or not croniter.is_valid(cron):
         shown = repr(cron[:200]) if isinstance(cron, str) else "this value"
         return [("cron", f"not a cron expression: {shown} (five fields, or six with "

@@ -84,6 +84,8 @@ class JobOut(BaseModel):
 class JobDetail(JobOut):
     spec: dict[str, Any]
     events: list[dict[str, Any]]
+    events_dropped: int = Field(0, description="workers' events not kept (past 50 per "
+                                               "heartbeat or 1,000 per job)")
 
 
 class SweepOut(BaseModel):

@@ -23,6 +23,7 @@ The statements by role (this package re-exports every public name, so callers us
     reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
     stages.py     stage leases (the stage cache, one holder at a time)
     spec_store.py how specs are stored and read back (a particles_csv text once)
+    events.py     workers' notes in a job's events, bounded and counted
     sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
     reading.py    jobs, events, specs and sweeps as the API and the pages read them
 """
@@ -34,6 +35,7 @@ from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, del
                         retry, waiting_by_engine)
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
                       sweep_counts, sweep_result_rows, sweep_results_mark)
+from .events import events_dropped, record_worker_events
 from .spec_store import pack_body, spec_of, store_experiments
 from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import job_force, lease_stages, stage_leases

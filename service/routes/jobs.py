@@ -56,9 +56,11 @@ def router(app, settings):
             job = get_job_or_404(conn, job_id)
             spec = json.loads(queue.spec_of(conn, job["spec_hash"]))
             events = queue.job_events(conn, job_id)
+            dropped = queue.events_dropped(conn, job_id)
         for e in events:
             e["at"] = iso(e["at"])
-        return {**job_out(job, time.time()), "spec": spec, "events": events}
+        return {**job_out(job, time.time()), "spec": spec, "events": events,
+                "events_dropped": dropped}
 
     def transition(job_id, change, allowed, verb):
         """Apply queue.cancel or queue.retry; 404 without the job, 409 if its state

@@ -14,7 +14,9 @@ heartbeat first.
 import hashlib
 import json
 import os
+import threading
 import time
+from collections import OrderedDict
 from pathlib import Path
 
 from fastapi import APIRouter, Header, HTTPException, Request
@@ -52,7 +54,8 @@ class HeartbeatIn(BaseModel):
     progress: float | None = Field(None, ge=0.0, le=1.0)
     phase: str | None = Field(None, max_length=200)
     message: str | None = Field(None, max_length=2000)
-    events: list[EventIn] = Field(default_factory=list, max_length=100)
+    # past queue.events.MAX_PER_BEAT (50) events are counted, not kept
+    events: list[EventIn] = Field(default_factory=list, max_length=10_000)
 
 
 class StageLeasesIn(BaseModel):
@@ -79,24 +82,35 @@ def lease_lost(job_id):
 
 class WorkersSeen:
     """(worker, engine identity) → when the service last heard from it (claims and
-    heartbeats), and why it was idle; in memory, per service process."""
+    heartbeats), and why it was idle; in memory, per service process, the most recent
+    MAX_TRACKED pairs (names are the workers' own: /metrics labels only the 200 most
+    recent, service/metrics.py)."""
+
+    MAX_TRACKED = 10_000
 
     def __init__(self):
-        self.last, self.idle = {}, {}
+        self.last = OrderedDict()     # (worker, engine) → (time, idle), oldest first
+        self.lock = threading.Lock()
 
     def heard(self, worker, engine, idle=None):
-        now = time.time()
-        self.last[(worker, engine)] = now
-        self.idle[(worker, engine)] = idle
-        if len(self.last) > 10_000:
-            for key in [k for k, t in self.last.items() if now - t > SEEN_SECONDS]:
-                self.last.pop(key, None)
-                self.idle.pop(key, None)
+        with self.lock:
+            self.last[(worker, engine)] = (time.time(), idle)
+            self.last.move_to_end((worker, engine))
+            while len(self.last) > self.MAX_TRACKED:
+                self.last.popitem(last=False)
 
     def recent(self, now=None):
+        """[(worker, engine, age s, idle)] heard from in the last SEEN_SECONDS, most
+        recent first."""
         now = time.time() if now is None else now
-        return [(w, e, now - t, self.idle.get((w, e))) for (w, e), t in
-                list(self.last.items()) if now - t <= SEEN_SECONDS]
+        with self.lock:
+            items = list(self.last.items())
+        out = []
+        for (w, e), (t, idle) in reversed(items):
+            if now - t > SEEN_SECONDS:
+                break
+            out.append((w, e, now - t, idle))
+        return out
 
 
 def router(app, settings):
@@ -164,13 +178,16 @@ def router(app, settings):
     @r.post("/jobs/{job_id}/heartbeat")
     def heartbeat(job_id: str, body: HeartbeatIn,
                   lease: str = Header(..., alias=LEASE_HEADER)):
-        """Renew the lease, report progress and the child's notes; 409: stop the job."""
+        """Renew the lease, report progress and the child's notes (at most 50 kept per
+        heartbeat and 1,000 per job, each detail cut to 4 KiB of JSON; the others are
+        counted in the job's events_dropped); 409: stop the job."""
         def tx(conn):
             if not queue.heartbeat(conn, job_id, lease, settings.lease_seconds,
                                    body.progress, body.phase, body.message):
                 return False
-            for e in body.events:
-                queue.record_event(conn, job_id, lease, body.worker, e.event, e.detail)
+            if body.events:
+                queue.record_worker_events(conn, job_id, lease, body.worker,
+                                           [(e.event, e.detail) for e in body.events])
             return True
 
         if not write(tx):

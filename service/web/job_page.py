@@ -35,6 +35,7 @@ def router(app, settings) -> APIRouter:
                 return not_found("job", job_id, signed)
             spec = queue.spec_of(conn, job["spec_hash"])
             events = queue.job_events(conn, job_id)
+            dropped = queue.events_dropped(conn, job_id)
             sweep_name = None
             if job["sweep_id"]:
                 try:
@@ -102,7 +103,7 @@ def router(app, settings) -> APIRouter:
 {results_note}
 {_job_results(summary) if summary else ''}
 {figures}
-{_job_details(spec, events)}
+{_job_details(spec, events, dropped)}
 """
         return page(f"Job {job_id}", body, kind="job",
                     data={"id": job_id, "state": job["state"]}, crumbs=crumbs,
@@ -319,7 +320,10 @@ def _job_figures(job_id, res):
     return f'<h2>Figures</h2>{"".join(sections)}'
 
 
-def _job_details(spec_json, events):
+DETAIL_CHARS = 4096   # of an event's detail on the page (stored ones are cut there too)
+
+
+def _job_details(spec_json, events, dropped=0):
     parts = []
     if spec_json:
         pretty = json.dumps(json.loads(spec_json), indent=2, sort_keys=True)
@@ -327,12 +331,14 @@ def _job_details(spec_json, events):
                      f'</pre></details>')
     if events:
         def detail(d):
-            return esc(json.dumps(d, sort_keys=True)) if d else ""
+            raw = json.dumps(d, sort_keys=True) if d else ""
+            return esc(raw if len(raw) <= DETAIL_CHARS else raw[:DETAIL_CHARS] + " …")
 
         rows = "".join(
             f'<tr><td>{when(e["at"])}</td><td>{esc(e["event"])}</td><td>{esc(e["actor"])}</td>'
             f'<td class="detail">{detail(e["detail"])}</td></tr>' for e in events)
-        parts.append(f'<details><summary>Event log ({len(events)})</summary>'
+        more = f", {dropped} more not kept" if dropped else ""
+        parts.append(f'<details><summary>Event log ({len(events)}{more})</summary>'
                      f'<div class="scroll"><table class="data events"><thead><tr><th>At</th>'
                      f'<th>Event</th><th>By</th><th>Detail</th></tr></thead><tbody>{rows}'
                      f'</tbody></table></div></details>')
