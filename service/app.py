@@ -6,6 +6,7 @@ limits, Host/token/Origin guard, JSON checks: service/middleware.py), error hand
 service.queue and engine.results) and the HTML pages of `service/web/`.
 """
 
+import os
 import shutil
 import threading
 import time
@@ -87,7 +88,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app):
-        settings.ensure_dirs()
+        umask = settings.ensure_dirs()      # 077 while the service runs
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
@@ -105,6 +106,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         scheduler.stop.set()
         app.state.renders.stop()
         db.dispose()
+        os.umask(umask)
 
     app = FastAPI(title="wetdem", version=_version(), lifespan=lifespan,
                   docs_url=None, redoc_url=None,

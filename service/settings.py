@@ -4,6 +4,7 @@
 environment finds the service's queue and results.
 """
 
+import os
 from functools import cached_property
 from pathlib import Path
 
@@ -117,6 +118,16 @@ class Settings(BaseSettings):
         return self.data_dir / "plots"
 
     def ensure_dirs(self):
+        """Create the data directory and its folders, private to this user: the process
+        umask becomes 077 (every file this process and its children write is 0600, every
+        folder 0700) and the directories, and the SQLite database if it is there
+        already, are set so whether or not they existed. Returns the previous umask."""
+        previous = os.umask(0o077)
         for d in (self.data_dir, self.results_dir, self.checkpoints_dir, self.plots_dir,
                   self.stages_dir):
             d.mkdir(parents=True, exist_ok=True)
+            os.chmod(d, 0o700)
+        if not self.database_url:
+            for f in self.data_dir.glob("wetdem.db*"):    # with its -wal and -shm
+                os.chmod(f, 0o600)
+        return previous

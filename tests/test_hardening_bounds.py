@@ -6,6 +6,7 @@ per worker name (2,000 names → 680 kB), on SQLite and PostgreSQL."""
 import json
 import re
 import threading
+import time
 
 import pytest
 
@@ -170,3 +171,86 @@ def test_the_most_recent_claim_is_labelled_even_after_many(tmp_path):
     assert recent[0][0] == "w3" and recent[0][3] == "no queued job"
     assert [r[0] for r in recent[1:3]] == [f"w{WorkersSeen.MAX_TRACKED + 499}",
                                            f"w{WorkersSeen.MAX_TRACKED + 498}"]
+
+
+# ---------------------------------------------------------------- file modes
+
+
+class Modes(threading.Thread):
+    """Samples the mode of every file and folder the service writes under its data
+    directory (not the harness's own logs and worker directories) until stopped."""
+
+    def __init__(self, root):
+        super().__init__(daemon=True)
+        self.root, self.modes, self.stop = root, {}, threading.Event()
+
+    def sample(self):
+        import os
+
+        for top, dirs, files in os.walk(self.root):
+            rel = os.path.relpath(top, self.root)
+            if rel == ".":
+                dirs[:] = [d for d in dirs if not d.startswith("worker-")]
+                files = [f for f in files if not f.startswith(("server-", "worker-"))]
+            for name in [*dirs, *files]:
+                path = os.path.join(top, name)
+                try:
+                    self.modes[os.path.relpath(path, self.root)] = os.lstat(path).st_mode
+                except OSError:
+                    pass          # gone meanwhile (a temporary upload, a checkpoint)
+
+    def run(self):
+        while not self.stop.is_set():
+            self.sample()
+            time.sleep(0.02)
+
+
+def test_the_data_directory_is_private_whether_or_not_it_existed(tmp_path):
+    import os
+    import stat
+
+    from service_harness import medium_spec
+    from test_service_exports import fetch
+
+    # Given a data directory made earlier with the usual umask 022: folders 0755, an
+    # (empty) SQLite database 0644, and a service started with umask 022
+    data = tmp_path / "data"
+    for d in (data, data / "results"):
+        d.mkdir()
+        os.chmod(d, 0o755)
+    (data / "wetdem.db").touch()
+    os.chmod(data / "wetdem.db", 0o644)
+    old = os.umask(0o022)
+    try:
+        svc = Service(data).start()
+    finally:
+        os.umask(old)
+    watch = Modes(data)
+    try:
+        # When a job runs (checkpoints, stage states, results uploaded) and its figures,
+        # an export and a movie are made
+        spec = medium_spec(3, checkpoint_every_s=0.2)
+        spec["output"] = {"snapshot_every_checks": 5, "snapshot_stages": ["wet"]}
+        jid = svc.post("/v1/jobs", {"spec": spec}).json()["id"]
+        watch.start()
+        svc.start_worker()
+        assert svc.wait_job(jid, timeout=300)["state"] == "succeeded"
+        name = svc.get(f"/v1/jobs/{jid}/plots").json()["plots"][0]
+        assert svc.get(f"/v1/jobs/{jid}/plots/{name}.png").status_code == 200
+        fetch(svc, f"/v1/jobs/{jid}/export", {"format": "vtk"})
+        fetch(svc, f"/v1/jobs/{jid}/movie.gif", {"sigma": 0.2})
+    finally:
+        watch.stop.set()
+        watch.join()
+        svc.stop()
+    watch.sample()
+    modes = watch.modes
+    # Then every folder is 0700 and every file 0600, the database's WAL files too
+    for kind in ("checkpoints/", "results/", "stages/", "plots/", "exports/", "movies/"):
+        assert any(p.startswith(kind) and stat.S_ISREG(m) for p, m in modes.items()), kind
+    assert {"wetdem.db", "wetdem.db-wal", "wetdem.db-shm"} <= set(modes)
+    assert any(p.startswith("checkpoints/") and p.endswith(".ckpt") for p in modes)
+    wrong = {p: oct(stat.S_IMODE(m)) for p, m in modes.items()
+             if stat.S_IMODE(m) != (0o700 if stat.S_ISDIR(m) else 0o600)}
+    assert not wrong, wrong
+    assert stat.S_IMODE(os.stat(data).st_mode) == 0o700
