@@ -4,6 +4,7 @@
 environment finds the service's queue and results.
 """
 
+import logging
 import os
 from functools import cached_property
 from pathlib import Path
@@ -126,8 +127,17 @@ class Settings(BaseSettings):
         for d in (self.data_dir, self.results_dir, self.checkpoints_dir, self.plots_dir,
                   self.stages_dir):
             d.mkdir(parents=True, exist_ok=True)
-            os.chmod(d, 0o700)
+            _private(d, 0o700)
         if not self.database_url:
             for f in self.data_dir.glob("wetdem.db*"):    # with its -wal and -shm
-                os.chmod(f, 0o600)
+                _private(f, 0o600)
         return previous
+
+
+def _private(path, mode):
+    try:
+        os.chmod(path, mode)
+    except PermissionError:     # another user's (a bind mount, say): say so, go on
+        logging.getLogger("wetdem").warning(
+            "cannot set %s to mode %o (it belongs to another user): other local users "
+            "may read it", path, mode)
