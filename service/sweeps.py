@@ -15,7 +15,7 @@ from engine import budget as work_budget
 from engine import particles_csv
 from engine.spec import SpecError, canonical_json, load_spec
 
-from .queue.spec_store import stored_bytes
+from .queue.spec_store import MIN_TEXT_BYTES, stored_bytes
 
 
 class SweepError(ValueError):
@@ -108,7 +108,7 @@ def _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget, max_sp
     out, errors = [], []
     k = 0
     labels = set()
-    spec_bytes, hashes, texts = 0, set(), {}
+    spec_bytes, hashes, texts, digests = 0, set(), {}, {}
     for oi, over in enumerate(overrides or [{}]):
         if not isinstance(over, dict):
             raise SweepError([(["body", "overrides", oi], "must be a partial spec (a table)")])
@@ -127,10 +127,10 @@ def _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget, max_sp
                     params["override"] = oi if label is None else label
                 for p, v in zip(grid_paths, point):
                     set_path(spec, p, v)
-                    params[p] = v
+                    params[p] = _param(p, v, digests)
                 for p in zip_paths:
                     set_path(spec, p, zip_[p][zi])
-                    params[p] = zip_[p][zi]
+                    params[p] = _param(p, zip_[p][zi], digests)
                 try:
                     exp = load_spec(spec)
                     work_budget.enforce(exp, budget)
@@ -154,6 +154,18 @@ def _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget, max_sp
     if errors:
         raise SweepError(errors)
     return out
+
+
+def _param(path, value, digests):
+    """A varied value as the job's params keep it: a particles_csv text (as long as a
+    stored one, spec_store.MIN_TEXT_BYTES) by its SHA-256, "sha256:<hex>", not once more
+    per job."""
+    if not (path.endswith("particles_csv") and isinstance(value, str)
+            and len(value) >= MIN_TEXT_BYTES):
+        return value
+    if value not in digests:
+        digests[value] = "sha256:" + hashlib.sha256(value.encode()).hexdigest()
+    return digests[value]
 
 
 def _too_many_bytes(spec_bytes, k, total, limit):

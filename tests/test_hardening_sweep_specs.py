@@ -78,10 +78,13 @@ def test_a_sweep_parses_each_distinct_csv_once(monkeypatch):
     calls = []
     real = particles_csv.parse_text
     monkeypatch.setattr(particles_csv, "parse_text", lambda t: calls.append(1) or real(t))
-    a, b = lattice_csv(), lattice_csv(6, 5)
+    a, b = lattice_csv(), lattice_csv(20, 5)
     jobs = expand(csv_base(a), {"material.friction": FRICTIONS[:10],
                                 "specimen.particles_csv": [a, b]})
     assert len(jobs) == 20 and len(calls) == 2
+    # a varied CSV is in the jobs' params by its SHA-256, not once more per job
+    assert {p["specimen.particles_csv"] for p, *_ in jobs} == {
+        "sha256:" + hashlib.sha256(t.encode()).hexdigest() for t in (a, b)}
     # and a bad CSV is reported for every job that has it, still parsed once
     calls.clear()
     with pytest.raises(SweepError) as exc:
@@ -169,6 +172,19 @@ def test_a_sweep_of_one_csv_stores_it_once_and_its_jobs_run_with_their_spec_hash
         assert hashlib.sha256(job["spec_json"].encode()).hexdigest() == job["spec_hash"]
         assert service.post(f"/v1/worker/jobs/{job['id']}/release", {"worker": "probe"},
                             headers={"x-wetdem-lease": job["lease_token"]}).status_code == 200
+    # A sweep over two CSVs (one the text above) adds one text and keeps the CSVs out
+    # of its jobs' params
+    other = lattice_csv(20, 14)
+    r2 = service.post("/v1/sweeps", {"name": "two csvs", "base": csv_base(csv), "grid": {
+        "material.friction": FRICTIONS[:2], "specimen.particles_csv": [csv, other]}})
+    assert r2.status_code == 201, r2.text
+    assert counts(service)["spec_texts"] == after["spec_texts"] + 1
+    with service.db.connect() as c:
+        params = c.execute(text("SELECT params FROM jobs WHERE sweep_id = :s"),
+                           {"s": r2.json()["id"]}).scalars().all()
+    assert len(params) == 4 and not any(csv in str(p) or other in str(p) for p in params)
+    for jid in r2.json()["job_ids"]:
+        assert service.post(f"/v1/jobs/{jid}/cancel").status_code == 200
     # ... and the engine on a real worker, which hashes the spec it runs
     for jid in ids[2:]:
         assert service.post(f"/v1/jobs/{jid}/cancel").status_code == 200
