@@ -64,13 +64,13 @@ def main():
     base = {"specimen": {"particles_csv": csv},
             "protocol": {"wet_at_mpa": [0.1], "ramp_increment_mpa": 0.1}}
     grid = {"material.friction": [round(0.2 + 0.01 * k, 3) for k in range(args.jobs)]}
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp:     # a body limit with room for more rows
         svc = Service(Path(tmp), env={"WETDEM_MAX_BODY_BYTES": str(64 * 1024 ** 2)},
                       database_url=args.database_url).start()
         svc.client.timeout = 600
         try:
-            size0, cpu0, t0 = db_bytes(svc, args.database_url), cpu_seconds(svc.server.pid), \
-                time.perf_counter()
+            size0 = db_bytes(svc, args.database_url)
+            cpu0, t0 = cpu_seconds(svc.server.pid), time.perf_counter()
             r = svc.post("/v1/sweeps", {"name": "big csv", "base": base, "grid": grid})
             wall = time.perf_counter() - t0
             cpu = cpu_seconds(svc.server.pid) - cpu0
