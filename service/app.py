@@ -6,6 +6,7 @@ limits, Host/token/Origin guard, JSON checks: service/middleware.py), error hand
 service.queue and engine.results) and the HTML pages of `service/web/`.
 """
 
+import os
 import shutil
 import threading
 import time
@@ -18,6 +19,7 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Forwarded, Guard, JsonGuard
 from .reads import version as _version
+from .renders import Renders
 from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
@@ -86,10 +88,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app):
-        settings.ensure_dirs()
+        umask = settings.ensure_dirs()      # 077 while the service runs
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
+        app.state.renders = Renders(db, settings.max_renders, settings.render_lock_seconds)
         app.state.grace_until = time.monotonic() + settings.lease_seconds
         sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds,
                           settings.job_wall_seconds, grace=settings.lease_seconds,
@@ -101,7 +104,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         yield
         sweeper.stop.set()
         scheduler.stop.set()
+        app.state.renders.stop()
         db.dispose()
+        os.umask(umask)
 
     app = FastAPI(title="wetdem", version=_version(), lifespan=lifespan,
                   docs_url=None, redoc_url=None,

@@ -5,6 +5,8 @@ environment finds the service's queue and results.
 """
 
 import ipaddress
+import logging
+import os
 from functools import cached_property
 from pathlib import Path
 
@@ -42,7 +44,16 @@ class Settings(BaseSettings):
                                                 "time passes this fails")
     worker_nice: int = Field(10, ge=0, le=19, description="niceness added to workers' job "
                                                           "processes (the API stays responsive)")
-    max_renders: int = Field(2, ge=1, description="movie renders running at once")
+    max_renders: int = Field(2, ge=1, description="movie renders and exports running at "
+                                                  "once, over every service process of "
+                                                  "the database")
+    render_lock_seconds: float = Field(30.0, gt=0, description="a render or export whose "
+                                       "service process stopped renewing its lock for "
+                                       "this long no longer counts (and is started "
+                                       "again on request)")
+    max_sweep_spec_bytes: int = Field(64 * 1024 ** 2, ge=1024, description="what one "
+                                      "sweep's distinct specs may store (a shared "
+                                      "particles_csv counted once)")
     stage_cache_bytes: int = Field(10 * 1024 ** 3, ge=0,
                                    description="size cap of the stage cache "
                                                "(<data_dir>/stages/); least recently "
@@ -136,6 +147,25 @@ class Settings(BaseSettings):
         return self.data_dir / "plots"
 
     def ensure_dirs(self):
+        """Create the data directory and its folders, private to this user: the process
+        umask becomes 077 (every file this process and its children write is 0600, every
+        folder 0700) and the directories, and the SQLite database if it is there
+        already, are set so whether or not they existed. Returns the previous umask."""
+        previous = os.umask(0o077)
         for d in (self.data_dir, self.results_dir, self.checkpoints_dir, self.plots_dir,
                   self.stages_dir):
             d.mkdir(parents=True, exist_ok=True)
+            _private(d, 0o700)
+        if not self.database_url:
+            for f in self.data_dir.glob("wetdem.db*"):    # with its -wal and -shm
+                _private(f, 0o600)
+        return previous
+
+
+def _private(path, mode):
+    try:
+        os.chmod(path, mode)
+    except PermissionError:     # another user's (a bind mount, say): say so, go on
+        logging.getLogger("wetdem").warning(
+            "cannot set %s to mode %o (it belongs to another user): other local users "
+            "may read it", path, mode)
