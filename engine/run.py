@@ -11,7 +11,7 @@ from .stage_runner import PlanRun, kernels_compiled, run_serial, warm_up
 
 
 def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
-        budget=None, stage_cache=None, branch_workers=1):
+        budget=None, stage_cache=None, branch_workers=1, job_id=None):
     """Run `experiment` (an Experiment, a dict, JSON/TOML text or a spec file path) and
     write its HDF5 results to out_path atomically; return the summary (a JSON-ready
     dict).
@@ -24,7 +24,11 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
     A checkpoint that cannot be read (empty, truncated, garbage) is moved to
     `<checkpoint>.corrupt` and the run starts from the beginning; progress is told (phase
     "checkpoint") and so is on_event("checkpoint_corrupt", {"path", "moved_to", "error"})
-    if given. A readable checkpoint of another spec is an error (ValueError).
+    if given. The checkpoint carries the spec's hash and `job_id` (a worker's job; None
+    for a local run): a readable one of another spec or job is moved to
+    `<checkpoint>.other-spec` the same way (on_event("checkpoint_other_spec", ...)).
+    A cached stage blob that is refused (stage_cache.decode) is recomputed and reported:
+    on_event("stage_refused", {"key", "stage", "error"}).
     budget: an engine.budget.Budget; None = Budget.from_env() (the service's WETDEM_*
     limits). A spec past it raises SpecError naming the field and the limit, before any
     work.
@@ -40,15 +44,16 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
     digest = spec_hash(spec)
 
     def on_corrupt(detail):
+        other = detail.pop("reason") == "other spec"
         if on_event is not None:
-            on_event("checkpoint_corrupt", detail)
+            on_event("checkpoint_other_spec" if other else "checkpoint_corrupt", detail)
         if progress is not None:
-            progress(0.0, "checkpoint", f"unreadable checkpoint moved to "
-                                        f"{detail['moved_to']}; starting from the "
-                                        f"beginning ({detail['error']})")
+            what = "checkpoint of another spec or job" if other else "unreadable checkpoint"
+            progress(0.0, "checkpoint", f"{what} moved to {detail['moved_to']}; starting "
+                                        f"from the beginning ({detail['error']})")
 
     plan_run = PlanRun(spec, checkpoint=checkpoint, stage_cache=stage_cache,
-                       on_corrupt=on_corrupt)
+                       on_corrupt=on_corrupt, job_id=job_id, on_event=on_event)
     plan_run.prepare_snapshots(snapshots.directory(out_path, checkpoint))
     todo = plan_run.todo()
     tracker = Tracker(spec, plan_run.stages, todo, progress)

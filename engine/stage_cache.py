@@ -10,11 +10,18 @@ directory exceeds `max_bytes`. A store over HTTP (the worker routes
 `GET`/`PUT /v1/worker/stages/{key}`) implements the same two methods.
 
 `encode`/`decode` turn a stage state (nested dicts of numpy arrays and JSON values) into
-bytes and back exactly, through state_io's HDF5 tree writer.
+bytes and back exactly, through state_io's HDF5 tree writer. A blob carries its own key
+and engine identity (the root attribute `wetdem_stage`); `decode(data, key, identity)`
+passes the bytes through the HDF5 gate (engine/h5gate.py: no external storage, links or
+virtual datasets, no inflated sizes) and refuses (`StageRefused`) a blob that is not
+safe or whose embedded key or identity is not the one asked for: the caller treats it
+as a miss. `differences(a, b)` compares two decoded states exactly (every array's dtype,
+shape and bytes, every JSON value), for verification by recomputation.
 """
 
 import hashlib
 import io
+import json
 import os
 import re
 import secrets
@@ -23,12 +30,19 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import h5py
+import numpy as np
 
+from .h5gate import UnsafeHDF5, open_checked
 from .state_io import read_tree, write_tree
 
 MAGIC = b"WDSTAGE1"
 DIGEST_BYTES = 32
-KEY_RE = re.compile(r"^[0-9a-f]{64}$")
+KEY_RE = re.compile(r"\A[0-9a-f]{64}\Z")   # \Z: a trailing newline does not pass
+HEADER = "wetdem_stage"
+
+
+class StageRefused(ValueError):
+    """A stage blob that is not safe to read, not readable, or not the stage asked for."""
 
 
 @runtime_checkable
@@ -39,22 +53,74 @@ class StageStore(Protocol):
 
 
 def check_key(key):
-    if not isinstance(key, str) or not KEY_RE.match(key):
+    if not isinstance(key, str) or not KEY_RE.fullmatch(key):
         raise ValueError(f"a stage key is 64 lowercase hex digits, got {key!r}")
     return key
 
 
-def encode(tree):
-    """A stage state as bytes (an in-memory HDF5 file; exact for arrays and floats)."""
+def encode(tree, key=None, identity=None):
+    """A stage state as bytes (an in-memory HDF5 file; exact for arrays and floats),
+    labelled with its stage key and the engine identity that computed it."""
     buf = io.BytesIO()
     with h5py.File(buf, "w") as f:
         write_tree(f, tree)
+        f.attrs[HEADER] = json.dumps({"key": key, "engine": identity})
     return buf.getvalue()
 
 
-def decode(data):
-    with h5py.File(io.BytesIO(data), "r") as f:
-        return read_tree(f)
+def _header(f, key, identity):
+    try:
+        head = json.loads(f.attrs[HEADER])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise StageRefused(f"no stage header ({type(exc).__name__})") from None
+    if not isinstance(head, dict):
+        raise StageRefused("the stage header is not an object")
+    for field, want in (("key", key), ("engine", identity)):
+        if want is not None and head.get(field) != want:
+            raise StageRefused(f"the blob says {field} {head.get(field)!r}, not {want!r}")
+    return head
+
+
+def header(data, key=None, identity=None):
+    """The embedded {"key", "engine"} of a blob, read once the HDF5 gate passed it;
+    StageRefused if the gate refuses it or (when given) the key or identity differ."""
+    return decode(data, key, identity, tree=False)
+
+
+def decode(data, key=None, identity=None, tree=True):
+    """The stage state in `data`, read only once the HDF5 gate passed it and (when given)
+    its embedded key and identity are `key` and `identity`; else StageRefused."""
+    try:
+        with open_checked(bytes(data)) as f:
+            head = _header(f, key, identity)
+            return read_tree(f) if tree else head
+    except UnsafeHDF5 as exc:
+        raise StageRefused(str(exc)) from None
+    except (OSError, KeyError, TypeError, RuntimeError) as exc:
+        raise StageRefused(f"unreadable: {type(exc).__name__}: {exc}") from None
+
+
+def differences(a, b, path=""):
+    """The first place (a slash path) where two decoded stage states differ, or None:
+    arrays by dtype, shape and bytes; everything else by its JSON (NaN equals NaN)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        if sorted(a) != sorted(b):
+            return f"{path or '/'}: keys {sorted(set(a) ^ set(b))} in only one"
+        for k in sorted(a):
+            where = differences(a[k], b[k], f"{path}/{k}")
+            if where is not None:
+                return where
+        return None
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype != b.dtype or a.shape != b.shape or a.tobytes() != b.tobytes():
+            return (f"{path}: the arrays differ ({a.dtype}{list(a.shape)} and "
+                    f"{b.dtype}{list(b.shape)})")
+        return None
+    if json.dumps(a, sort_keys=True, allow_nan=True) != json.dumps(b, sort_keys=True,
+                                                                      allow_nan=True):
+        return f"{path}: {str(a)[:80]!r} and {str(b)[:80]!r}"
+    return None
 
 
 def frame(data):

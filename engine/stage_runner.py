@@ -10,6 +10,9 @@ branches in other processes, writes the same results.
 Checkpoints: the run's checkpoint file holds the finished stages' outputs ("done") and,
 while a stage runs in this process, that stage's own position (the Context tree, with
 its cursor); a stage running in a branch process keeps its position in `<checkpoint>.s<k>`.
+Each carries its spec (JSON and hash) and its job id (a worker's): one of another spec or
+job is moved to `<checkpoint>.other-spec` and the run starts over. A cached blob refused
+by stage_cache.decode (HDF5 gate, embedded key and identity) is a miss, reported.
 
 Snapshots (`[output]`, engine/snapshots.py): a stage that records them is never taken
 from the cache (stage_keys.cacheable); it continues its group's counters from its input
@@ -27,10 +30,12 @@ from pathlib import Path
 
 from . import snapshots
 from .protocol import Context, plan, run_stage
-from .spec import canonical_json
-from .stage_cache import decode, encode
+from .identity import ENGINE_IDENTITY
+from .spec import canonical_json, spec_hash
+from .stage_cache import StageRefused, decode, encode
 from .stage_keys import cacheable, parents, stage_keys
-from .state_io import CheckpointError, save_atomic, scene_from_dict, scene_to_dict, set_aside
+from .state_io import (CheckpointError, OtherCheckpoint, checkpoint_mismatch, save_atomic,
+                       scene_from_dict, scene_to_dict, set_aside)
 from .state_io import load as load_tree
 
 LEASE_POLL_S = 1.0
@@ -153,16 +158,19 @@ def warm_up(spec):
 class PlanRun:
     """One run of plan(spec): what is done, what comes from the cache, what is left."""
 
-    def __init__(self, spec, checkpoint=None, stage_cache=None, on_corrupt=None):
+    def __init__(self, spec, checkpoint=None, stage_cache=None, on_corrupt=None,
+                 job_id=None, on_event=None):
         self.spec = spec
-        self.canon = canonical_json(spec)
+        self.canon, self.digest, self.job_id = canonical_json(spec), spec_hash(spec), job_id
         self.stages = plan(spec)
         self.parents = parents(self.stages)
         self.children = {}
         for c, p in enumerate(self.parents):
             self.children.setdefault(p, []).append(c)
         self._mine = set()        # stage keys this run holds the lease of
-        self.keys = stage_keys(spec)
+        self._refused = set()     # ... whose blob in the store it refused
+        self.identity = ENGINE_IDENTITY
+        self.keys = stage_keys(spec, self.identity)
         self.store = stage_cache
         self.checkpoint = None if checkpoint is None else os.fspath(checkpoint)
         self.outputs = {}
@@ -171,21 +179,24 @@ class PlanRun:
         self.resume = {}          # stage index -> checkpointed position inside it
         self.wall_before = 0.0
         self._t0 = time.perf_counter()
-        self.on_corrupt = on_corrupt
+        self.on_corrupt, self.on_event = on_corrupt, on_event
         self.snapshot_dir = None
         try:
             self._load_checkpoint()
+        except OtherCheckpoint as exc:   # another spec's or job's: set aside, start over
+            self._set_aside(self.checkpoint, exc, ".other-spec")
         except CheckpointError as exc:   # unreadable: set aside, start from the beginning
             self._set_aside(self.checkpoint, exc)
         self._load_cache()
 
     # -- where we start
-    def _set_aside(self, path, exc):
+    def _set_aside(self, path, exc, suffix=".corrupt"):
         self.outputs, self.computed, self.reused, self.resume = {}, [], [], {}
         self.wall_before = 0.0
-        moved = set_aside(path)
+        moved = set_aside(path, suffix)
         if self.on_corrupt is not None:
-            self.on_corrupt({"path": os.fspath(path), "moved_to": moved, "error": str(exc)})
+            self.on_corrupt({"path": os.fspath(path), "moved_to": moved, "error": str(exc),
+                             "reason": "other spec" if suffix != ".corrupt" else "corrupt"})
 
     def _load_checkpoint(self):
         if self.checkpoint is None or not os.path.exists(self.checkpoint):
@@ -193,8 +204,9 @@ class PlanRun:
         tree = load_tree(self.checkpoint)
         if not isinstance(tree.get("spec"), str):
             raise CheckpointError(f"{self.checkpoint} has no spec: not a wetdem checkpoint")
-        if tree["spec"] != self.canon:
-            raise ValueError(f"checkpoint {self.checkpoint} belongs to another spec")
+        why = checkpoint_mismatch(tree, self.canon, self.digest, self.job_id)
+        if why is not None:
+            raise OtherCheckpoint(f"checkpoint {self.checkpoint}: {why}")
         if "done" not in tree:
             return  # a checkpoint of an older layout: start over
         try:
@@ -211,33 +223,39 @@ class PlanRun:
             part = self.branch_checkpoint(k)
             if part is not None and k not in self.outputs and os.path.exists(part):
                 try:
-                    self.resume[k] = load_tree(part)
+                    tree = load_tree(part)
+                    if tree.get("spec") != self.canon:   # (a branch's own file: no job)
+                        raise OtherCheckpoint(part)
+                    self.resume[k] = tree
                 except CheckpointError:
                     set_aside(part)   # that branch starts its stage again
 
     def _load_cache(self):
-        if self.store is None:
-            return
-        for k, key in enumerate(self.keys):
-            if k in self.outputs or not cacheable(self.spec, self.stages[k]):
-                continue
-            data = self._get(key)
-            if data is None:
-                continue
-            try:
-                out = decode(data)
-            except (OSError, ValueError, KeyError):
-                continue
-            if "records" in out and (self.stages[k][0] == "wet" or "scene" in out):
-                self.outputs[k] = out
-                self.reused.append(key)
+        for k in range(len(self.stages)):
+            if k not in self.outputs and self.take_cached(k):
                 self.resume.pop(k, None)   # another job finished what we had begun
 
-    def _get(self, key):
+    def _cached(self, k):
+        """Stage k's output from the store, or None: a missing entry, or a blob refused
+        (by the HDF5 gate, its embedded key or identity, or its content), reported once
+        and not fetched again."""
         try:
-            return self.store.get(key)
+            data = None if self.keys[k] in self._refused else self.store.get(self.keys[k])
         except OSError:
+            data = None
+        if data is None:
             return None
+        try:
+            out = decode(data, self.keys[k], self.identity)
+            if "records" not in out or (self.stages[k][0] != "wet" and "scene" not in out):
+                raise StageRefused("not a stage output (no records or scene)")
+        except StageRefused as exc:
+            self._refused.add(self.keys[k])
+            if self.on_event is not None:
+                self.on_event("stage_refused", {"key": self.keys[k], "stage": self.stages[k][2],
+                                                "error": str(exc)[:2000]})
+            return None
+        return out
 
     def prepare_snapshots(self, directory):
         """The run's snapshot directory: emptied unless the run resumes; then the files
@@ -267,12 +285,8 @@ class PlanRun:
         """Stage k's output from the store, if it is there now (another job put it)."""
         if self.store is None or not cacheable(self.spec, self.stages[k]):
             return False
-        data = self._get(self.keys[k])
-        if data is None:
-            return False
-        try:
-            out = decode(data)
-        except (OSError, ValueError, KeyError):
+        out = self._cached(k)
+        if out is None:
             return False
         self.outputs[k] = out
         self.reused.append(self.keys[k])
@@ -329,7 +343,7 @@ class PlanRun:
         self.computed.append(k)
         if self.store is not None and cacheable(self.spec, self.stages[k]):
             try:
-                self.store.put(self.keys[k], encode(out))
+                self.store.put(self.keys[k], encode(out, self.keys[k], self.identity))
             except OSError:
                 pass   # a cache is best effort: a full disk must not fail the run
         self._drop_unneeded_scenes((k, self.parents[k]))
@@ -351,9 +365,13 @@ class PlanRun:
         return self.wall_before + time.perf_counter() - self._t0
 
     def checkpoint_tree(self):
-        return {"spec": self.canon, "run_wall_seconds": self.elapsed(),
+        tree = {"spec": self.canon, "spec_hash": self.digest,
+                "run_wall_seconds": self.elapsed(),
                 "done": {str(k): v for k, v in self.outputs.items()},
                 "computed": list(self.computed), "reused": list(self.reused)}
+        if self.job_id is not None:
+            tree["job"] = self.job_id
+        return tree
 
     def save_checkpoint(self):
         if self.checkpoint is not None:

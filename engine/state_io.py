@@ -91,6 +91,40 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be read (empty, truncated, not HDF5, incomplete)."""
 
 
+class OtherCheckpoint(CheckpointError):
+    """A readable checkpoint of another spec or another job."""
+
+
+def checkpoint_mismatch(tree, spec_json, spec_hash, job=None):
+    """Why a checkpoint's tree is not the one of this spec and job (its `spec` canonical
+    JSON, `spec_hash` and `job`, the latter absent for a local run), or None. A tree
+    without `spec_hash` (an older layout) is judged by its spec alone."""
+    if spec_json is not None and tree.get("spec") != spec_json:
+        return "it belongs to another spec"
+    if tree.get("spec_hash", spec_hash) != spec_hash:
+        return f"it belongs to spec {str(tree.get('spec_hash'))[:16]}…, not {spec_hash[:16]}…"
+    if tree.get("job") != job:
+        return (f"it belongs to job {tree.get('job')}" if tree.get("job") else
+                "it carries no job") + (f", not {job}" if job else ", not a local run")
+    return None
+
+
+def checkpoint_identity(source):
+    """The plain top-level values of a checkpoint that came over the network (`job`,
+    `spec_hash`, `spec`, …), read once the HDF5 gate passed it (h5gate.UnsafeHDF5 if
+    not); CheckpointError if they cannot be read."""
+    from .h5gate import open_checked
+
+    with open_checked(source) as f:
+        try:
+            tree = json.loads(f.attrs["json"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"no checkpoint fields ({type(exc).__name__})") from None
+    if not isinstance(tree, dict):
+        raise CheckpointError("the checkpoint fields are not an object")
+    return tree
+
+
 def load(path):
     """Read a whole file written by save_atomic; CheckpointError if it cannot be read."""
     try:
@@ -102,9 +136,9 @@ def load(path):
     return tree
 
 
-def set_aside(path):
-    """Move an unreadable checkpoint to `<path>.corrupt` (replacing an older one, kept for
-    inspection); return the new path."""
-    aside = os.fspath(path) + ".corrupt"
+def set_aside(path, suffix=".corrupt"):
+    """Move an unreadable checkpoint (or one of another spec: suffix ".other-spec") to
+    `<path><suffix>` (replacing an older one, kept for inspection); return the new path."""
+    aside = os.fspath(path) + suffix
     os.replace(os.fspath(path), aside)
     return aside

@@ -59,12 +59,60 @@ def test_an_unreadable_checkpoint_is_set_aside_and_the_run_starts_over(tmp_path,
     assert without_timing(summary) == without_timing(direct)
 
 
-def test_a_checkpoint_of_another_spec_is_still_refused(tmp_path):
+@pytest.mark.parametrize("whose", ["another spec", "another job"])
+def test_a_checkpoint_of_another_spec_or_job_is_set_aside_and_the_run_starts_over(
+        tmp_path, whose):
     ckpt = tmp_path / "run.ckpt"
     interrupted_checkpoint(medium_spec(seed=4), str(ckpt), tmp_path)
-    with pytest.raises(ValueError, match="another spec"):
-        engine.run(medium_spec(seed=5), tmp_path / "out.h5", checkpoint=str(ckpt))
-    assert ckpt.exists() and not (tmp_path / "run.ckpt.corrupt").exists()
+    theirs = ckpt.read_bytes()
+    spec, job = (medium_spec(seed=5), None) if whose == "another spec" else \
+        (medium_spec(seed=4), "jmine")
+    events, phases = [], []
+    summary = engine.run(spec, tmp_path / "out.h5", checkpoint=str(ckpt), job_id=job,
+                         on_event=lambda *e: events.append(e),
+                         progress=lambda f, p, m: phases.append((p, m)))
+    aside = tmp_path / "run.ckpt.other-spec"
+    assert aside.read_bytes() == theirs and not ckpt.exists()
+    assert not (tmp_path / "run.ckpt.corrupt").exists()
+    assert [e[0] for e in events] == ["checkpoint_other_spec"]
+    assert events[0][1]["moved_to"] == str(aside)
+    assert ("another spec" if job is None else "carries no job, not jmine") in \
+        events[0][1]["error"]
+    assert phases[0][0] == "checkpoint" and "another spec or job" in phases[0][1]
+    assert summary["timing"]["steps_computed"] == summary["timing"]["steps"]
+    assert without_timing(summary) == without_timing(engine.run(spec, tmp_path / "d.h5"))
+
+
+def test_a_checkpoint_carries_its_job_and_spec_hash_and_resumes_only_its_own(tmp_path):
+    from engine.spec import load_spec, spec_hash
+    from engine.state_io import checkpoint_identity
+
+    spec, ckpt = medium_spec(seed=4), tmp_path / "run.ckpt"
+
+    def stop(fraction, phase, message):
+        if ckpt.exists():
+            raise Interrupted("stop")
+
+    with pytest.raises(Interrupted):
+        engine.run(spec, tmp_path / "x.h5", progress=stop, checkpoint=str(ckpt),
+                   job_id="jabc")
+    tree = checkpoint_identity(ckpt)
+    assert tree["job"] == "jabc" and tree["spec_hash"] == spec_hash(load_spec(spec))
+    mine = ckpt.read_bytes()
+    direct = without_timing(engine.run(spec, tmp_path / "d.h5"))
+    events = []
+    other = engine.run(spec, tmp_path / "o.h5", checkpoint=str(ckpt), job_id="jzzz",
+                       on_event=lambda *e: events.append(e))
+    assert [e[0] for e in events] == ["checkpoint_other_spec"]
+    assert "belongs to job jabc, not jzzz" in events[0][1]["error"]
+    assert without_timing(other) == direct
+    ckpt.write_bytes(mine)
+    events, phases = [], []
+    resumed = engine.run(spec, tmp_path / "r.h5", checkpoint=str(ckpt), job_id="jabc",
+                         on_event=lambda *e: events.append(e),
+                         progress=lambda f, p, m: phases.append(p))
+    assert events == [] and "checkpoint" not in phases and not ckpt.exists()
+    assert without_timing(resumed) == direct
 
 
 # ---------------------------------------------------------------- with real components

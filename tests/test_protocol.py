@@ -145,13 +145,20 @@ def test_resumed_run_equals_uninterrupted(tmp_path, breakage):
     assert a == b
 
 
-def test_checkpoint_of_another_spec_is_refused(tmp_path):
+def test_checkpoint_of_another_spec_is_set_aside_and_the_run_starts_over(tmp_path):
     spec = copy.deepcopy(BREAKAGE)
     ckpt = tmp_path / "run.ckpt"
     with pytest.raises(Interrupted):
         engine.run(spec, tmp_path / "a.h5", checkpoint=ckpt,
                    progress=lambda f, p, m: (_ for _ in ()).throw(Interrupted("x"))
                    if p.startswith("compress") else None)
+    theirs = ckpt.read_bytes()
     spec["specimen"]["seed"] = 3
-    with pytest.raises(ValueError, match="another spec"):
-        engine.run(spec, tmp_path / "a.h5", checkpoint=ckpt)
+    events = []
+    summary = engine.run(spec, tmp_path / "a.h5", checkpoint=ckpt,
+                         on_event=lambda *e: events.append(e))
+    assert [e[0] for e in events] == ["checkpoint_other_spec"]
+    assert "another spec" in events[0][1]["error"]
+    assert (tmp_path / "run.ckpt.other-spec").read_bytes() == theirs and not ckpt.exists()
+    assert summary["timing"]["steps_computed"] == summary["timing"]["steps"]
+    assert without_timing(summary) == without_timing(engine.run(spec, tmp_path / "b.h5"))

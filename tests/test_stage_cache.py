@@ -3,6 +3,7 @@ branches (engine/branches.py) and honest progress (engine/progress.py), on small
 specimens: cached, parallel and uncached runs write the same results bitwise."""
 
 import copy
+import io
 import json
 import os
 
@@ -306,3 +307,122 @@ def test_progress_never_decreases_and_reaches_one_only_at_the_end(tmp_path):
     first = json.loads(subprocess.run([sys.executable, "-c", code], check=True,
                                       capture_output=True, text=True).stdout)
     assert first[0] == "compiling kernels"
+
+
+# ---------------------------------------------------------------- provenance of a blob
+
+
+def test_a_key_with_a_trailing_newline_is_not_a_key(tmp_path):
+    from engine.stage_cache import check_key
+
+    key = "b" * 64
+    assert check_key(key) == key
+    for bad in (key + "\n", "\n" + key, key.upper(), key[:-1]):
+        with pytest.raises(ValueError, match="64 lowercase hex"):
+            check_key(bad)
+    store = DirStageStore(tmp_path, max_bytes=10**6)
+    store.put(key, b"x")
+    (tmp_path / (key + "\n")).write_bytes(store.path.joinpath(key).read_bytes())
+    assert [p.name for _, _, p in store.entries()] == [key]
+    with pytest.raises(ValueError):
+        store.get(key + "\n")
+
+
+def test_a_blob_carries_its_key_and_identity_and_is_refused_for_another():
+    from engine.stage_cache import StageRefused, header
+
+    tree = {"records": {"steps": 3}, "scene": {"x": np.arange(4.0)}}
+    k1, k2 = "1" * 64, "2" * 64
+    blob = encode(tree, k1, "0.1.0+aaaa")
+    assert header(blob) == {"key": k1, "engine": "0.1.0+aaaa"}
+    assert decode(blob, k1, "0.1.0+aaaa")["scene"]["x"].tobytes() == tree["scene"]["x"].tobytes()
+    with pytest.raises(StageRefused, match=f"key '{k1}', not '{k2}'"):
+        decode(blob, k2, "0.1.0+aaaa")
+    with pytest.raises(StageRefused, match="engine '0.1.0\\+aaaa', not '0.1.0\\+bbbb'"):
+        decode(blob, k1, "0.1.0+bbbb")
+    buf = io.BytesIO()                 # an unlabelled blob (an older layout)
+    with h5py.File(buf, "w") as f:
+        f["x"] = np.arange(3.0)
+    with pytest.raises(StageRefused, match="no stage header"):
+        decode(buf.getvalue(), k1)
+    with pytest.raises(StageRefused, match="not a readable HDF5"):
+        decode(b"not hdf5 at all", k1)
+
+
+def external_blob(tmp_path, key, identity, secret):
+    """A stage blob whose scene keeps its raw data in another file (`secret`)."""
+    path = tmp_path / "evil.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["wetdem_stage"] = json.dumps({"key": key, "engine": identity})
+        f.attrs["json"] = json.dumps({"records": {"steps": 0}})
+        g = f.create_group("scene")
+        g.create_dataset("x", shape=(8,), dtype="u1", external=[(str(secret), 0, 8)])
+    return path.read_bytes()
+
+
+def test_a_blob_with_an_external_dataset_is_refused_before_anything_is_read(tmp_path):
+    from engine.identity import ENGINE_IDENTITY
+    from engine.stage_cache import StageRefused
+
+    secret = tmp_path / "secret"
+    secret.write_bytes(b"TOPSECRET")
+    blob = external_blob(tmp_path, "3" * 64, ENGINE_IDENTITY, secret)
+    with h5py.File(tmp_path / "evil.h5", "r") as f:      # plain h5py would read it
+        assert f["scene/x"][()].tobytes() == b"TOPSECRE"
+    with pytest.raises(StageRefused, match="/scene/x: a dataset with external storage"):
+        decode(blob, "3" * 64, ENGINE_IDENTITY)
+
+
+def test_a_run_treats_refused_blobs_as_misses_and_reports_them(uncached, tmp_path):
+    """A store holding, under this plan's keys, a blob with an external dataset and a
+    real blob of another stage: the run recomputes both stages, says why, and writes the
+    results of an uncached run."""
+    from engine.identity import ENGINE_IDENTITY
+
+    summary, out = uncached
+    keys = stage_keys(load_spec(LUB))
+    honest = MemoryStageStore()
+    engine.run(LUB, tmp_path / "fill.h5", stage_cache=honest)
+    store = MemoryStageStore()
+    secret = tmp_path / "secret"
+    secret.write_bytes(b"TOPSECRET")
+    store.put(keys[0], external_blob(tmp_path, keys[0], ENGINE_IDENTITY, secret))
+    store.put(keys[1], honest.get(keys[2]))        # stage 2's blob under stage 1's key
+    events = []
+    again = engine.run(LUB, tmp_path / "again.h5", stage_cache=store,
+                       on_event=lambda *e: events.append(e))
+    refused = {d["key"]: d["error"] for name, d in events if name == "stage_refused"}
+    assert set(refused) == {keys[0], keys[1]}
+    assert "external storage" in refused[keys[0]]
+    assert f"key '{keys[2]}', not '{keys[1]}'" in refused[keys[1]]
+    assert again["timing"]["reused_stages"] == []
+    assert again["timing"]["steps_computed"] == summary["timing"]["steps"]
+    assert without_timing(again) == without_timing(summary)
+    assert_same_results(tmp_path / "again.h5", out)
+    # what it stored instead is labelled with its own key and this engine
+    from engine.stage_cache import header
+
+    assert header(store.get(keys[0])) == {"key": keys[0], "engine": ENGINE_IDENTITY}
+
+
+def test_differences_compare_every_array_byte_and_json_value():
+    from engine.stage_cache import differences
+
+    a = {"records": {"x": [1.0, float("nan")], "n": 2},
+         "scene": {"x": np.array([0.5, 1.5]), "meta": {"t": 0.25}}}
+    b = copy.deepcopy(a)
+    assert differences(a, b) is None                    # NaN equals NaN
+    b["scene"]["x"] = np.array([0.5, np.nextafter(1.5, 2.0)])   # one ulp
+    assert differences(a, b).startswith("/scene/x: the arrays differ")
+    b = copy.deepcopy(a)
+    b["scene"]["x"] = b["scene"]["x"].astype(np.float32)
+    assert "float32" in differences(a, b)
+    b = copy.deepcopy(a)
+    b["records"]["n"] = 3
+    assert differences(a, b).startswith("/records/n")
+    b = copy.deepcopy(a)
+    b["scene"]["meta"]["t"] = -0.0 + 0.25000000000000006
+    assert differences(a, b).startswith("/scene/meta/t")
+    b = copy.deepcopy(a)
+    del b["records"]["n"]
+    assert "['n'] in only one" in differences(a, b)
