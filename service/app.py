@@ -18,7 +18,7 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Guard, JsonGuard
 from .reads import version as _version
-from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
+from .routes import docs, exports, jobs, results, stages, sweep_results, sweeps, verify, worker
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -142,6 +142,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(exports.router(app, settings))
     app.include_router(sweep_results.router(app, settings))
     app.include_router(worker.router(app, settings))
+    app.include_router(stages.router(app, settings))   # the stage cache, with provenance
+    app.include_router(verify.router(app, settings))   # verification of stored stages
+    app.include_router(verify.views(app, settings))
     from . import login, web  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
 
     web.install(app, settings)

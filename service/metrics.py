@@ -5,11 +5,13 @@ import shutil
 import time
 
 from prometheus_client import CollectorRegistry, generate_latest
-from prometheus_client.core import GaugeMetricFamily, HistogramMetricFamily
+from prometheus_client.core import (CounterMetricFamily, GaugeMetricFamily,
+                                    HistogramMetricFamily)
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 from sqlalchemy import text
 
 from .models import JobState
+from .queue import verify as verification
 
 DURATION_BUCKETS = (1, 5, 15, 30, 60, 120, 300, 600, 1800, 3600, 7200, float("inf"))
 
@@ -36,6 +38,7 @@ class _Collector:
             sweeps = conn.execute(text("SELECT COUNT(*) FROM sweeps")).scalar()
             scheds = conn.execute(text("SELECT COUNT(*) FROM schedules WHERE enabled = :t"),
                                   {"t": True}).scalar()
+            checks = verification.counts(conn)
         jobs = GaugeMetricFamily("wetdem_jobs", "Jobs by state", labels=["state"])
         for state in JobState:
             jobs.add_metric([state.value], by_state.get(state.value, 0))
@@ -63,6 +66,7 @@ class _Collector:
         yield GaugeMetricFamily("wetdem_sweeps", "Sweeps stored", value=sweeps or 0)
         yield GaugeMetricFamily("wetdem_schedules_enabled", "Enabled schedules",
                                 value=scheds or 0)
+        yield from self._verification(checks)
         if self.data_dir is not None:
             try:
                 free = shutil.disk_usage(self.data_dir).free
@@ -73,6 +77,26 @@ class _Collector:
                                     "(/healthz degraded below WETDEM_MIN_FREE_BYTES)",
                                     value=free)
 
+
+    @staticmethod
+    def _verification(c):
+        """Stage verification (service/queue/verify.py): mismatches found, suspect jobs,
+        verification tasks by state, stage entries by status."""
+        yield CounterMetricFamily("wetdem_stage_mismatches", "Stored stage states that "
+                                  "another worker's recomputation found different",
+                                  value=c["mismatches"])
+        yield GaugeMetricFamily("wetdem_jobs_suspect", "Jobs that used a stage state "
+                                "found different", value=c["suspect_jobs"])
+        tasks = GaugeMetricFamily("wetdem_stage_verifications", "Verification tasks by "
+                                  "state", labels=["state"])
+        for state in ("queued", "running", "done"):
+            tasks.add_metric([state], c["verifications"].get(state, 0))
+        yield tasks
+        entries = GaugeMetricFamily("wetdem_stage_entries", "Stored stage states by "
+                                    "verification status", labels=["status"])
+        for status in ("unverified", "verified", "mismatch"):
+            entries.add_metric([status], c["entries"].get(status, 0))
+        yield entries
 
     def _by_engine(self, by_engine, now):
         """Workers by engine identity: those running jobs (from the database) and those

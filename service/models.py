@@ -74,6 +74,8 @@ class Job(Base):
     summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     reused_from: Mapped[str | None] = mapped_column(String(32), nullable=True)
     force: Mapped[bool] = mapped_column(Boolean, default=False)  # runs without the caches
+    # a stage it used (or computed) failed verification: its results are in doubt
+    suspect: Mapped[bool] = mapped_column(Boolean, default=False)
 
     __table_args__ = (
         Index("ix_jobs_claim", "state", "priority", "created_at"),
@@ -91,6 +93,63 @@ class StageLease(Base):
     job_id: Mapped[str] = mapped_column(String(32), index=True)
     lease_token: Mapped[str] = mapped_column(String(64))
     leased_at: Mapped[float] = mapped_column(Float)
+
+
+class StageEntry(Base):
+    """Who stored a stage state (service/queue/stages.py): the first entry of a key wins.
+    status: unverified, verified (recomputed bitwise by another worker) or mismatch
+    (evicted; the jobs that used it are suspect)."""
+
+    __tablename__ = "stage_entries"
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    sha256: Mapped[str] = mapped_column(String(64))          # of the blob
+    size: Mapped[int] = mapped_column(BigInteger)
+    job_id: Mapped[str] = mapped_column(String(32), index=True)  # the producing job
+    spec_hash: Mapped[str] = mapped_column(String(64))
+    worker: Mapped[str] = mapped_column(String(200))
+    client_addr: Mapped[str] = mapped_column(String(64))
+    engine: Mapped[str] = mapped_column(String(80))
+    stored_at: Mapped[float] = mapped_column(Float)
+    status: Mapped[str] = mapped_column(String(16), default="unverified")
+    verified_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    verified_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class StageUse(Base):
+    """A stage state the service served to a job (GET /v1/worker/stages/{key})."""
+
+    __tablename__ = "stage_uses"
+    job_id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    sha256: Mapped[str] = mapped_column(String(64))
+    used_at: Mapped[float] = mapped_column(Float)
+    __table_args__ = (Index("ix_stage_uses_key", "key", "sha256"),)
+
+
+class StageVerification(Base):
+    """A stored stage state to recompute on another worker (service/queue/verify.py):
+    claimed and fenced like a job (lease token and expiry)."""
+
+    __tablename__ = "stage_verifications"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    key: Mapped[str] = mapped_column(String(64), index=True)
+    sha256: Mapped[str] = mapped_column(String(64))          # the entry it verifies
+    engine: Mapped[str] = mapped_column(String(80))
+    producer_job: Mapped[str] = mapped_column(String(32))
+    producer_worker: Mapped[str] = mapped_column(String(200))
+    producer_addr: Mapped[str] = mapped_column(String(64))
+    spec_hash: Mapped[str] = mapped_column(String(64))
+    state: Mapped[str] = mapped_column(String(16), default="queued")  # queued running done
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    lease_owner: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    lease_addr: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    lease_token: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    lease_expires_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    verdict: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    detail: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    finished_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    __table_args__ = (Index("ix_stage_verifications_claim", "state", "engine", "id"),)
 
 
 class JobEvent(Base):

@@ -74,6 +74,8 @@ class JobOut(BaseModel):
     seq: int
     reused_from: str | None
     result_checksum: str | None
+    suspect: bool = Field(False, description="a stage state it used failed verification "
+                                             "(GET /v1/jobs/{id}/stages); retry reruns it")
     lease_owner: str | None
     created_at: str | None
     started_at: str | None
@@ -116,6 +118,7 @@ def job_out(row, now):
         max_attempts=row["max_attempts"], error=row["error"], params=row["params"] or {},
         seq=row["seq"],
         reused_from=row["reused_from"], result_checksum=row["result_checksum"],
+        suspect=bool(row.get("suspect")),
         lease_owner=row["lease_owner"] if row["state"] == JobState.running.value else None,
         created_at=iso(row["created_at"]), started_at=iso(row["started_at"]),
         finished_at=iso(row["finished_at"]), heartbeat_at=iso(row["heartbeat_at"]))

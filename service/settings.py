@@ -46,6 +46,11 @@ class Settings(BaseSettings):
                                    description="size cap of the stage cache "
                                                "(<data_dir>/stages/); least recently "
                                                "used stage states go first")
+    verify_fraction: float = Field(0.0, ge=0.0, le=1.0, allow_inf_nan=False,
+                                   description="share of newly stored stage states that "
+                                               "another worker recomputes and compares "
+                                               "bitwise (another name and client address, "
+                                               "the same engine identity)")
     url: str = Field("http://127.0.0.1:8000", description="the service, for the CLI client")
     api_token: str | None = Field(None, description="required on a non-loopback bind; "
                                                     "then every request but /healthz needs it")

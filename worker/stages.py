@@ -9,7 +9,8 @@ while the job's lease is): it takes the stages no other running job computes now
 names the holders of the others, so that jobs starting together compute a shared prefix
 once. Every call carries the job's lease token. A call the service does not answer is a
 miss (get: None; put: dropped; lease: nothing held), so the run computes the stage
-itself. Picklable: it goes to the job's child process.
+itself. Picklable: it goes to the job's child process. `branch_width` says how many
+slots a claimed job may use.
 """
 
 from service.client.worker import LeaseLost, ServiceDown, WorkerClient
@@ -51,3 +52,14 @@ class HttpStageStore:
         except (LeaseLost, ServiceDown):
             return {}
         return {key: f"job {job}" for key, job in held.items()}
+
+
+def branch_width(job, free):
+    """Slots for a claimed job: one, plus up to `free` more for its parallel branches (at
+    most one per wetting stress and the reference curve) when no other job waits."""
+    if free <= 0 or job.get("waiting", True):
+        return 1
+    from engine.spec import load_spec
+
+    p = load_spec(job["spec_json"]).protocol
+    return 1 + min(free, len(p.wet_at_mpa) + int(p.reference_curve))

@@ -6,7 +6,8 @@ database, no shared directory. Its own data directory holds the files of the job
 runs now (results/<job>-<claim>.h5, checkpoints/<job>-<claim>.ckpt); the service's
 copies are the ones that count. A claimed job's checkpoint is downloaded before its child starts; each new
 checkpoint the child writes is uploaded; the results file goes up with the finish. It
-claims only jobs of its engine identity (engine.ENGINE_IDENTITY) and logs why it is idle.
+claims only jobs of its engine identity (engine.ENGINE_IDENTITY) and logs why it is idle;
+a slot no job needs may recompute a stage another worker stored (worker/verify.py).
 
 Between the child's progress reports it renews the lease; a heartbeat refused (the job
 was cancelled, or the lease lost) ends the child (SIGTERM, then SIGKILL), and once the
@@ -34,7 +35,8 @@ from service.settings import Settings
 from service.client.worker import LeaseLost, ServiceDown, WorkerClient
 
 from .child import run_job
-from .stages import HttpStageStore
+from .stages import HttpStageStore, branch_width
+from .verify import Verifier
 
 log = logging.getLogger("wetdem.worker")
 KILL_GRACE_S = 2.0
@@ -100,6 +102,7 @@ class Supervisor:
         self.slots: dict[str, Slot] = {}
         self.stopping = False
         self.ctx = multiprocessing.get_context("spawn")
+        self.verifier = Verifier(self, DOWN, LOST)
 
     # -- life cycle
     def run(self):
@@ -114,7 +117,8 @@ class Supervisor:
                 self._fill_slots()
                 self._tend()
                 # burst: done when nothing runs and a fresh claim finds nothing either
-                if self.burst and not self.slots and self._fill_slots(force=True) == 0:
+                if self.burst and not self.slots and not self.verifier.used() and \
+                        self._fill_slots(force=True) == 0:
                     break
                 time.sleep(self.poll)
         finally:
@@ -136,6 +140,7 @@ class Supervisor:
         for slot in self.slots.values():
             log.warning("job %s: the service did not take its outcome before the lease "
                         "ran out; it will requeue the job", slot.job_id)
+        self.verifier.stop()
         self.client.close()
 
     # -- calls to the service, with retries
@@ -185,7 +190,8 @@ class Supervisor:
                 return None
             self._timing(answer)
             job = answer.get("job")
-            if job is None:
+            if job is None:   # a free slot no job needs: verification work, if any
+                claimed += self.verifier.claim(self.concurrency - self._used())
                 self._idle(answer.get("idle") or "no queued job")
                 self.idle_poll = min(IDLE_POLL_MAX_S, max(self.poll, 2 * self.idle_poll))
                 self.next_claim = time.monotonic() + self.idle_poll
@@ -210,7 +216,8 @@ class Supervisor:
         out = str((self.settings.results_dir / f"{name}.h5").resolve())
         ckpt = str((self.settings.checkpoints_dir / f"{name}.ckpt").resolve())
         slot = Slot(jid, job["lease_token"], out, ckpt, job["attempts"], job["spec_json"],
-                    checkpoint=job.get("checkpoint"), width=self._width(job))
+                    checkpoint=job.get("checkpoint"),
+                    width=branch_width(job, self.concurrency - self._used() - 1))
         if not job.get("force"):
             slot.stage_cache = HttpStageStore(self.settings.url, self.client_token, jid,
                                               job["lease_token"])
@@ -239,7 +246,8 @@ class Supervisor:
                 target=run_job, name=f"wetdem-job-{slot.job_id}",
                 args=(slot.spec_json, slot.out_path, slot.ckpt_path, child_end,
                       os.getpid(), self.settings.worker_nice),
-                kwargs={"stage_cache": slot.stage_cache, "branch_workers": slot.width})
+                kwargs={"stage_cache": slot.stage_cache, "branch_workers": slot.width,
+                        "job_id": slot.job_id})
             slot.process.start()
             child_end.close()
         except OSError as exc:  # no process could be made: give the job back
@@ -253,6 +261,7 @@ class Supervisor:
 
     # -- tending the children
     def _tend(self):
+        self.verifier.tend()
         for slot in list(self.slots.values()):
             if slot.final is None and slot.process is None:
                 if self.stopping:
@@ -401,17 +410,5 @@ class Supervisor:
             return "failed: " + (error.splitlines() or [""])[0]
         return "fail", fn
 
-    # -- the stage cache and parallel branches
-    def _used(self):
-        return sum(slot.width for slot in self.slots.values())
-
-    def _width(self, job):
-        """Slots for the job: one, plus the free ones for its parallel branches (at most
-        one per wetting stress and the reference curve) when no other job waits."""
-        free = self.concurrency - self._used() - 1
-        if free <= 0 or job.get("waiting", True):
-            return 1
-        from engine.spec import load_spec
-
-        p = load_spec(job["spec_json"]).protocol
-        return 1 + min(free, len(p.wet_at_mpa) + int(p.reference_curve))
+    def _used(self):   # slots: jobs with their parallel branches, verifications
+        return sum(slot.width for slot in self.slots.values()) + self.verifier.used()

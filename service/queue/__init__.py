@@ -21,7 +21,8 @@ The statements by role (this package re-exports every public name, so callers us
     lifecycle.py  submit (enqueue), claim, heartbeat, finish, fail, release, child_ended,
                   record_event; cancel, retry, cancel_sweep, delete_sweep
     reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
-    stages.py     stage leases (the stage cache, one holder at a time)
+    stages.py     stage leases (the stage cache, one holder at a time), stage provenance
+    verify.py     verification of stored stages by another worker; suspect jobs
     sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
     reading.py    jobs, events, specs and sweeps as the API and the pages read them
 """
@@ -34,14 +35,17 @@ from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, del
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
                       spec_of, sweep_counts, sweep_result_rows, sweep_results_mark)
 from .reuse import inflight_jobs, reusable_results, settle_attached
-from .stages import job_force, lease_stages, stage_leases
+from .stages import (holds_stage_lease, job_force, job_plan_source, lease_stages,
+                     offer_stage, record_stage_use, stage_entry, stage_leases,
+                     store_stage_entry)
 from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seconds
 
 __all__ = [
     "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
     "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
     "db_now", "delete_sweep", "enqueue", "fail", "fail_overtime", "finish", "get_job",
-    "get_sweep", "heartbeat", "holds_lease", "inflight_jobs", "job_events", "job_force",
+    "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
+    "job_plan_source", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",

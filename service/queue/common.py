@@ -17,7 +17,7 @@ SUCCEEDED, FAILED, CANCELLED = (JobState.succeeded.value, JobState.failed.value,
 JOB_COLUMNS = ("id, sweep_id, spec_hash, engine_version, state, priority, attempts, "
                "max_attempts, lease_owner, lease_expires_at, heartbeat_at, progress, phase, "
                "message, error, params, seq, created_at, started_at, finished_at, "
-               "result_path, result_checksum, summary_json, reused_from")
+               "result_path, result_checksum, summary_json, reused_from, suspect")
 
 
 def new_id(kind):

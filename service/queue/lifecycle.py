@@ -238,13 +238,20 @@ def cancel(conn, job_id, actor):
 
 
 def retry(conn, job_id, actor):
-    """Failed or cancelled → queued with fresh attempts. Returns (changed, state); state
-    is None if there is no such job."""
+    """Failed, cancelled or suspect (succeeded, but a stage it used failed verification:
+    its result is dropped, and the stages evicted are computed anew) → queued with fresh
+    attempts, on its own (not attached, no result reused). Returns (changed, state);
+    state is None if there is no such job."""
     r = conn.execute(text(
         "UPDATE jobs SET state = 'queued', attempts = 0, error = NULL, finished_at = NULL, "
-        "progress = 0.0, phase = NULL, message = NULL "
-        "WHERE id = :id AND state IN ('failed', 'cancelled') RETURNING id"),
-        {"id": job_id}).fetchone()
+        "progress = 0.0, phase = NULL, message = NULL, suspect = :f, "
+        "reused_from = CASE WHEN state = 'succeeded' THEN NULL ELSE reused_from END, "
+        "result_path = CASE WHEN state = 'succeeded' THEN NULL ELSE result_path END, "
+        "result_checksum = CASE WHEN state = 'succeeded' THEN NULL ELSE result_checksum END, "
+        "summary_json = CASE WHEN state = 'succeeded' THEN NULL ELSE summary_json END "
+        "WHERE id = :id AND (state IN ('failed', 'cancelled') "
+        "OR (state = 'succeeded' AND suspect = :t)) RETURNING id"),
+        {"id": job_id, "t": True, "f": False}).fetchone()
     if r is not None:
         _event(conn, job_id, actor, "retried")
         return True, QUEUED

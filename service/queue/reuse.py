@@ -19,8 +19,8 @@ def reusable_results(conn, hashes):
         rows = conn.execute(text(
             f"SELECT id, spec_hash, result_path, result_checksum, summary_json FROM jobs "
             f"WHERE state = 'succeeded' AND engine_version = :v AND spec_hash IN ({marks}) "
-            f"AND reused_from IS NULL ORDER BY finished_at, id"),
-            {"v": ENGINE_VERSION, **params}).fetchall()
+            f"AND reused_from IS NULL AND suspect = :f ORDER BY finished_at, id"),
+            {"v": ENGINE_VERSION, "f": False, **params}).fetchall()
         for r in rows:
             out.setdefault(r.spec_hash, r)
     return out

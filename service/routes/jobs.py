@@ -79,6 +79,6 @@ def router(app, settings):
 
     @r.post("/{job_id}/retry", response_model=JobOut)
     def retry_job(job_id: str):
-        return transition(job_id, queue.retry, "failed or cancelled", "retried")
+        return transition(job_id, queue.retry, "failed, cancelled or suspect", "retried")
 
     return r

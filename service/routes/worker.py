@@ -8,10 +8,10 @@ directory and recorded relative to it (`results/<job>.h5`), so every results rou
 reused result and the deletion of a sweep work wherever the worker ran. Leases are on the
 database's clock (queue.db_now); for one lease period after the service starts no
 expired lease is taken over (app.state.grace_until), so workers that outlived a restart
-heartbeat first.
+heartbeat first. The stage cache's routes are in service/routes/stages.py, the
+verification of stored stages in service/routes/verify.py.
 """
 
-import hashlib
 import json
 import os
 import time
@@ -19,15 +19,15 @@ from pathlib import Path
 
 from fastapi import APIRouter, Header, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse, Response
+from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue
+from ..provenance import check_checkpoint
 from ..uploads import SHA_HEADER, Upload, check_sha, file_sha256
 from .common import db_of
 
 LEASE_HEADER = "x-wetdem-lease"
-JOB_HEADER = "x-wetdem-job"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 MAX_SUMMARY_BYTES = 64 * 1024 * 1024
 SEEN_SECONDS = 300.0   # /metrics counts the workers heard from this recently
@@ -53,11 +53,6 @@ class HeartbeatIn(BaseModel):
     phase: str | None = Field(None, max_length=200)
     message: str | None = Field(None, max_length=2000)
     events: list[EventIn] = Field(default_factory=list, max_length=100)
-
-
-class StageLeasesIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    keys: list[str] = Field(..., max_length=10_000)
 
 
 class FailIn(BaseModel):
@@ -191,6 +186,7 @@ def router(app, settings):
         def tx(conn):
             if not queue.holds_lease(conn, job_id, lease):
                 return False
+            check_checkpoint(tmp, job_id, queue.get_job(conn, job_id)["spec_hash"])  # 422
             os.replace(tmp, dest)      # under the job row's lock: no claim races it
             return True
 
@@ -271,73 +267,5 @@ def router(app, settings):
         if not (back or ended):
             raise lease_lost(job_id)
         return {"released": back}
-
-    # -- the stage cache (engine/stage_cache.py): the service's DirStageStore in
-    # <data_dir>/stages, each call fenced by the lease of the job that makes it
-    stages = {}
-
-    def store():
-        if "s" not in stages:
-            from engine.stage_cache import DirStageStore
-
-            stages["s"] = DirStageStore(settings.stages_dir, settings.stage_cache_bytes)
-        return stages["s"]
-
-    def stage_key(key):
-        from engine.stage_cache import check_key
-
-        try:
-            return check_key(key)
-        except ValueError as exc:
-            raise HTTPException(422, [{"loc": ["path", "key"], "type": "value_error",
-                                       "msg": str(exc)}])
-
-    def fenced(job_id, lease):
-        if not write(lambda conn: queue.holds_lease(conn, job_id, lease)):
-            raise lease_lost(job_id)
-
-    @r.get("/stages/{key}")
-    def get_stage(key: str, job: str = Header(..., alias=JOB_HEADER, max_length=32),
-                  lease: str = Header(..., alias=LEASE_HEADER)):
-        """A stage state (its SHA-256 in X-Wetdem-Sha256), or 404."""
-        stage_key(key)
-        fenced(job, lease)
-        data = store().get(key)
-        if data is None:
-            raise HTTPException(404, f"no stage {key}")
-        return Response(data, media_type="application/octet-stream",
-                        headers={SHA_HEADER: hashlib.sha256(data).hexdigest()})
-
-    @r.put("/stages/{key}", status_code=204)
-    async def put_stage(key: str, request: Request,
-                        job: str = Header(..., alias=JOB_HEADER, max_length=32),
-                        lease: str = Header(..., alias=LEASE_HEADER),
-                        sha256: str = Header(..., alias=SHA_HEADER)):
-        """Streamed into the store's framed file (engine/stage_cache.frame), then the
-        store is evicted down to stage_cache_bytes."""
-        from engine.stage_cache import MAGIC
-
-        stage_key(key)
-        check_sha(sha256)
-        await run_in_threadpool(fenced, job, lease)
-        st = store()
-        dest = st.path / key
-        tmp = await Upload(request, settings.max_upload_bytes).save(
-            dest, sha256, head=MAGIC + bytes.fromhex(sha256))
-        try:
-            os.replace(tmp, dest)
-        finally:
-            tmp.unlink(missing_ok=True)
-        await run_in_threadpool(st.evict, key)
-
-    @r.post("/jobs/{job_id}/stage-leases")
-    def stage_leases(job_id: str, body: StageLeasesIn,
-                     lease: str = Header(..., alias=LEASE_HEADER)):
-        """Lease the stages no other running job computes now; {"held": key → job} for
-        the others."""
-        for key in body.keys:
-            stage_key(key)
-        return {"held": write(lambda conn: queue.lease_stages(conn, job_id, lease,
-                                                              body.keys))}
 
     return r

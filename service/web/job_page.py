@@ -76,11 +76,20 @@ def router(app, settings) -> APIRouter:
                     else '<span class="na">—</span>')
         reused = (f'<dt>Reused from</dt><dd><a href="/jobs/{esc(quote(job["reused_from"]))}">'
                   f'{esc(job["reused_from"])}</a></dd>' if job["reused_from"] else "")
+        suspect = ('<span class="badge s-failed" data-f="suspect" title="a stage state this '
+                   'job used was found different when another worker recomputed it; retry '
+                   'reruns the job">suspect</span>' if job.get("suspect") else "")
+        suspect_note = ('<p class="error" id="suspect">Suspect: a stage state this job used '
+                        'or stored was found different when another worker recomputed it '
+                        f'(see the events and <a href="/v1/jobs/{esc(q)}/stages">its stages'
+                        '</a>); its results are in doubt. Retry reruns it.</p>'
+                        if job.get("suspect") else "")
         eta = duration(out["eta_seconds"])
         message = job["message"] if job["message"] != job["phase"] else ""
         body = f"""
-<div class="title"><h1>Job {esc(job_id)}</h1>{badge(job['state'])}</div>
+<div class="title"><h1>Job {esc(job_id)}</h1>{badge(job['state'])}{suspect}</div>
 <section class="panel" id="status">
+{suspect_note}
 {bar(job['progress'], job['state'])}
 <p class="phase"><span data-f="phase">{esc(job['phase'] or '')}</span>
 <span class="message" data-f="message">{esc(message)}</span>
