@@ -252,8 +252,8 @@ class PlanRun:
         except StageRefused as exc:
             self._refused.add(self.keys[k])
             if self.on_event is not None:
-                self.on_event("stage_refused", {"key": self.keys[k], "stage": self.stages[k][2],
-                                                "error": str(exc)[:2000]})
+                self.on_event("stage_refused", {"key": self.keys[k], "error": str(exc)[:2000],
+                                                "stage": self.stages[k][2]})
             return None
         return out
 

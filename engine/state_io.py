@@ -102,7 +102,8 @@ def checkpoint_mismatch(tree, spec_json, spec_hash, job=None):
     if spec_json is not None and tree.get("spec") != spec_json:
         return "it belongs to another spec"
     if tree.get("spec_hash", spec_hash) != spec_hash:
-        return f"it belongs to spec {str(tree.get('spec_hash'))[:16]}…, not {spec_hash[:16]}…"
+        return (f"it belongs to spec {str(tree.get('spec_hash'))[:16]}…, "
+                f"not {spec_hash[:16]}…")
     if tree.get("job") != job:
         return (f"it belongs to job {tree.get('job')}" if tree.get("job") else
                 "it carries no job") + (f", not {job}" if job else ", not a local run")

@@ -18,7 +18,8 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Guard, JsonGuard
 from .reads import version as _version
-from .routes import docs, exports, jobs, results, stages, sweep_results, sweeps, verify, worker
+from .routes import (docs, exports, jobs, results, stages, sweep_results, sweeps, verify,
+                     worker)
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings

@@ -13,8 +13,8 @@ def check_checkpoint(path, job_id, spec_hash):
     from engine.state_io import CheckpointError, checkpoint_identity
 
     def refuse(field, msg):
-        raise HTTPException(422, [{"loc": ["body", "checkpoint", *field], "type": "value_error",
-                                   "msg": msg}])
+        raise HTTPException(422, [{"loc": ["body", "checkpoint", *field],
+                                   "type": "value_error", "msg": msg}])
 
     try:
         tree = checkpoint_identity(path)

@@ -335,7 +335,8 @@ def test_a_blob_carries_its_key_and_identity_and_is_refused_for_another():
     k1, k2 = "1" * 64, "2" * 64
     blob = encode(tree, k1, "0.1.0+aaaa")
     assert header(blob) == {"key": k1, "engine": "0.1.0+aaaa"}
-    assert decode(blob, k1, "0.1.0+aaaa")["scene"]["x"].tobytes() == tree["scene"]["x"].tobytes()
+    back = decode(blob, k1, "0.1.0+aaaa")
+    assert back["scene"]["x"].tobytes() == tree["scene"]["x"].tobytes()
     with pytest.raises(StageRefused, match=f"key '{k1}', not '{k2}'"):
         decode(blob, k2, "0.1.0+aaaa")
     with pytest.raises(StageRefused, match="engine '0.1.0\\+aaaa', not '0.1.0\\+bbbb'"):

@@ -13,9 +13,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 import engine
+from engine.state_io import save_atomic
 from service.security import InsecureBind, check_tokens
 from service.settings import Settings
 from service.client.worker import LeaseLost, WorkerClient
@@ -134,8 +136,9 @@ def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path
                  lambda: c.release(jid, "bad", "why")):
         with pytest.raises(LeaseLost):
             call()
-    ckpt = tmp_path / "c.ckpt"
-    ckpt.write_bytes(os.urandom(300_000))
+    ckpt = tmp_path / "c.ckpt"     # the service keeps only the job's own checkpoint
+    save_atomic(ckpt, {"spec": "{}", "spec_hash": job["spec_hash"], "job": jid,
+                       "pad": np.frombuffer(os.urandom(300_000), dtype=np.uint8)})
     with pytest.raises(LeaseLost):
         c.put_checkpoint(jid, "bad", ckpt)
     assert not (service.data_dir / "checkpoints" / f"{jid}.ckpt").exists()

@@ -29,6 +29,7 @@ from service.client.worker import WorkerClient
 from .child import _die_with_parent
 
 log = logging.getLogger("wetdem.worker")
+EMPTY_POLL_S = 5.0   # after a claim that found no verification work, ask again this late
 
 
 def recompute(client, task, workdir):
@@ -104,16 +105,21 @@ class Verifier:
     def __init__(self, sup, down, lost):
         self.sup, self.down, self.lost = sup, down, lost
         self.tasks: dict[int, Running] = {}
+        self.next_claim = 0.0
 
     def used(self):
         return len(self.tasks)
 
     def claim(self, free):
-        """Take up to `free` tasks; returns how many."""
+        """Take up to `free` tasks; returns how many. After a claim that found none it
+        waits EMPTY_POLL_S before asking again (idle workers poll jobs often)."""
         claimed = 0
-        while claimed < free and not self.sup.stopping:
-            answer = self.sup._call("verification claim", lambda: vclient.claim(self.sup.client))
+        sup = self.sup
+        while claimed < free and not sup.stopping and time.monotonic() >= self.next_claim:
+            answer = sup._call("verification claim", lambda: vclient.claim(sup.client))
             if not isinstance(answer, dict) or not answer.get("task"):
+                if isinstance(answer, dict):
+                    self.next_claim = time.monotonic() + EMPTY_POLL_S
                 break
             self._start(answer["task"])
             claimed += 1

@@ -30,7 +30,7 @@ def cancel(id_: IdArgument, url: UrlOption = None, as_json: JsonOption = False):
 
 @app.command()
 def retry(id_: IdArgument, url: UrlOption = None, as_json: JsonOption = False):
-    """Queue a failed or cancelled job again (a sweep: each failed or cancelled job)."""
+    """Queue a failed, cancelled or suspect job again (a sweep: each such job)."""
     k = kind(id_)
     with connect(url) as c:
         if k == "job":
@@ -42,9 +42,9 @@ def retry(id_: IdArgument, url: UrlOption = None, as_json: JsonOption = False):
             return
         c.sweep(id_)  # 404 for an unknown sweep
         todo = [j for j in c.jobs(sweep=id_, limit=100_000)
-                if j["state"] in ("failed", "cancelled")]
+                if j["state"] in ("failed", "cancelled") or j.get("suspect")]
         if not todo:
-            err(f"error: sweep {id_} has no failed or cancelled jobs")
+            err(f"error: sweep {id_} has no failed, cancelled or suspect jobs")
             raise typer.Exit(EXIT_FAILED)
         retried = [c.retry_job(j["id"]) for j in todo]
     if as_json:

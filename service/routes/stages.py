@@ -167,8 +167,12 @@ def router(app, settings):
                   lease: str = Header(..., alias=LEASE_HEADER)):
         """A stage state of the job's plan (its SHA-256 in X-Wetdem-Sha256), or 404."""
         stage_key(key)
-        entry = write(lambda conn: (admit(conn, job, lease, key, False),
-                                    queue.stage_entry(conn, key))[1])
+
+        def entry_of(conn):
+            admit(conn, job, lease, key, False)
+            return queue.stage_entry(conn, key)
+
+        entry = write(entry_of)
         data = live_blob(stage_store(app, settings), entry)
         if data is None:
             raise HTTPException(404, f"no stage {key}")

@@ -83,8 +83,8 @@ def router(app, settings):
             task = vq.held(conn, vid, lease)
             if task is None:
                 raise lost(vid)
-            plan = app.state.stage_plans.get(
-                task["spec_hash"], task["engine"], lambda: queue.spec_of(conn, task["spec_hash"]))
+            plan = app.state.stage_plans.get(task["spec_hash"], task["engine"],
+                                             lambda: queue.spec_of(conn, task["spec_hash"]))
             keys, parents = plan["keys"], plan["parents"]
             chain, k = set(), parents[keys.index(task["key"])]
             while k is not None:
