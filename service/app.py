@@ -6,6 +6,7 @@ limits, Host/token/Origin guard, JSON checks: service/middleware.py), error hand
 service.queue and engine.results) and the HTML pages of `service/web/`.
 """
 
+import os
 import shutil
 import threading
 import time
@@ -18,7 +19,9 @@ from . import errors, idempotency, metrics, queue, schedules
 from .db import Database
 from .middleware import BodyLimit, Forwarded, Guard, JsonGuard
 from .reads import version as _version
-from .routes import docs, exports, jobs, results, sweep_results, sweeps, worker
+from .renders import Renders
+from .routes import (docs, exports, jobs, results, stages, sweep_results, sweeps, verify,
+                     worker)
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -87,13 +90,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app):
-        settings.ensure_dirs()
+        umask = settings.ensure_dirs()      # 077 while the service runs
         # the temporary files of uploads a stopped service did not finish
         remove_stale_temps([settings.results_dir, settings.checkpoints_dir,
                             settings.stages_dir])
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db
+        app.state.renders = Renders(db, settings.max_renders, settings.render_lock_seconds)
         app.state.grace_until = time.monotonic() + settings.lease_seconds
         sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds,
                           settings.job_wall_seconds, grace=settings.lease_seconds,
@@ -105,7 +109,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         yield
         sweeper.stop.set()
         scheduler.stop.set()
+        app.state.renders.stop()
         db.dispose()
+        os.umask(umask)
 
     app = FastAPI(title="wetdem", version=_version(), lifespan=lifespan,
                   docs_url=None, redoc_url=None,
@@ -147,6 +153,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(exports.router(app, settings))
     app.include_router(sweep_results.router(app, settings))
     app.include_router(worker.router(app, settings))
+    app.include_router(stages.router(app, settings))   # the stage cache, with provenance
+    app.include_router(verify.router(app, settings))   # verification of stored stages
+    app.include_router(verify.views(app, settings))
     from . import login, web  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
 
     web.install(app, settings)

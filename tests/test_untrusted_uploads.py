@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import engine
+from engine.state_io import save_atomic
 from service.client.worker import Busy, UnsafeCheckpoint
 from service_harness import tiny_spec
 from untrusted_helpers import (claimed_job, client, finish, put_checkpoint, raw_request,
@@ -159,10 +160,10 @@ def _hold_upload(svc, jid, lease):
 
 
 def test_concurrent_uploads_per_token_are_bounded_and_the_client_waits(svc, tmp_path):
-    ckpt = tmp_path / "c.ckpt"
-    with h5py.File(ckpt, "w") as f:
-        f.create_dataset("noise", data=np.arange(1000.0))
     jid, lease = claimed_job(svc)
+    ckpt = tmp_path / "c.ckpt"      # a checkpoint of this job (its id and spec hash)
+    save_atomic(ckpt, {"spec": "{}", "job": jid, "pad": np.arange(1000.0),
+                       "spec_hash": svc.get(f"/v1/jobs/{jid}").json()["spec_hash"]})
     held = [_hold_upload(svc, jid, lease) for _ in range(2)]     # the limit is 2
     try:
         deadline = time.time() + 20   # until both stream into their temporary files

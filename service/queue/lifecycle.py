@@ -9,24 +9,10 @@ from sqlalchemy import text
 
 from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now, new_id
 from .reuse import inflight_jobs, reusable_results
+from .spec_store import expand, store_experiments
 
 
 # ------------------------------------------------------------------ submitting
-
-
-def store_experiments(conn, specs):
-    """Insert (spec_hash, canonical JSON) pairs that are not stored yet."""
-    now = db_now(conn)
-    rows = [{"h": h, "s": s, "t": now} for h, s in specs]
-    if not rows:
-        return
-    if conn.dialect.name == "sqlite":
-        sql = ("INSERT OR IGNORE INTO experiments (spec_hash, spec_json, created_at) "
-               "VALUES (:h, :s, :t)")
-    else:
-        sql = ("INSERT INTO experiments (spec_hash, spec_json, created_at) "
-               "VALUES (:h, :s, :t) ON CONFLICT (spec_hash) DO NOTHING")
-    conn.execute(text(sql), rows)
 
 
 def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
@@ -107,8 +93,9 @@ def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
     r = conn.execute(text(sql), args).fetchone()
     if r is None:
         return None
-    spec = conn.execute(text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
-                        {"h": r.spec_hash}).scalar_one()
+    spec = expand(conn, conn.execute(text(
+        "SELECT spec_json FROM experiments WHERE spec_hash = :h"),
+        {"h": r.spec_hash}).scalar_one())
     _event(conn, r.id, worker, "claimed", {"attempt": r.attempts, **(detail or {})}, at=now)
     return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
             "spec_json": spec, "lease_token": token}
@@ -238,13 +225,20 @@ def cancel(conn, job_id, actor):
 
 
 def retry(conn, job_id, actor):
-    """Failed or cancelled → queued with fresh attempts. Returns (changed, state); state
-    is None if there is no such job."""
+    """Failed, cancelled or suspect (succeeded, but a stage it used failed verification:
+    its result is dropped, and the stages evicted are computed anew) → queued with fresh
+    attempts, on its own (not attached, no result reused). Returns (changed, state);
+    state is None if there is no such job."""
     r = conn.execute(text(
         "UPDATE jobs SET state = 'queued', attempts = 0, error = NULL, finished_at = NULL, "
-        "progress = 0.0, phase = NULL, message = NULL "
-        "WHERE id = :id AND state IN ('failed', 'cancelled') RETURNING id"),
-        {"id": job_id}).fetchone()
+        "progress = 0.0, phase = NULL, message = NULL, suspect = :f, "
+        "reused_from = CASE WHEN state = 'succeeded' THEN NULL ELSE reused_from END, "
+        "result_path = CASE WHEN state = 'succeeded' THEN NULL ELSE result_path END, "
+        "result_checksum = CASE WHEN state = 'succeeded' THEN NULL ELSE result_checksum END, "
+        "summary_json = CASE WHEN state = 'succeeded' THEN NULL ELSE summary_json END "
+        "WHERE id = :id AND (state IN ('failed', 'cancelled') "
+        "OR (state = 'succeeded' AND suspect = :t)) RETURNING id"),
+        {"id": job_id, "t": True, "f": False}).fetchone()
     if r is not None:
         _event(conn, job_id, actor, "retried")
         return True, QUEUED

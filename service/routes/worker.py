@@ -5,31 +5,34 @@ Claim, heartbeat (progress, the child's notes), checkpoint upload and download, 
 fenced by its lease token (header `X-Wetdem-Lease`): a worker that lost its lease is
 answered 409 and changes nothing; an upload is answered 404/409 before any of its body
 is read, at most WETDEM_MAX_CONCURRENT_UPLOADS stream at once per worker token (429 with
-Retry-After), and no HDF5 file is kept unless the gate (engine/h5gate.py) passes it. Files are stored by the service under its own data
-directory and recorded relative to it (`results/<job>.h5`), so every results route, a
-reused result and the deletion of a sweep work wherever the worker ran. Leases are on the
+Retry-After), and no HDF5 file is kept unless the gate (engine/h5gate.py) passes it.
+Files are stored by the service under its own data directory and recorded relative to
+it (`results/<job>.h5`), so every results route, a reused result and the deletion of a
+sweep work wherever the worker ran. Leases are on the
 database's clock (queue.db_now); for one lease period after the service starts no
 expired lease is taken over (app.state.grace_until), so workers that outlived a restart
-heartbeat first.
+heartbeat first. The stage cache's routes are in service/routes/stages.py, the
+verification of stored stages in service/routes/verify.py.
 """
 
-import hashlib
 import json
 import os
+import threading
 import time
+from collections import OrderedDict
 from pathlib import Path
 
 from fastapi import APIRouter, Header, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse, Response
+from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue, summary_check
+from ..provenance import check_checkpoint
 from ..uploads import SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha, file_sha256
 from .common import db_of
 
 LEASE_HEADER = "x-wetdem-lease"
-JOB_HEADER = "x-wetdem-job"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 MAX_SUMMARY_BYTES = 64 * 1024 * 1024
 SEEN_SECONDS = 300.0   # /metrics counts the workers heard from this recently
@@ -55,12 +58,8 @@ class HeartbeatIn(BaseModel):
     progress: float | None = Field(None, ge=0.0, le=1.0)
     phase: str | None = Field(None, max_length=200)
     message: str | None = Field(None, max_length=2000)
-    events: list[EventIn] = Field(default_factory=list, max_length=100)
-
-
-class StageLeasesIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    keys: list[str] = Field(..., max_length=10_000)
+    # past queue.events.MAX_PER_BEAT (50) events are counted, not kept
+    events: list[EventIn] = Field(default_factory=list, max_length=10_000)
 
 
 class FailIn(BaseModel):
@@ -83,24 +82,35 @@ def lease_lost(job_id, headers=None):
 
 class WorkersSeen:
     """(worker, engine identity) → when the service last heard from it (claims and
-    heartbeats), and why it was idle; in memory, per service process."""
+    heartbeats), and why it was idle; in memory, per service process, the most recent
+    MAX_TRACKED pairs (names are the workers' own: /metrics labels only the 200 most
+    recent, service/metrics.py)."""
+
+    MAX_TRACKED = 10_000
 
     def __init__(self):
-        self.last, self.idle = {}, {}
+        self.last = OrderedDict()     # (worker, engine) → (time, idle), oldest first
+        self.lock = threading.Lock()
 
     def heard(self, worker, engine, idle=None):
-        now = time.time()
-        self.last[(worker, engine)] = now
-        self.idle[(worker, engine)] = idle
-        if len(self.last) > 10_000:
-            for key in [k for k, t in self.last.items() if now - t > SEEN_SECONDS]:
-                self.last.pop(key, None)
-                self.idle.pop(key, None)
+        with self.lock:
+            self.last[(worker, engine)] = (time.time(), idle)
+            self.last.move_to_end((worker, engine))
+            while len(self.last) > self.MAX_TRACKED:
+                self.last.popitem(last=False)
 
     def recent(self, now=None):
+        """[(worker, engine, age s, idle)] heard from in the last SEEN_SECONDS, most
+        recent first."""
         now = time.time() if now is None else now
-        return [(w, e, now - t, self.idle.get((w, e))) for (w, e), t in
-                list(self.last.items()) if now - t <= SEEN_SECONDS]
+        with self.lock:
+            items = list(self.last.items())
+        out = []
+        for (w, e), (t, idle) in reversed(items):
+            if now - t > SEEN_SECONDS:
+                break
+            out.append((w, e, now - t, idle))
+        return out
 
 
 def router(app, settings):
@@ -192,13 +202,16 @@ def router(app, settings):
     @r.post("/jobs/{job_id}/heartbeat")
     def heartbeat(job_id: str, body: HeartbeatIn,
                   lease: str = Header(..., alias=LEASE_HEADER)):
-        """Renew the lease, report progress and the child's notes; 409: stop the job."""
+        """Renew the lease, report progress and the child's notes (at most 50 kept per
+        heartbeat and 1,000 per job, each detail cut to 4 KiB of JSON; the others are
+        counted in the job's events_dropped); 409: stop the job."""
         def tx(conn):
             if not queue.heartbeat(conn, job_id, lease, settings.lease_seconds,
                                    body.progress, body.phase, body.message):
                 return False
-            for e in body.events:
-                queue.record_event(conn, job_id, lease, body.worker, e.event, e.detail)
+            if body.events:
+                queue.record_worker_events(conn, job_id, lease, body.worker,
+                                           [(e.event, e.detail) for e in body.events])
             return True
 
         if not write(tx):
@@ -222,6 +235,8 @@ def router(app, settings):
             def tx(conn):
                 if not queue.holds_lease(conn, job_id, lease):
                     return False
+                check_checkpoint(tmp, job_id,
+                                 queue.get_job(conn, job_id)["spec_hash"])   # 422
                 os.replace(tmp, dest)      # under the job row's lock: no claim races it
                 return True
 
@@ -306,74 +321,5 @@ def router(app, settings):
         if not (back or ended):
             raise lease_lost(job_id)
         return {"released": back}
-
-    # -- the stage cache (engine/stage_cache.py): the service's DirStageStore in
-    # <data_dir>/stages, each call fenced by the lease of the job that makes it
-    stages = {}
-
-    def store():
-        if "s" not in stages:
-            from engine.stage_cache import DirStageStore
-
-            stages["s"] = DirStageStore(settings.stages_dir, settings.stage_cache_bytes)
-        return stages["s"]
-
-    def stage_key(key):
-        from engine.stage_cache import check_key
-
-        try:
-            return check_key(key)
-        except ValueError as exc:
-            raise HTTPException(422, [{"loc": ["path", "key"], "type": "value_error",
-                                       "msg": str(exc)}])
-
-    def fenced(job_id, lease):
-        if not write(lambda conn: queue.holds_lease(conn, job_id, lease)):
-            raise lease_lost(job_id)
-
-    @r.get("/stages/{key}")
-    def get_stage(key: str, job: str = Header(..., alias=JOB_HEADER, max_length=32),
-                  lease: str = Header(..., alias=LEASE_HEADER)):
-        """A stage state (its SHA-256 in X-Wetdem-Sha256), or 404."""
-        stage_key(key)
-        fenced(job, lease)
-        data = store().get(key)
-        if data is None:
-            raise HTTPException(404, f"no stage {key}")
-        return Response(data, media_type="application/octet-stream",
-                        headers={SHA_HEADER: hashlib.sha256(data).hexdigest()})
-
-    @r.put("/stages/{key}", status_code=204)
-    async def put_stage(key: str, request: Request,
-                        job: str = Header(..., alias=JOB_HEADER, max_length=32),
-                        lease: str = Header(..., alias=LEASE_HEADER),
-                        sha256: str = Header(..., alias=SHA_HEADER)):
-        """Streamed into the store's framed file (engine/stage_cache.frame), then the
-        store is evicted down to stage_cache_bytes."""
-        from engine.stage_cache import MAGIC
-
-        stage_key(key)
-        check_sha(sha256)
-        await run_in_threadpool(fenced, job, lease)
-        st = store()
-        dest = st.path / key
-        with slots.hold(request):
-            tmp = await Upload(request, settings.max_upload_bytes).save(
-                dest, sha256, head=MAGIC + bytes.fromhex(sha256))
-            try:
-                os.replace(tmp, dest)
-            finally:
-                tmp.unlink(missing_ok=True)
-        await run_in_threadpool(st.evict, key)
-
-    @r.post("/jobs/{job_id}/stage-leases")
-    def stage_leases(job_id: str, body: StageLeasesIn,
-                     lease: str = Header(..., alias=LEASE_HEADER)):
-        """Lease the stages no other running job computes now; {"held": key → job} for
-        the others."""
-        for key in body.keys:
-            stage_key(key)
-        return {"held": write(lambda conn: queue.lease_stages(conn, job_id, lease,
-                                                              body.keys))}
 
     return r

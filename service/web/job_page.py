@@ -36,6 +36,7 @@ def router(app, settings) -> APIRouter:
                 return not_found("job", job_id, signed)
             spec = queue.spec_of(conn, job["spec_hash"])
             events = queue.job_events(conn, job_id)
+            dropped = queue.events_dropped(conn, job_id)
             sweep_name = None
             if job["sweep_id"]:
                 try:
@@ -78,11 +79,20 @@ def router(app, settings) -> APIRouter:
                     else '<span class="na">—</span>')
         reused = (f'<dt>Reused from</dt><dd><a href="/jobs/{esc(quote(job["reused_from"]))}">'
                   f'{esc(job["reused_from"])}</a></dd>' if job["reused_from"] else "")
+        suspect = ('<span class="badge s-failed" data-f="suspect" title="a stage state this '
+                   'job used was found different when another worker recomputed it; retry '
+                   'reruns the job">suspect</span>' if job.get("suspect") else "")
+        suspect_note = ('<p class="error" id="suspect">Suspect: a stage state this job used '
+                        'or stored was found different when another worker recomputed it '
+                        f'(see the events and <a href="/v1/jobs/{esc(q)}/stages">its stages'
+                        '</a>); its results are in doubt. Retry reruns it.</p>'
+                        if job.get("suspect") else "")
         eta = duration(out["eta_seconds"])
         message = job["message"] if job["message"] != job["phase"] else ""
         body = f"""
-<div class="title"><h1>Job {esc(job_id)}</h1>{badge(job['state'])}</div>
+<div class="title"><h1>Job {esc(job_id)}</h1>{badge(job['state'])}{suspect}</div>
 <section class="panel" id="status">
+{suspect_note}
 {bar(job['progress'], job['state'])}
 <p class="phase"><span data-f="phase">{esc(job['phase'] or '')}</span>
 <span class="message" data-f="message">{esc(message)}</span>
@@ -104,7 +114,7 @@ def router(app, settings) -> APIRouter:
 {results_note}
 {_job_results(summary) if summary else ''}
 {figures}
-{_job_details(spec, events)}
+{_job_details(spec, events, dropped)}
 """
         return page(f"Job {job_id}", body, kind="job",
                     data={"id": job_id, "state": job["state"]}, crumbs=crumbs,
@@ -321,7 +331,10 @@ def _job_figures(job_id, res):
     return f'<h2>Figures</h2>{"".join(sections)}'
 
 
-def _job_details(spec_json, events):
+DETAIL_CHARS = 4096   # of an event's detail on the page (stored ones are cut there too)
+
+
+def _job_details(spec_json, events, dropped=0):
     parts = []
     if spec_json:
         pretty = json.dumps(json.loads(spec_json), indent=2, sort_keys=True)
@@ -329,12 +342,14 @@ def _job_details(spec_json, events):
                      f'</pre></details>')
     if events:
         def detail(d):
-            return esc(json.dumps(d, sort_keys=True)) if d else ""
+            raw = json.dumps(d, sort_keys=True) if d else ""
+            return esc(raw if len(raw) <= DETAIL_CHARS else raw[:DETAIL_CHARS] + " …")
 
         rows = "".join(
             f'<tr><td>{when(e["at"])}</td><td>{esc(e["event"])}</td><td>{esc(e["actor"])}</td>'
             f'<td class="detail">{detail(e["detail"])}</td></tr>' for e in events)
-        parts.append(f'<details><summary>Event log ({len(events)})</summary>'
+        more = f", {dropped} more not kept" if dropped else ""
+        parts.append(f'<details><summary>Event log ({len(events)}{more})</summary>'
                      f'<div class="scroll"><table class="data events"><thead><tr><th>At</th>'
                      f'<th>Event</th><th>By</th><th>Detail</th></tr></thead><tbody>{rows}'
                      f'</tbody></table></div></details>')
