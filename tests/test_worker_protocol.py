@@ -123,6 +123,9 @@ def test_the_worker_token_opens_only_the_worker_routes(tmp_path):
 
 
 def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path):
+    # the results file first: the lease (4 s, no heartbeats here) must outlast the test
+    out = tmp_path / "r.h5"
+    summary = engine.run(tiny_spec(3), out)
     jid = service.post("/v1/jobs", {"spec": tiny_spec(3)}).json()["id"]
     c = client_of(service)
     answer = c.claim()
@@ -161,8 +164,6 @@ def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path
         c.get_checkpoint(jid, "bad", tmp_path / "x.ckpt")
     # finish: a summary that is not a JSON object, or a results file whose SHA-256 is not
     # the one sent, is refused and nothing is recorded
-    out = tmp_path / "r.h5"
-    summary = engine.run(tiny_spec(3), out)
     body = out.read_bytes()
     base = {"x-wetdem-lease": tok, "authorization": f"Bearer {WORKER_TOKEN}"}
     r = service.client.post(f"/v1/worker/jobs/{jid}/finish", content=b"[1]" + body,

@@ -198,7 +198,9 @@ def router(app, settings):
         st = stage_store(app, settings)
         dest = st.path / key
         head = MAGIC + bytes.fromhex(sha256)
-        tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256, head=head)
+        with app.state.upload_slots.hold(request):     # WETDEM_MAX_CONCURRENT_UPLOADS
+            tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256,
+                                                                        head=head)
 
         def tx(conn):
             admit(conn, job, lease, key, True)
