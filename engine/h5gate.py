@@ -101,14 +101,16 @@ def _check_open(f, max_dataset_bytes, max_total_bytes, max_objects):
             if not isinstance(link, h5py.HardLink):
                 raise UnsafeHDF5(f"{where}: a {type(link).__name__} (only hard links "
                                  f"inside the file are accepted)")
-            obj = group[name]
-            addr = h5py.h5o.get_info(obj.id).addr
-            if addr in seen:
+            info = h5py.h5o.get_info(group.id, name.encode())   # no object opened
+            if info.addr in seen:
                 continue
-            seen.add(addr)
-            if isinstance(obj, h5py.Group):
-                pending.append((where, obj))
-            elif isinstance(obj, h5py.Dataset):
+            seen.add(info.addr)
+            if info.type == h5py.h5o.TYPE_GROUP:
+                pending.append((where, group[name]))
+            elif info.type == h5py.h5o.TYPE_DATASET:
+                # opened as every reader opens it (dataset()): HDF5 refuses a second
+                # handle on a dataset with other external-file prefixes than the first
+                obj = dataset(group, name)
                 if obj.external:
                     raise UnsafeHDF5(f"{where}: a dataset with external storage")
                 if obj.is_virtual:

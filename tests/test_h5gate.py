@@ -111,3 +111,15 @@ def test_relative_external_paths_resolve_nowhere(tmp_path, monkeypatch):
         with pytest.raises(OSError, match="external raw data file"):
             h5gate.dataset(f, "x")[()]
         assert h5gate.dataset(f, "y")[()].tolist() == [0.0, 1.0, 2.0]
+
+
+def test_check_beside_an_open_reader(tmp_path):
+    # HDF5 refuses a second handle on a dataset whose external-file prefix differs from
+    # the first one's: the walk opens datasets as readers do (gate.dataset), so a check
+    # of a file that a route is reading at the same moment passes
+    with h5py.File(tmp_path / "r.h5", "w") as f:
+        f["x"] = np.arange(3.0)
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        held = h5gate.dataset(f, "x")
+        check(tmp_path / "r.h5")
+        assert held[()].tolist() == [0.0, 1.0, 2.0]

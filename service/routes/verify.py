@@ -15,7 +15,7 @@ its verifications).
 
 from typing import Literal
 
-from fastapi import APIRouter, Header, HTTPException, Request
+from fastapi import APIRouter, Header, HTTPException, Path, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -39,6 +39,10 @@ class VerdictIn(BaseModel):
     worker: str = Field(..., min_length=1, max_length=200)
     verdict: Literal["match", "mismatch", "error", "gone"]
     detail: str = Field("", max_length=4000)
+
+
+# a verification's id: the table's 32-bit integer key (larger ids are a 422, not a 500)
+VerificationId = Path(..., ge=1, le=2 ** 31 - 1)
 
 
 def lost(vid):
@@ -68,13 +72,15 @@ def router(app, settings):
         return {"task": {k: task[k] for k in keep}, **timing}
 
     @r.post("/{vid}/heartbeat")
-    def heartbeat(vid: int, lease: str = Header(..., alias=LEASE_HEADER)):
+    def heartbeat(vid: int = VerificationId,
+                  lease: str = Header(..., alias=LEASE_HEADER)):
         if not write(lambda conn: vq.heartbeat(conn, vid, lease, settings.lease_seconds)):
             raise lost(vid)
         return timing
 
     @r.get("/{vid}/stages/{key}")
-    def get_stage(vid: int, key: str, lease: str = Header(..., alias=LEASE_HEADER)):
+    def get_stage(key: str, vid: int = VerificationId,
+                  lease: str = Header(..., alias=LEASE_HEADER)):
         """The entry under test, or a cached state of one of its ancestors; 404 "no
         stage" when it is not stored (any more)."""
         stage_key(key)
@@ -107,7 +113,8 @@ def router(app, settings):
                         headers={SHA_HEADER: entry["sha256"]})
 
     @r.post("/{vid}/result")
-    def result(vid: int, body: VerdictIn, lease: str = Header(..., alias=LEASE_HEADER)):
+    def result(body: VerdictIn, vid: int = VerificationId,
+               lease: str = Header(..., alias=LEASE_HEADER)):
         """The verdict. A mismatch evicts the entry (and the entries of the jobs made
         suspect by it) and marks those jobs suspect."""
         st = stage_store(app, settings)
