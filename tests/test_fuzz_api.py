@@ -4,6 +4,10 @@ invalid bodies, query strings, headers and path parameters for every operation â
 every answer must be below 500; every rejected request (4xx) must leave every table's
 row count as it was.
 
+The service has both tokens (issue 17): the user routes are called with the API token,
+the /v1/worker/ routes with the worker token, and with the real ids, lease token and
+job header of a job the test claimed, so that fuzzed bodies reach past the fence.
+
 Bounded: a few examples per operation and mode, derandomized (the same requests every
 run), and a total time cap, so it runs in the default suite in about a minute and a half.
 """
@@ -25,7 +29,10 @@ pytestmark = pytest.mark.integration
 TIME_CAP_S = 90.0
 EXAMPLES = 12                     # per operation and generation mode
 TABLES = ("jobs", "sweeps", "experiments", "job_events", "schedules", "schedule_firings",
-          "idempotency_keys")
+          "idempotency_keys", "stage_leases", "stage_entries", "stage_uses",
+          "stage_verifications", "spec_texts", "render_locks", "login_sessions")
+API_TOKEN = "fuzz-api-token-0123456789abcdef"
+WORKER_TOKEN = "fuzz-worker-token-0123456789abcdef"
 
 
 class TimeUp(Exception):
@@ -37,7 +44,9 @@ def service(tmp_path_factory):
     data = tmp_path_factory.mktemp("fuzz")
     # the scheduler must not fire a fuzzed schedule while row counts are compared
     svc = Service(data, env={"WETDEM_SCHEDULER_SECONDS": "100000",
-                             "WETDEM_MAX_SWEEP_JOBS": "50"}).start()
+                             "WETDEM_MAX_SWEEP_JOBS": "50", "WETDEM_API_TOKEN": API_TOKEN,
+                             "WETDEM_WORKER_TOKEN": WORKER_TOKEN}).start()
+    svc.client.headers["authorization"] = f"Bearer {API_TOKEN}"
     yield svc
     svc.stop()
 
@@ -45,6 +54,19 @@ def service(tmp_path_factory):
 def counts(db_path):
     with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30) as conn:
         return {t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in TABLES}
+
+
+def child_end_confirmed(db_path, case, r, before, after):
+    """A worker's fail, finish or release for a job taken from it (cancelled by a fuzzed
+    user call) is refused with 409, and still confirms the child gone (the lease is
+    cleared, so that a retry can be claimed): its one "ended" event is the protocol."""
+    grew = {t: after[t] - before[t] for t in TABLES if after[t] != before[t]}
+    if not (r.status_code == 409 and case.path.startswith("/v1/worker/jobs/")
+            and grew == {"job_events": 1}):
+        return False
+    with sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30) as conn:
+        last = conn.execute("SELECT event FROM job_events ORDER BY id DESC LIMIT 1").fetchone()
+    return last == ("ended",)
 
 
 def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
@@ -55,14 +77,26 @@ def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
                                            "sweep": {"name": "fz", "base": tiny_spec(3)}})
     assert sched.status_code == 201
     real = {"job_id": job["id"], "sweep_id": sweep["id"], "schedule_id": sched.json()["id"]}
+    from engine import ENGINE_IDENTITY
 
-    schema = schemathesis.openapi.from_url(service.url + "/openapi.json")
+    worker_auth = {"authorization": f"Bearer {WORKER_TOKEN}"}
+    claimed = service.client.post("/v1/worker/claim", headers=worker_auth,
+                                  json={"worker": "fuzzer", "engine": ENGINE_IDENTITY})
+    assert claimed.status_code == 200, claimed.text
+    lease = claimed.json()["job"]
+    assert lease is not None and lease["id"] in (job["id"], *sweep["job_ids"])
+    real["job_id"] = lease["id"]
+    real_worker_headers = {**worker_auth, "x-wetdem-lease": lease["lease_token"],
+                           "x-wetdem-job": lease["id"]}
+
+    schema = schemathesis.openapi.from_url(service.url + "/openapi.json",
+                                           headers={"authorization": f"Bearer {API_TOKEN}"})
     operations = [r.ok() for r in schema.get_all_operations()]
     assert len(operations) >= 25
     start = time.time()
     failures, seen = [], {"calls": 0, "rejected": 0, "accepted": 0}
 
-    def run(op, strategy):
+    def run(op, strategy, headers):
         @given(strategy)
         @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
                   phases=[Phase.explicit, Phase.generate],
@@ -71,7 +105,7 @@ def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
             if time.time() - start > TIME_CAP_S:
                 raise TimeUp()
             before = counts(db_path)
-            r = case.call(timeout=30)
+            r = case.call(timeout=30, headers=headers)
             seen["calls"] += 1
             what = f"{case.method} {case.formatted_path} -> {r.status_code}"
             if r.status_code >= 500:
@@ -79,7 +113,8 @@ def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
             elif r.status_code >= 400:
                 seen["rejected"] += 1
                 after = counts(db_path)
-                if after != before:
+                if after != before and not child_end_confirmed(db_path, case, r, before,
+                                                                      after):
                     failures.append(f"{what} stored rows: {before} -> {after}")
             else:
                 seen["accepted"] += 1
@@ -92,20 +127,28 @@ def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
             pass
         return True
 
-    done = 0
+    done, worker_ops = 0, 0
     for op in operations:
+        is_worker = op.path.startswith("/v1/worker/")
+        worker_ops += is_worker
+        auth = worker_auth if is_worker else {"authorization": f"Bearer {API_TOKEN}"}
         params = {k: v for k, v in real.items() if "{" + k + "}" in op.path}
-        strategies = [op.as_strategy(generation_mode=GenerationMode.POSITIVE),
-                      op.as_strategy(generation_mode=GenerationMode.NEGATIVE)]
-        if params and "{name}" not in op.path:
-            strategies.append(op.as_strategy(generation_mode=GenerationMode.POSITIVE,
-                                             path_parameters=params))
-        if not all(run(op, s) for s in strategies):
+        strategies = [(op.as_strategy(generation_mode=GenerationMode.POSITIVE), auth),
+                      (op.as_strategy(generation_mode=GenerationMode.NEGATIVE), auth)]
+        if is_worker:     # the real lease: fuzzed bodies reach past the fence
+            strategies.append((op.as_strategy(generation_mode=GenerationMode.POSITIVE,
+                                              path_parameters=params),
+                               real_worker_headers))
+        elif params and "{name}" not in op.path:
+            strategies.append((op.as_strategy(generation_mode=GenerationMode.POSITIVE,
+                                              path_parameters=params), auth))
+        if not all(run(op, s, h) for s, h in strategies):
             break
         done += 1
     print(f"fuzzed {done} of {len(operations)} operations in {time.time() - start:.0f} s: "
           f"{seen}")
     assert not failures, "\n".join(failures[:20])
+    assert worker_ops >= 10, worker_ops
     assert done >= len(operations) // 2, f"only {done} operations fuzzed in {TIME_CAP_S} s"
     assert seen["rejected"] > 100 and seen["accepted"] > 20, seen
     # the service still serves
