@@ -26,7 +26,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import snapshots
+from . import h5gate, snapshots
 
 FORMATS = ("vtk", "lammps-dump")
 STATES = "states"
@@ -238,6 +238,7 @@ def main(argv=None):
     p.add_argument("--only", action="append", default=None, help="a series (repeatable)")
     a = p.parse_args(argv)
     try:
+        h5gate.check(a.results)   # the service runs this on files that came over HTTP
         files = export(a.results, a.out, a.format, only=a.only)
     except (KeyError, ValueError, OSError) as exc:
         print(f"error: {exc.args[0] if exc.args else exc}", file=sys.stderr)

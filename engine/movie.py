@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import snapshots
+from . import h5gate, snapshots
 
 COLOR_BY = ("size", "speed", "omega")
 FORMATS = (".mp4", ".gif")
@@ -216,6 +216,7 @@ def main(argv=None):
                    help="on failure, write the message here (for the service)")
     a = p.parse_args(argv)
     try:
+        h5gate.check(a.results)   # the service runs this on files that came over HTTP
         group = snapshots.resolve(a.stage, a.sigma)
         n = render(a.results, a.out, group, a.color_by, a.force_chains, a.fps)
     except Exception as exc:  # report it where the caller looks, then fail

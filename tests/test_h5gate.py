@@ -123,3 +123,20 @@ def test_check_beside_an_open_reader(tmp_path):
         held = h5gate.dataset(f, "x")
         check(tmp_path / "r.h5")
         assert held[()].tolist() == [0.0, 1.0, 2.0]
+
+
+def test_export_and_movie_commands_refuse_an_unsafe_file(tmp_path, capsys):
+    # the service renders exports and movies with these commands from stored files
+    from engine import export, movie
+
+    bad = tmp_path / "bad.h5"
+    with h5py.File(bad, "w") as f:
+        f.create_dataset("spec", shape=(16,), dtype="u1",
+                         external=[("/proc/self/environ", 0, 16)])
+    assert export.main([str(bad), "--out", str(tmp_path / "x")]) == 1
+    assert "external storage" in capsys.readouterr().err
+    err = tmp_path / "err.txt"
+    assert movie.main([str(bad), "--out", str(tmp_path / "m.gif"),
+                       "--error-file", str(err)]) == 1
+    assert "external storage" in err.read_text()
+    assert not (tmp_path / "x").exists() and not (tmp_path / "m.gif").exists()
