@@ -232,6 +232,39 @@ def _costs(doc):
     return out
 
 
+HEADLINE = ("lubrication.delta_e@1.2", "lubrication.k0_before@1.2", "lubrication.k0_after@1.2",
+            "lubrication.b_over_a_after@1.2", "breakage.delta_e@1.2",
+            "breakage.n_particles_after@1.2", "breakage.B@1.2", "breakage.k0_after@1.2")
+
+
+def damping_axis(docs, paper_density=2.7e6):
+    """The damping and density campaigns on one axis: with gravity off and the servo
+    per step, density ρ at damping α is the run at the paper's density with
+    α·√(ρ/ρ_paper) (tests/test_mass_scaling.py). Markdown: headline quantities against
+    that equivalent damping."""
+    groups = {}
+    for doc in docs:
+        for (kind, setting), seeds in grouped(doc).items():
+            spec = next(r["spec"] for r in doc["jobs"] if r.get("state") == "succeeded"
+                        and _get(r["spec"], doc["study"]["parameter"]) == setting
+                        and r["spec"]["protocol"]["wetting"]["kind"] == kind)
+            m = spec["material"]
+            alpha = round(m["damping_per_s"] * math.sqrt(m["density_kg_m3"] / paper_density), 2)
+            groups.setdefault((kind, alpha), {}).update(seeds)
+    alphas = sorted({a for _, a in groups})
+    head = ["quantity"] + [f"α = {a:g} /s" for a in alphas]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for key in HEADLINE:
+        kind = key.split(".")[0]
+        cells = []
+        for a in alphas:
+            vals = [quantity(v, key) for v in groups.get((kind, a), {}).values()]
+            m, h, n = stats.mean_ci([v for v in vals if v is not None])
+            cells.append("—" if n == 0 else f"{m:.4g} ± {h:.2g}" if n > 1 else f"{m:.4g}")
+        lines.append("| " + " | ".join([key] + cells) + " |")
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*", default=None)
@@ -252,6 +285,13 @@ def main():
             continue
         print(report(doc, f.stem.removeprefix("convergence_")))
         print()
+    axis = [campaign.load(Path(args.json_dir) / f"convergence_{n}.json")
+            for n in ("damping", "density")]
+    axis = [d for d in axis if d.get("study") and d["jobs"]]
+    if axis:
+        print("### damping and mass scaling on one axis (the equivalent damping at "
+              "ρ = 2.7e6 kg/m³)\n")
+        print(damping_axis(axis))
     return 0
 
 
