@@ -26,6 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+import numpy as np  # noqa: E402
+
 import campaign  # noqa: E402
 import stats  # noqa: E402
 from replicates import per_seed  # noqa: E402
@@ -232,6 +234,45 @@ def _costs(doc):
     return out
 
 
+def trend_rows(study, groups):
+    """Post hoc (not part of the declared test): per quantity, each seed's least-squares
+    slope of the value against log10 of the setting over every setting it ran at, and
+    the mean slope per decade with its 95 % CI and p-value (stats.t_test) — a test of
+    "the value moves with the setting" that uses all settings at once. Returns
+    [(key, margin, mean, half-width, n, p)]. groups: grouped()'s structure."""
+    out = []
+    for key, margin in study["margins"].items():
+        kind = key.split(".")[0]
+        slopes = []
+        seeds = set().union(*[set(groups.get((kind, s), {})) for s in study["settings"]])
+        for seed in sorted(seeds):
+            pts = [(math.log10(s), quantity(groups[(kind, s)][seed], key))
+                   for s in study["settings"] if seed in groups.get((kind, s), {})]
+            pts = [(x, y) for x, y in pts if y is not None and math.isfinite(y)]
+            if len(pts) >= 3:
+                x, y = np.array(pts).T
+                slopes.append(float(np.polyfit(x, y, 1)[0]))
+        m, h, n, pv = stats.t_test(slopes)
+        out.append((key, margin, m, h, n, pv))
+    return out
+
+
+def trend_report(doc):
+    head = ["quantity", "margin", "slope per decade of the setting", "n", "p",
+            "decades × slope / margin"]
+    settings = doc["study"]["settings"]
+    span = abs(math.log10(settings[-1]) - math.log10(settings[0]))
+    lines = ["Post hoc, all settings at once: each seed's slope of the value against "
+             "log10 of the setting (mean ± 95 % CI over seeds, Student's t).", "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for key, margin, m, h, n, pv in trend_rows(doc["study"], grouped(doc)):
+        if n == 0:
+            continue
+        lines.append(f"| {key} | {margin:g} | {_fmt(m, margin)} ± {_fmt(h, margin)[1:]} | "
+                     f"{n} | {pv:.2g} | {span * m / margin:+.1f} |")
+    return "\n".join(lines)
+
+
 HEADLINE = ("lubrication.delta_e@1.2", "lubrication.k0_before@1.2", "lubrication.k0_after@1.2",
             "lubrication.b_over_a_after@1.2", "breakage.delta_e@1.2",
             "breakage.n_particles_after@1.2", "breakage.B@1.2", "breakage.k0_after@1.2")
@@ -284,6 +325,8 @@ def main():
             print(f"{f.stem}: no campaign JSON yet\n")
             continue
         print(report(doc, f.stem.removeprefix("convergence_")))
+        print()
+        print(trend_report(doc))
         print()
     axis = [campaign.load(Path(args.json_dir) / f"convergence_{n}.json")
             for n in ("damping", "density")]

@@ -67,3 +67,15 @@ def test_inconclusive_when_the_ci_straddles_the_margin():
     # mean +0.0001, 90 % CI ±0.00068: crosses +0.0003 and −0.0003
     assert r["verdict"] == "inconclusive at n = 5"
     assert _row(rows, "lubrication.delta_e@1.2")["verdict"] == "converged"
+
+
+def test_trend_across_all_settings():
+    # K0 = 0.75 + 0.08·k + 0.01·seed at log10 of 5, 15, 50: slope 0.08000 / 0.50035
+    rows = {r[0]: r for r in convergence.trend_rows(STUDY, _groups(k0_step=0.08))}
+    key, margin, m, h, n, p = rows["lubrication.k0_after@1.2"]
+    assert (n, margin) == (5, 0.03)
+    assert m == pytest.approx(0.15989, abs=1e-5) and h == pytest.approx(0.0, abs=1e-12)
+    assert p < 1e-10
+    # Δe(1.2) moves only between 15 and 50 (by the noise): no trend distinguishable
+    key, margin, m, h, n, p = rows["lubrication.delta_e@1.2"]
+    assert abs(m) < h and p > 0.05
