@@ -273,8 +273,9 @@ def trend_report(doc):
     return "\n".join(lines)
 
 
-HEADLINE = ("lubrication.delta_e@1.2", "lubrication.k0_before@1.2", "lubrication.k0_after@1.2",
-            "lubrication.b_over_a_after@1.2", "breakage.delta_e@1.2",
+HEADLINE = ("lubrication.delta_e@0.4", "lubrication.delta_e@1.2", "lubrication.k0_before@1.2",
+            "lubrication.k0_after@1.2", "lubrication.b_over_a_after@1.2",
+            "lubrication.c_abs_after@1.2", "breakage.delta_e@1.2",
             "breakage.n_particles_after@1.2", "breakage.B@1.2", "breakage.k0_after@1.2")
 
 
@@ -290,10 +291,12 @@ def damping_axis(docs, paper_density=2.7e6):
                         and _get(r["spec"], doc["study"]["parameter"]) == setting
                         and r["spec"]["protocol"]["wetting"]["kind"] == kind)
             m = spec["material"]
-            alpha = round(m["damping_per_s"] * math.sqrt(m["density_kg_m3"] / paper_density), 2)
+            alpha = round(m["damping_per_s"] * math.sqrt(m["density_kg_m3"] / paper_density),
+                          2)
             groups.setdefault((kind, alpha), {}).update(seeds)
     alphas = sorted({a for _, a in groups})
-    head = ["quantity"] + [f"α = {a:g} /s" for a in alphas]
+    head = (["quantity"] + [f"α = {a:g} /s" for a in alphas]
+            + ["slope per decade of α (post hoc)", "p"])
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for key in HEADLINE:
         kind = key.split(".")[0]
@@ -302,6 +305,17 @@ def damping_axis(docs, paper_density=2.7e6):
             vals = [quantity(v, key) for v in groups.get((kind, a), {}).values()]
             m, h, n = stats.mean_ci([v for v in vals if v is not None])
             cells.append("—" if n == 0 else f"{m:.4g} ± {h:.2g}" if n > 1 else f"{m:.4g}")
+        slopes = []
+        seeds = set().union(*[set(g) for (k, _), g in groups.items() if k == kind])
+        for seed in sorted(seeds):
+            pts = [(math.log10(a), quantity(groups[(kind, a)][seed], key)) for a in alphas
+                   if seed in groups.get((kind, a), {})]
+            pts = [(x, y) for x, y in pts if y is not None and math.isfinite(y)]
+            if len(pts) >= 3:
+                x, y = np.array(pts).T
+                slopes.append(float(np.polyfit(x, y, 1)[0]))
+        m, h, n, pv = stats.t_test(slopes)
+        cells += ["—", "—"] if n < 2 else [f"{m:+.3g} ± {h:.2g} (n = {n})", f"{pv:.2g}"]
         lines.append("| " + " | ".join([key] + cells) + " |")
     return "\n".join(lines)
 
