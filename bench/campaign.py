@@ -52,8 +52,8 @@ def _write(path, doc):
 
 def expand_file(sweep_file):
     """(body without `study`, study, [(params, spec dict, spec hash)]) of a sweep file,
-    expanded as the service expands it (service.sweeps.expand)."""
-    from service.sweeps import expand
+    expanded as the service expands it (service.sweeps.expansion.expand)."""
+    from service.sweeps.expansion import expand
 
     body = tomllib.loads(Path(sweep_file).read_text())
     study = body.pop("study", None)

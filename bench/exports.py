@@ -47,8 +47,8 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
 
     import engine
-    from engine import snapshots
-    from engine.spec import load_spec
+    from engine.io import snapshots
+    from engine.io.spec import load_spec
 
     base = load_spec(Path(args.spec)).model_dump()
     with_snaps = {**base, "output": {"snapshot_every_checks": args.every,
@@ -140,7 +140,7 @@ def _stored_bytes(path):
 
 
 def _exports_and_movie(path, groups, out, frame_png):
-    from engine import export, movie
+    from engine.viz import export, movie
 
     top = sorted(groups, key=lambda g: float(g[4:-3]))[-1]
     t0 = time.perf_counter()

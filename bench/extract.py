@@ -58,8 +58,8 @@ def state_extras(state, analysis, breakage):
 
 
 def results_extras(path, summary, spec):
-    """The record's additions from the results file at `path` (engine.results.load)."""
-    from engine.results import load
+    """The record's additions from the results file at `path` (engine.io.results.load)."""
+    from engine.io.results import load
 
     res = load(path)
     brk = spec["material"].get("breakage") if spec["protocol"]["wetting"]["kind"] == \

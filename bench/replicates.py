@@ -178,7 +178,7 @@ class Service:
         """Per wetting stress, from the dry state before wetting (the results file,
         GET /v1/jobs/{id}/hdf5): how many grains meet eqs. 2-4 at the wet strength, and
         the wet strength Tr below which none would."""
-        from engine.results import load
+        from engine.io.results import load
 
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "r.h5"

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import numpy as np  # noqa: E402
 from service_harness import Service  # noqa: E402
 
-from engine.spec import load_spec  # noqa: E402
+from engine.io.spec import load_spec  # noqa: E402
 
 
 def children_cpu():
@@ -45,7 +45,7 @@ def chain_work(svc, job_id, path):
     import engine
 
     path.write_bytes(svc.get(f"/v1/jobs/{job_id}/hdf5").content)
-    r = engine.results.load(path)
+    r = engine.io.results.load(path)
     comp = r.curves["compression"]
     out = []
     for w in r.summary["wetting"]:
@@ -58,8 +58,8 @@ def chain_work(svc, job_id, path):
 
 
 def estimated_speedup(chains, workers):
-    """Serial work over the makespan of the branch scheduler (engine/branches.py: the
-    dry chain in one process, each wetting branch started in plan order once its input
+    """Serial work over the makespan of the branch scheduler (engine/protocol/branches.py:
+    the dry chain in one process, each wetting branch started in plan order once its input
     exists and a process is free) with `workers` processes and no overheads."""
     dry_total = max(d for d, _ in chains)
     serial = dry_total + sum(b for _, b in chains)

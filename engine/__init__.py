@@ -6,12 +6,13 @@ safe_dt, sigma_v, settle, unbalanced_force_ratio, dense_packing, load_csv, save_
 spatial_sort.
 """
 
-from .dynamics import (advance, contacts, critical_dt, energy, masses, safe_dt, sigma_v,
-                       wall_contacts, wall_forces)
-from .equilibrium import Settled, settle, unbalanced_force_ratio
-from .material import Material, Servo
-from .scene import Scene
-from .specimen import counts_from_fractions, dense_packing, load_csv, save_csv, spatial_sort
+from .physics.dynamics import (advance, contacts, critical_dt, energy, masses, safe_dt,
+                               sigma_v, wall_contacts, wall_forces)
+from .physics.equilibrium import Settled, settle, unbalanced_force_ratio
+from .physics.material import Material, Servo
+from .physics.scene import Scene
+from .physics.specimen import (counts_from_fractions, dense_packing, load_csv, save_csv,
+                               spatial_sort)
 
 __version__ = "0.1.0"
 
@@ -22,8 +23,8 @@ __all__ = [
     "wall_forces",
 ]
 
-from .run import run  # noqa: E402  (the protocol entry point, after the core API)
-from . import results  # noqa: E402
+from .protocol.run import run  # noqa: E402  (the protocol entry point, after the core API)
+from .io import results  # noqa: E402
 from .identity import ENGINE_IDENTITY  # noqa: E402  (version + digest of the engine source)
 
 __all__ += ["ENGINE_IDENTITY", "results", "run"]

@@ -1,9 +1,10 @@
 """The FastAPI service: jobs, sweeps and their results (design.md "The service").
 
 `create_app(settings)` builds the app and does no work at import: middleware (body
-limits, Host/token/Origin guard, JSON checks: service/middleware.py), error handlers
-(service/errors.py), health, metrics, offline /docs, the routers of `service/routes/` (thin handlers over engine.spec, service.sweeps,
-service.queue and engine.results) and the HTML pages of `service/web/`.
+limits, Host/token/Origin guard, JSON checks: service/http/middleware.py), error handlers
+(service/http/errors.py), health, metrics, offline /docs, the routers of `service/routes/`
+(thin handlers over engine.io.spec, service.sweeps.expansion, service.queue and
+engine.io.results) and the HTML pages of `service/web/`.
 """
 
 import os
@@ -15,17 +16,20 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.responses import JSONResponse, Response
 
-from . import errors, idempotency, metrics, queue, schedules
+from . import queue
+from .http import errors, idempotency
+from .routes import metrics
+from .sweeps import schedules
 from .db import Database
-from .middleware import BodyLimit, Forwarded, Guard, JsonGuard
+from .http.middleware import BodyLimit, Forwarded, Guard, JsonGuard
 from .reads import version as _version
-from .renders import Renders
+from .routes.renders import Renders
 from .routes import (docs, exports, jobs, results, stages, sweep_results, sweeps, verify,
                      worker)
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
-from .uploads import remove_stale_temps
+from .http.uploads import remove_stale_temps
 
 LOGIN_BODY_BYTES = 16 * 1024
 DISK_FULL_MEMORY_S = 15.0   # /healthz reports a write failed on a full disk this long
@@ -156,7 +160,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(stages.router(app, settings))   # the stage cache, with provenance
     app.include_router(verify.router(app, settings))   # verification of stored stages
     app.include_router(verify.views(app, settings))
-    from . import login, web  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
+    from . import web
+    from .http import login  # the HTML pages (/, /sweeps/…, /jobs/…) and /static
 
     web.install(app, settings)
     app.include_router(login.router(app, settings))   # /login, /logout

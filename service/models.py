@@ -110,8 +110,9 @@ class RenderLock(Base):
 
 
 class StageLease(Base):
-    """A stage state (engine/stage_keys.py) a running job is computing: valid while that
-    job's lease (lease_token, expiry) is, so a dead worker's stages pass to a waiter."""
+    """A stage state (engine/protocol/stage_keys.py) a running job is computing: valid while
+    that job's lease (lease_token, expiry) is, so a dead worker's stages pass to a
+    waiter."""
 
     __tablename__ = "stage_leases"
     key: Mapped[str] = mapped_column(String(64), primary_key=True)

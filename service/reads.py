@@ -11,8 +11,9 @@ from contextlib import contextmanager
 
 from fastapi import HTTPException
 
-from . import queue, summary_check
-from .schemas import iso, sweep_state
+from . import queue
+from .contract import summary_check
+from .contract.schemas import iso, sweep_state
 
 MISSING = object()
 
@@ -91,7 +92,7 @@ def value_bytes(v):
 
 class ResultsReader:
     """Finished jobs' results files for the routes and pages. `open(path, checksum)`
-    yields an engine.lazy_results.LazyResults: its index and each dataset it is asked
+    yields an engine.io.lazy_results.LazyResults: its index and each dataset it is asked
     for come from the cache (by checksum) or from the file, opened through the HDF5 gate
     at most once per request (so a stored file the gate refuses is never inflated: 409,
     as for a dataset that cannot be read); its summary is the file's, cleaned by the
@@ -106,15 +107,15 @@ class ResultsReader:
         self.locks = [threading.Lock() for _ in range(32)]
 
     def _open_file(self, path):
-        from engine.h5gate import open_checked
+        from engine.io.h5gate import open_checked
 
         return open_checked(path, max_dataset_bytes=self.settings.max_dataset_bytes,
                             max_total_bytes=self.settings.max_upload_bytes)
 
     @contextmanager
     def open(self, path, checksum, job_id=""):
-        from engine import lazy_results
-        from engine.h5gate import UnsafeHDF5
+        from engine.io import lazy_results
+        from engine.io.h5gate import UnsafeHDF5
 
         files = []
         lock = self.locks[hash(str(path)) % len(self.locks)]

@@ -41,11 +41,11 @@ def serve(settings: Settings, host: str, port: int, log_level: str = "info"):
     import uvicorn
 
     from .app import create_app
-    from .security import check_tokens
+    from .http.security import check_tokens
 
     check_tokens(host, settings.api_token, settings.worker_token)
     settings.ensure_dirs()
-    # proxy headers are the app's (service.middleware.Forwarded, by
+    # proxy headers are the app's (service.http.middleware.Forwarded, by
     # WETDEM_FORWARDED_ALLOW_IPS): uvicorn's own would believe any loopback client
     uvicorn.run(create_app(settings), host=host, port=port, log_level=log_level,
                 proxy_headers=False)
@@ -78,7 +78,7 @@ def up(settings: Settings, host: str, port: int, workers: int):
     live in <data_dir>/worker. Ctrl-C or SIGTERM stops both; running jobs are released."""
     import secrets
 
-    from .security import check_tokens
+    from .http.security import check_tokens
 
     if not settings.worker_token:
         settings.worker_token = secrets.token_urlsafe(32)

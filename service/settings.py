@@ -14,10 +14,10 @@ from pydantic import Field, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
-# The default of WETDEM_MAX_DATASET_BYTES scales engine.h5gate's (256 MiB at the default
+# The default of WETDEM_MAX_DATASET_BYTES scales engine.io.h5gate's (256 MiB at the default
 # budget: its largest table, 200,000 particles × 8 fragments × 20 neighbour-list entries ×
 # 8 bytes, with room; honest files are written uncompressed) with WETDEM_MAX_PARTICLES.
-GATE_DEFAULT_BYTES = 256 * 1024 ** 2     # engine.h5gate.DEFAULT_MAX_DATASET_BYTES
+GATE_DEFAULT_BYTES = 256 * 1024 ** 2     # engine.io.h5gate.DEFAULT_MAX_DATASET_BYTES
 GATE_DEFAULT_PARTICLES = 200_000
 
 

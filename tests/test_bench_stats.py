@@ -12,11 +12,11 @@ pytest.importorskip("scipy")
 from replicates import (breakage_margin, ci, direction_verdict,  # noqa: E402
                         fractal_variants, value_verdict)
 
-from engine import breakage as brk  # noqa: E402
+from engine.physics import breakage as brk  # noqa: E402
 from engine.analysis import fractal_fit  # noqa: E402
-from engine.dynamics import contacts, wall_contacts  # noqa: E402
-from engine.material import Material  # noqa: E402
-from engine.specimen import dense_packing  # noqa: E402
+from engine.physics.dynamics import contacts, wall_contacts  # noqa: E402
+from engine.physics.material import Material  # noqa: E402
+from engine.physics.specimen import dense_packing  # noqa: E402
 
 
 def test_ci_is_student_t():

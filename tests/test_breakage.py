@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine import breakage as brk
+from engine.physics import breakage as brk
 from conftest import paper_material
 
 

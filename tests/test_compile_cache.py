@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 SCRIPT = """
 import json, engine
-from engine.kernels import stepper
+from engine.physics.kernels import stepper
 mat = engine.Material(3e8, 1e8, 0.5, 2.7e6, 5.0)
 s = engine.Scene([0.01, 0.0205], [0.01, 0.01], [0.005, 0.005], box=(0, 0.04, 0, 0.04))
 engine.advance(s, mat, 10, servo=engine.Servo(1e5))

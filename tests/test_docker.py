@@ -395,7 +395,7 @@ def test_healthcheck(tmp_path):
 
 MISSES = """
 import importlib, json, pathlib, pkgutil, sys, tempfile
-import engine, engine.kernels
+import engine, engine.physics.kernels
 spec = {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 24,
                      "width_mm": 25.0, "seed": 9},
         "protocol": {"wet_at_mpa": [0.1], "ramp_increment_mpa": 0.1,
@@ -403,9 +403,9 @@ spec = {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 24,
                      "equilibrium": {"tolerance": 0.02}}}
 with tempfile.TemporaryDirectory() as d:
     engine.run(spec, pathlib.Path(d) / "a.h5", checkpoint=pathlib.Path(d) / "a.ckpt")
-mods = [importlib.import_module("engine.kernels." + m.name)
-        for m in pkgutil.iter_modules(engine.kernels.__path__)]
-mods.append(importlib.import_module("engine.specimen"))
+mods = [importlib.import_module("engine.physics.kernels." + m.name)
+        for m in pkgutil.iter_modules(engine.physics.kernels.__path__)]
+mods.append(importlib.import_module("engine.physics.specimen"))
 missed = sorted(f"{m.__name__}.{n}" for m in mods for n, f in vars(m).items()
                 if hasattr(getattr(f, "stats", None), "cache_misses")
                 and sum(f.stats.cache_misses.values()))

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import engine
-from engine import export, movie, results, snapshots
+from engine.io import results, snapshots
+from engine.viz import export, movie
 
 SPEC = {
     "specimen": {"radii_mm": [5.0, 4.0, 3.0], "fractions": [1, 1, 1], "count": 16,

@@ -8,7 +8,7 @@ import os
 import pytest
 
 import engine
-from engine.protocol import Interrupted
+from engine.protocol.stages import Interrupted
 from service_harness import medium_spec, tiny_spec
 
 
@@ -84,8 +84,8 @@ def test_a_checkpoint_of_another_spec_or_job_is_set_aside_and_the_run_starts_ove
 
 
 def test_a_checkpoint_carries_its_job_and_spec_hash_and_resumes_only_its_own(tmp_path):
-    from engine.spec import load_spec, spec_hash
-    from engine.state_io import checkpoint_identity
+    from engine.io.spec import load_spec, spec_hash
+    from engine.io.state_io import checkpoint_identity
 
     spec, ckpt = medium_spec(seed=4), tmp_path / "run.ckpt"
 

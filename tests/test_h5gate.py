@@ -1,4 +1,4 @@
-"""The HDF5 gate (engine/h5gate.py): every way an HDF5 file can make its reader open
+"""The HDF5 gate (engine/io/h5gate.py): every way an HDF5 file can make its reader open
 another file or allocate without bound is refused, and wetdem's own files pass."""
 
 import io
@@ -7,10 +7,10 @@ import h5py
 import numpy as np
 import pytest
 
-from engine import h5gate
-from engine.h5gate import UnsafeHDF5, check, open_checked
-from engine.stage_cache import encode
-from engine.state_io import save_atomic
+from engine.io import h5gate
+from engine.io.h5gate import UnsafeHDF5, check, open_checked
+from engine.protocol.stage_cache import encode
+from engine.io.state_io import save_atomic
 
 
 def _bytes(build):
@@ -127,7 +127,7 @@ def test_check_beside_an_open_reader(tmp_path):
 
 def test_export_and_movie_commands_refuse_an_unsafe_file(tmp_path, capsys):
     # the service renders exports and movies with these commands from stored files
-    from engine import export, movie
+    from engine.viz import export, movie
 
     bad = tmp_path / "bad.h5"
     with h5py.File(bad, "w") as f:

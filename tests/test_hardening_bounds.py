@@ -11,7 +11,7 @@ import time
 import pytest
 
 from engine.identity import ENGINE_IDENTITY
-from service import schedules
+from service.sweeps import schedules
 from service_harness import Service, tiny_spec
 
 pytestmark = pytest.mark.integration

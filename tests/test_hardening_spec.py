@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 import engine
-from engine import budget as work_budget
-from engine import spec_limits
-from engine.budget import Budget
-from engine.equilibrium import NonFiniteState
-from engine.protocol import Context, run_stage, stage_generate
-from engine.spec import SpecError, load_spec
-from service.sweeps import SweepError, expand
+from engine.protocol import budget as work_budget
+from engine.io import spec_limits
+from engine.protocol.budget import Budget
+from engine.physics.equilibrium import NonFiniteState
+from engine.protocol.stages import Context, run_stage, stage_generate
+from engine.io.spec import SpecError, load_spec
+from service.sweeps.expansion import SweepError, expand
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTOCOL = {"wet_at_mpa": [0.1], "ramp_increment_mpa": 0.1}
@@ -355,7 +355,7 @@ def _blowing_up(advance, after_calls):
 
 
 def test_a_nan_in_the_state_fails_the_run_at_once_naming_the_stage(monkeypatch):
-    import engine.protocol as protocol
+    import engine.protocol.stages as protocol
 
     exp = load_spec(gen_spec(protocol__equilibrium={"tolerance": 1e-2}))
     ctx = Context(exp, None, None)
@@ -365,12 +365,12 @@ def test_a_nan_in_the_state_fails_the_run_at_once_naming_the_stage(monkeypatch):
     monkeypatch.setattr(protocol, "advance", wrapped)
     with pytest.raises(NonFiniteState, match=r"stage 'compress 0.1 MPa': the state is "
                                              r"not finite at step \d+: vx\[3\] = nan"):
-        run_stage(ctx)  # the stage at the cursor (engine/stage_runner.py runs the plan)
+        run_stage(ctx)  # the stage at the cursor (engine/protocol/stage_runner.py runs the plan)
     assert calls["n"] == 2  # caught at the check right after the chunk, not later
 
 
 def test_engine_settle_stops_on_a_non_finite_state(packing_400, monkeypatch):
-    import engine.equilibrium as equilibrium
+    import engine.physics.equilibrium as equilibrium
 
     scene, mat = packing_400
     s = engine.Scene(scene.x.copy(), scene.y.copy(), scene.r.copy(), box=scene.box)

@@ -10,10 +10,10 @@ import json
 import pytest
 from sqlalchemy import create_engine, text
 
-from engine import particles_csv
+from engine.physics import particles_csv
 from engine.identity import ENGINE_IDENTITY
 from service.queue import spec_store
-from service.sweeps import SweepError, expand
+from service.sweeps.expansion import SweepError, expand
 from service_harness import Service, tiny_spec
 
 TABLES = ("jobs", "sweeps", "experiments", "spec_texts", "job_events")
@@ -52,7 +52,7 @@ def test_pack_and_expand_give_back_the_canonical_json_byte_for_byte():
     # a CSV with the escapes JSON has to write: BOM, CR LF, tabs, non-ASCII spaces
     csv = "\ufeffx_mm, y_mm ,r_mm\r\n" + "".join(f"{3 * k},1,1\r\n\t{3 * k + 1.5},4, 1\u00a0\n"
                                                 for k in range(100))
-    from engine.spec import canonical_json, load_spec
+    from engine.io.spec import canonical_json, load_spec
 
     js = canonical_json(load_spec(csv_base(csv)))
     stored, texts = spec_store.pack(js)

@@ -170,7 +170,7 @@ def test_a_blank_token_refuses_to_start(tmp_path, token):
 
 
 def test_host_names_of_the_loopback():
-    from service import security
+    from service.http import security
 
     for host in ("127.0.0.1", "127.0.0.1:8000", "localhost", "LOCALHOST:1", "[::1]",
                  "[::1]:8000", "127.9.9.9:80"):

@@ -13,7 +13,7 @@ import time
 import httpx
 import pytest
 
-from service import security, sessions
+from service.http import security, sessions
 from service.db import Database
 from service_harness import ROOT, Service, free_port
 

@@ -13,9 +13,9 @@ import copy
 import numpy as np
 
 import engine
-from engine.dynamics import advance
-from engine.material import Material, Servo
-from engine.specimen import dense_packing
+from engine.physics.dynamics import advance
+from engine.physics.material import Material, Servo
+from engine.physics.specimen import dense_packing
 
 
 def _material(density, damping):

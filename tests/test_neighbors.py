@@ -3,7 +3,7 @@
 import numpy as np
 
 import engine
-from engine.kernels.neighbors import brute_force_pairs
+from engine.physics.kernels.neighbors import brute_force_pairs
 from conftest import paper_material
 
 
@@ -70,7 +70,7 @@ def test_buffer_overflow_grows_and_changes_nothing(packing_400):
         s.vx[:] = 0.2 * np.sin(s.y * 400.0)
         engine.advance(s, mat, 0)
         if tiny:
-            from engine.scene import ContactState
+            from engine.physics.scene import ContactState
             st = ContactState(s.n, s._contacts.skin)
             st.pair_i, st.pair_j, st.pair_ft = (a[:8] for a in (st.pair_i, st.pair_j,
                                                                   st.pair_ft))

@@ -1,4 +1,4 @@
-"""engine.plots: names, PNG rendering and write_all on small real results files."""
+"""engine.viz.plots: names, PNG rendering and write_all on small real results files."""
 
 import io
 
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import engine
-from engine import plots
-from engine.results import load
+from engine.viz import plots
+from engine.io.results import load
 
 BREAKAGE_SPEC = {
     "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 40,

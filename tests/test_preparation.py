@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from engine import protocol
+from engine.protocol import stages as protocol
 from engine.analysis import void_ratio
-from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+from engine.io.spec import SpecError, canonical_json, load_spec, spec_hash
 
 
 def _spec(**kw):

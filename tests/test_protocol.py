@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine.protocol import Interrupted
+from engine.protocol.stages import Interrupted
 
 LUBRICATION = {
     "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 80,
@@ -90,7 +90,7 @@ def test_breakage_run_raises_particle_count(breakage):
 
 def test_results_file_matches_the_summary(lubrication):
     summary, out = lubrication
-    r = engine.results.load(out)
+    r = engine.io.results.load(out)
     assert r.summary == summary
     assert r.spec["specimen"]["count"] == 80
     assert r.provenance["spec_hash"] == summary["spec_hash"]
@@ -130,9 +130,9 @@ def test_resumed_run_equals_uninterrupted(tmp_path, breakage):
         engine.run(spec, tmp_path / "a.h5", progress=stop_in_wetting, checkpoint=ckpt)
     assert ckpt.exists() and not (tmp_path / "a.h5").exists()
     # the checkpoint holds a position inside the wetting stage, not a stage boundary
-    from engine.protocol import plan
-    from engine.spec import load_spec
-    from engine.state_io import load
+    from engine.protocol.stages import plan
+    from engine.io.spec import load_spec
+    from engine.io.state_io import load
 
     cursor = load(ckpt)["cursor"]
     assert plan(load_spec(spec))[cursor["stage"]][0] == "wet"

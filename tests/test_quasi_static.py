@@ -4,13 +4,13 @@ own motion, so a collapse that leaves the platen off contact is flagged."""
 import numpy as np
 import pytest
 
-from engine import protocol
-from engine.dynamics import advance, critical_dt, wall_forces
-from engine.equilibrium import inertial_number
-from engine.material import Material, Servo
-from engine.scene import Scene
-from engine.spec import load_spec
-from engine.specimen import dense_packing
+from engine.protocol import stages as protocol
+from engine.physics.dynamics import advance, critical_dt, wall_forces
+from engine.physics.equilibrium import inertial_number
+from engine.physics.material import Material, Servo
+from engine.physics.scene import Scene
+from engine.io.spec import load_spec
+from engine.physics.specimen import dense_packing
 
 TARGET = 2e5
 MAT = Material(kn=3e8, kt=1e8, friction=0.286, density=2.7e6, damping=5.0,

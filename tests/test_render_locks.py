@@ -1,5 +1,5 @@
-"""Render locks in the database (service/queue/render_locks.py, service/renders.py), on
-SQLite and PostgreSQL: one limit over several service processes (two Database engines
+"""Render locks in the database (service/queue/render_locks.py, service/routes/renders.py),
+on SQLite and PostgreSQL: one limit over several service processes (two Database engines
 here, racing), one render per output, and a holder that died blocks nothing once its
 lock expires."""
 
@@ -10,7 +10,7 @@ import pytest
 
 from service.db import Database
 from service.queue import render_locks as rl
-from service.renders import Renders
+from service.routes.renders import Renders
 
 
 @pytest.fixture

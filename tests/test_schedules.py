@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from service import schedules
+from service.sweeps import schedules
 from service_harness import ROOT, Service, tiny_spec
 
 pytestmark = pytest.mark.integration

@@ -8,7 +8,7 @@ import time
 import httpx
 import pytest
 
-from service import security
+from service.http import security
 from service_harness import ROOT, Service, free_port, tiny_spec
 
 pytestmark = pytest.mark.integration

@@ -69,7 +69,7 @@ def test_sweep_runs_and_every_results_route_matches_the_hdf5_file(service):
     assert hashlib.sha256(h5.content).hexdigest() == job["result_checksum"]
     path = service.data_dir / "download.h5"
     path.write_bytes(h5.content)
-    res = engine.results.load(path)
+    res = engine.io.results.load(path)
     summary = service.get(f"/v1/jobs/{jid}/results")
     assert summary.headers["content-type"] == "application/json"
     assert summary.json() == res.summary

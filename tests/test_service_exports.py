@@ -39,9 +39,9 @@ def svc(tmp_path_factory):
 
 
 def renderers(servers, what):
-    """PIDs of the `python -m engine.<what>` children of the service processes (`what`:
-    a name or a tuple of names)."""
-    names = {f"engine.{w}".encode() for w in ((what,) if isinstance(what, str) else what)}
+    """PIDs of the `python -m engine.viz.<what>` children of the service processes
+    (`what`: a name or a tuple of names)."""
+    names = {f"engine.viz.{w}".encode() for w in ((what,) if isinstance(what, str) else what)}
     out = set()
     for server in servers:
         for pid in children_of(server.pid):
@@ -126,7 +126,7 @@ def test_vtk_and_lammps_exports_are_zips_that_read_back(svc, tmp_path):
     z.extractall(tmp_path)
     h5 = tmp_path / "r.h5"
     h5.write_bytes(s.get(f"/v1/jobs/{jid}/hdf5").content)
-    from engine import snapshots
+    from engine.io import snapshots
 
     frames = snapshots.read(h5, "wet_0.100MPa")
     vtps = sorted(n for n in names if n.startswith(f"{jid}/wet_0.100MPa/")
@@ -173,7 +173,7 @@ def test_missing_snapshots_and_jobs_are_404(svc):
 
 
 def test_identical_concurrent_exports_share_one_render(svc):
-    # Given six identical export requests at once (before: six engine.export processes)
+    # Given six identical export requests at once (before: six engine.viz.export processes)
     s, jid, _ = svc
     wait_idle(s)
     url, params = f"/v1/jobs/{jid}/export", {"format": "lammps-dump"}
@@ -222,7 +222,7 @@ def test_movie_is_rendered_in_the_background_and_cached(svc, tmp_path):
     out.write_bytes(r.content)
     h5 = tmp_path / "r.h5"
     h5.write_bytes(s.get(f"/v1/jobs/{jid}/hdf5").content)
-    from engine import snapshots
+    from engine.io import snapshots
 
     n = snapshots.groups(h5)["wet_0.100MPa"]
     probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams",

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import engine
-from engine import results, snapshots
-from engine.output_spec import stage_key
-from engine.protocol import Interrupted
-from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+from engine.io import results, snapshots
+from engine.io.output_spec import stage_key
+from engine.protocol.stages import Interrupted
+from engine.io.spec import SpecError, canonical_json, load_spec, spec_hash
 
 ROOT = Path(__file__).resolve().parent.parent
 EVERY = 4
@@ -50,7 +50,7 @@ def recorded(tmp_path_factory):
 
 
 def example_hashes():
-    from service.sweeps import expand
+    from service.sweeps.expansion import expand
 
     out = {}
     for p in sorted((ROOT / "examples").glob("*.toml")):
@@ -193,7 +193,7 @@ def test_resumed_run_records_bitwise_the_same_snapshots(recorded, tmp_path, monk
         engine.run(spec, tmp_path / "a.h5", checkpoint=ckpt)
     monkeypatch.setattr(snapshots, "at_check", record)
     assert ckpt.exists() and side.is_dir()
-    from engine.state_io import load
+    from engine.io.state_io import load
 
     taken = load(ckpt)["records"]["snapshots"]["wet_0.200MPa"]["taken"]
     assert taken == 5

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import engine
-from engine import results, snapshots
-from engine.protocol import plan
-from engine.spec import load_spec
-from engine.stage_cache import MemoryStageStore
-from engine.stage_keys import stage_keys
+from engine.io import results, snapshots
+from engine.protocol.stages import plan
+from engine.io.spec import load_spec
+from engine.protocol.stage_cache import MemoryStageStore
+from engine.protocol.stage_keys import stage_keys
 
 SPEC = {
     "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 40,

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+from engine.io.spec import SpecError, canonical_json, load_spec, spec_hash
 
 BASE = {"specimen": {"radii_mm": [4.0, 3.0, 2.0], "fractions": [1, 1, 1], "count": 400,
                      "width_mm": 150.0, "seed": 1}}

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine.kernels.neighbors import brute_force_pairs
+from engine.physics.kernels.neighbors import brute_force_pairs
 
 
 def test_counts_from_fractions_sum_exactly():

@@ -1,6 +1,7 @@
-"""The stage cache (engine/stage_cache.py, stage_keys.py, stage_runner.py), parallel
-branches (engine/branches.py) and honest progress (engine/progress.py), on small seeded
-specimens: cached, parallel and uncached runs write the same results bitwise."""
+"""The stage cache (engine/protocol/stage_cache.py, stage_keys.py, stage_runner.py),
+parallel branches (engine/protocol/branches.py) and honest progress
+(engine/protocol/progress.py), on small seeded specimens: cached, parallel and uncached runs
+write the same results bitwise."""
 
 import copy
 import io
@@ -12,10 +13,10 @@ import numpy as np
 import pytest
 
 import engine
-from engine.protocol import plan
-from engine.spec import load_spec
-from engine.stage_cache import DirStageStore, MemoryStageStore, decode, encode
-from engine.stage_keys import parents, stage_fields, stage_keys
+from engine.protocol.stages import plan
+from engine.io.spec import load_spec
+from engine.protocol.stage_cache import DirStageStore, MemoryStageStore, decode, encode
+from engine.protocol.stage_keys import parents, stage_fields, stage_keys
 
 LUB = {
     "specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 40,
@@ -145,8 +146,8 @@ def test_stage_fields_leave_out_what_a_stage_does_not_use():
 
 
 def test_the_specimen_key_covers_what_the_preparation_reads(monkeypatch):
-    import engine.protocol as protocol
-    import engine.stage_keys as keys_module
+    import engine.protocol.stages as protocol
+    import engine.protocol.stage_keys as keys_module
 
     spec = load_spec(LUB)
     base = stage_keys(spec)
@@ -313,7 +314,7 @@ def test_progress_never_decreases_and_reaches_one_only_at_the_end(tmp_path):
 
 
 def test_a_key_with_a_trailing_newline_is_not_a_key(tmp_path):
-    from engine.stage_cache import check_key
+    from engine.protocol.stage_cache import check_key
 
     key = "b" * 64
     assert check_key(key) == key
@@ -329,7 +330,7 @@ def test_a_key_with_a_trailing_newline_is_not_a_key(tmp_path):
 
 
 def test_a_blob_carries_its_key_and_identity_and_is_refused_for_another():
-    from engine.stage_cache import StageRefused, header
+    from engine.protocol.stage_cache import StageRefused, header
 
     tree = {"records": {"steps": 3}, "scene": {"x": np.arange(4.0)}}
     k1, k2 = "1" * 64, "2" * 64
@@ -363,7 +364,7 @@ def external_blob(tmp_path, key, identity, secret):
 
 def test_a_blob_with_an_external_dataset_is_refused_before_anything_is_read(tmp_path):
     from engine.identity import ENGINE_IDENTITY
-    from engine.stage_cache import StageRefused
+    from engine.protocol.stage_cache import StageRefused
 
     secret = tmp_path / "secret"
     secret.write_bytes(b"TOPSECRET")
@@ -401,13 +402,13 @@ def test_a_run_treats_refused_blobs_as_misses_and_reports_them(uncached, tmp_pat
     assert without_timing(again) == without_timing(summary)
     assert_same_results(tmp_path / "again.h5", out)
     # what it stored instead is labelled with its own key and this engine
-    from engine.stage_cache import header
+    from engine.protocol.stage_cache import header
 
     assert header(store.get(keys[0])) == {"key": keys[0], "engine": ENGINE_IDENTITY}
 
 
 def test_differences_compare_every_array_byte_and_json_value():
-    from engine.stage_cache import differences
+    from engine.protocol.stage_cache import differences
 
     a = {"records": {"x": [1.0, float("nan")], "n": 2},
          "scene": {"x": np.array([0.5, 1.5]), "meta": {"t": 0.25}}}

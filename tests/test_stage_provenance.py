@@ -30,10 +30,10 @@ import sqlalchemy as sa
 
 import engine
 from engine.identity import ENGINE_IDENTITY
-from engine.spec import load_spec, spec_hash
-from engine.stage_cache import MAGIC, encode
-from engine.stage_keys import stage_keys
-from engine.state_io import save_atomic
+from engine.io.spec import load_spec, spec_hash
+from engine.protocol.stage_cache import MAGIC, encode
+from engine.protocol.stage_keys import stage_keys
+from engine.io.state_io import save_atomic
 from service.client.worker import WorkerClient
 from service_harness import ROOT, Service, tiny_spec
 
@@ -274,7 +274,7 @@ def test_a_worker_refuses_a_downloaded_blob_with_an_external_dataset(service, tm
 
 def test_a_forged_stage_is_caught_by_verification_and_retry_reruns_the_job(
         service, tmp_path):
-    from engine.stage_runner import compute_stage
+    from engine.protocol.stage_runner import compute_stage
     from service.client import verify as vclient
     from worker.verify import recompute
 
@@ -364,7 +364,7 @@ def test_a_forged_stage_is_caught_by_verification_and_retry_reruns_the_job(
 
 
 def test_a_checkpoint_of_another_spec_is_set_aside_and_the_job_restarts(service, tmp_path):
-    from engine.protocol import Interrupted
+    from engine.protocol.stages import Interrupted
 
     spec, other = tiny_spec(seed=31), tiny_spec(seed=32)
     jid = submit(service, spec)

@@ -11,8 +11,8 @@ import time
 import pytest
 
 import engine
-from engine.spec import load_spec
-from engine.stage_keys import stage_keys
+from engine.io.spec import load_spec
+from engine.protocol.stage_keys import stage_keys
 from tests.service_harness import Service
 
 SWEEP_SPEC = {
@@ -50,7 +50,7 @@ def wait_all(service, ids, timeout=600):
 def prefix_keys(spec):
     """The keys of the stages every job of the sweep shares: specimen and ramp."""
     s = load_spec(spec)
-    from engine.protocol import plan
+    from engine.protocol.stages import plan
 
     return [k for k, st in zip(stage_keys(s), plan(s)) if st[0] in ("generate", "compress")]
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from engine import plots, sweep_plots
-from engine.replicates import aggregate
-from engine.results import load
+from engine.viz import plots, sweep_plots
+from engine.analysis.replicates import aggregate
+from engine.io.results import load
 from service.client import Client
-from service.tidy import METRICS, NUMERIC
+from service.sweeps.tidy import METRICS, NUMERIC
 from service_harness import Service, tiny_spec
 
 pytestmark = pytest.mark.integration
@@ -369,7 +369,7 @@ def test_engine_import_stays_light():
     import subprocess
     import sys
 
-    code = "import sys, engine, engine.results; print('pandas' in sys.modules)"
+    code = "import sys, engine, engine.io.results; print('pandas' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["False"]

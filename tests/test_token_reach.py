@@ -14,7 +14,7 @@ import httpx
 import pytest
 from pydantic import ValidationError
 
-from service.security import InsecureBind, check_tokens
+from service.http.security import InsecureBind, check_tokens
 from service.settings import Settings
 from service_harness import ROOT, children_of, free_port, tiny_spec
 

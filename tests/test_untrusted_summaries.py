@@ -13,10 +13,11 @@ import pytest
 import sqlalchemy as sa
 
 import engine
-from engine import h5gate, plots
+from engine.io import h5gate
+from engine.viz import plots
 from service.reads import BytesLRU
 from service.settings import Settings
-from service.summary_check import stored
+from service.contract.summary_check import stored
 from service_harness import tiny_spec
 from untrusted_helpers import claimed_job, client, finish, start_service, stored_files, tampered
 
@@ -169,7 +170,7 @@ def test_results_routes_read_only_the_datasets_they_serve(svc, honest, tmp_path)
     path = tampered(honest[0], tmp_path / "no-forces.h5", _unreadable_contacts)
     jid, lease = claimed_job(svc)
     assert finish(svc, jid, lease, json.dumps(honest[1]).encode(), path).status_code == 200
-    res = engine.results.load(honest[0])
+    res = engine.io.results.load(honest[0])
     gsd = svc.get(f"/v1/jobs/{jid}/results/gsd")
     assert gsd.status_code == 200
     for label, an in res.analysis.items():
@@ -224,7 +225,7 @@ def test_concurrent_reads_of_one_file_through_the_gate(svc, honest, tmp_path):
         with httpx.Client(base_url=svc.url, timeout=120) as c:
             return route, c.get(route).status_code
 
-    names = plots.plot_names(engine.results.load(honest[0]))
+    names = plots.plot_names(engine.io.results.load(honest[0]))
     for k in range(3):     # each a file never read: every request opens it
         path = tampered(honest[0], tmp_path / f"{k}.h5", lambda f: f.attrs.create("n", k))
         jid, lease = claimed_job(svc)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import engine
-from engine.state_io import save_atomic
+from engine.io.state_io import save_atomic
 from service.client.worker import Busy, UnsafeCheckpoint
 from service_harness import tiny_spec
 from untrusted_helpers import (claimed_job, client, finish, put_checkpoint, raw_request,

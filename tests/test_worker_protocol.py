@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import engine
-from engine.state_io import save_atomic
-from service.security import InsecureBind, check_tokens
+from engine.io.state_io import save_atomic
+from service.http.security import InsecureBind, check_tokens
 from service.settings import Settings
 from service.client.worker import LeaseLost, WorkerClient
 from service_harness import ROOT, Service, medium_spec, tiny_spec

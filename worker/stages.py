@@ -59,7 +59,7 @@ def branch_width(job, free):
     most one per wetting stress and the reference curve) when no other job waits."""
     if free <= 0 or job.get("waiting", True):
         return 1
-    from engine.spec import load_spec
+    from engine.io.spec import load_spec
 
     p = load_spec(job["spec_json"]).protocol
     return 1 + min(free, len(p.wet_at_mpa) + int(p.reference_curve))

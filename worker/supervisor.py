@@ -28,7 +28,6 @@ import os
 import signal
 import socket
 import time
-from dataclasses import dataclass, field
 
 from engine.identity import ENGINE_IDENTITY
 from service.settings import Settings
@@ -36,6 +35,8 @@ from service.client.worker import (Busy, LeaseLost, ServiceDown, UnsafeCheckpoin
                                    WorkerClient)
 
 from .child import run_job
+from .outcomes import Outcomes
+from .slots import Slot, file_signature
 from .stages import HttpStageStore, branch_width
 from .verify import Verifier
 
@@ -49,39 +50,7 @@ DOWN = object()    # what a call returns when the service did not take it (retri
 LOST = object()    # ... when the service said the lease is not the job's any more
 
 
-@dataclass
-class Slot:
-    job_id: str
-    token: str
-    out_path: str
-    ckpt_path: str
-    attempts: int
-    spec_json: str
-    checkpoint: dict | None = None  # the service's checkpoint, still to download
-    process: multiprocessing.Process | None = None
-    pipe: object = None
-    progress: float = 0.0
-    phase: str | None = None
-    message: str | None = None
-    outcome: tuple | None = None
-    last_beat: float = field(default_factory=time.monotonic)
-    sent: tuple | None = None     # (mtime_ns, size, inode) of the last checkpoint uploaded
-    ending: str | None = None     # why the supervisor is ending the child
-    events: list = field(default_factory=list)  # the child's notes not yet sent
-    final: tuple | None = None    # (what, fn()): the call once the child is gone
-    width: int = 1                # slots it uses: 1 + its parallel branches
-    stage_cache: object = None    # worker/stages.py, None for force jobs
-
-
-def file_signature(path):
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        return None
-    return st.st_mtime_ns, st.st_size, st.st_ino
-
-
-class Supervisor:
+class Supervisor(Outcomes):
     def __init__(self, settings: Settings, concurrency: int, burst: bool = False,
                  poll_seconds: float = 0.2, engine: str = ENGINE_IDENTITY):
         self.settings = settings
@@ -372,64 +341,6 @@ class Supervisor:
             if slot.process.is_alive():
                 slot.process.kill()
                 slot.process.join()
-
-    # -- outcomes: each (what, fn() -> what to log), sent by _tend until the service
-    # takes it
-    def _flush_events(self, slot):
-        """The child's last notes, by a heartbeat (refused once the lease is lost)."""
-        if slot.events:
-            try:
-                self.client.heartbeat(slot.job_id, slot.token, slot.progress, slot.phase,
-                                      slot.message, list(slot.events))
-            except LeaseLost:
-                pass      # the final call says so too, and still confirms the child gone
-            slot.events.clear()
-
-    def _give_back(self, slot, why):
-        def fn():
-            if slot.ending != "lease lost":
-                self._flush_events(slot)
-                if not self._upload_checkpoint_now(slot):
-                    raise ServiceDown("the last checkpoint is not uploaded yet")
-            back = self.client.release(slot.job_id, slot.token, why)
-            return f"child ended ({why}); " + ("released" if back.get("released") else
-                                               "not ours any more")
-        return fn
-
-    def _upload_checkpoint_now(self, slot):
-        sig = file_signature(slot.ckpt_path)
-        if sig is None or sig == slot.sent:
-            return True
-        self.client.put_checkpoint(slot.job_id, slot.token, slot.ckpt_path)
-        slot.sent = sig
-        return True
-
-    def _outcome(self, slot):
-        kind = slot.outcome[0] if slot.outcome else None
-        if slot.ending is not None or (kind is None and self.stopping):
-            # cancelled, lease lost, or the child died with us (a SIGTERM to the whole
-            # process group, as a batch system sends): give the job back
-            return "release", self._give_back(slot, slot.ending or "worker stopping")
-        if kind == "done":
-            if not os.path.exists(slot.out_path):
-                return self._failure(slot, "the results file is missing")
-            summary = slot.outcome[1]
-
-            def fn():
-                self._flush_events(slot)
-                self.client.finish(slot.job_id, slot.token, summary, slot.out_path)
-                return "succeeded (results uploaded)"
-            return "finish", fn
-        error = slot.outcome[1] if kind == "error" else \
-            f"the job's process died with exit code {slot.process.exitcode}"
-        return self._failure(slot, error)
-
-    def _failure(self, slot, error):
-        def fn():
-            self._flush_events(slot)
-            self.client.fail(slot.job_id, slot.token, error)
-            return "failed: " + (error.splitlines() or [""])[0]
-        return "fail", fn
 
     def _used(self):   # slots: jobs with their parallel branches, verifications
         return sum(slot.width for slot in self.slots.values()) + self.verifier.used()

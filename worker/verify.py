@@ -6,9 +6,9 @@ waiting for it (`Verifier.claim`, from its claim loop); the service hands out on
 stages this worker did not store (another name and client address, the same engine
 identity). Each task runs in a child process, like a job (`verify_child`): it fetches
 the stored blob and the nearest cached state of the stage's ancestors (every blob
-through engine.stage_cache.decode: the HDF5 gate, its key and identity), computes the
-stages from there with engine.stage_runner.compute_stage, and compares the two states
-(stage_cache.differences: every array's bytes and every JSON value). The supervisor
+through engine.protocol.stage_cache.decode: the HDF5 gate, its key and identity), computes
+the stages from there with engine.protocol.stage_runner.compute_stage, and compares the two
+states (stage_cache.differences: every array's bytes and every JSON value). The supervisor
 renews the task's lease meanwhile and sends the verdict — match, mismatch (with the
 first difference), gone (the entry is not stored any more) or error — retrying while the
 service does not answer. A stopping worker ends its verification children and gives
@@ -34,11 +34,11 @@ EMPTY_POLL_S = 5.0   # after a claim that found no verification work, ask again 
 
 def recompute(client, task, workdir):
     """(verdict, detail) for one task, fetching through `client`."""
-    from engine.protocol import plan
-    from engine.spec import load_spec
-    from engine.stage_cache import StageRefused, decode, differences, encode
-    from engine.stage_keys import parents, stage_keys
-    from engine.stage_runner import compute_stage
+    from engine.protocol.stages import plan
+    from engine.io.spec import load_spec
+    from engine.protocol.stage_cache import StageRefused, decode, differences, encode
+    from engine.protocol.stage_keys import parents, stage_keys
+    from engine.protocol.stage_runner import compute_stage
 
     vid, token, key, identity = task["id"], task["lease_token"], task["key"], task["engine"]
     spec = load_spec(task["spec_json"])

@@ -89,7 +89,7 @@ def run(
 ):
     """Run one experiment locally: compression, wetting, analysis; write OUT (HDF5)."""
     import engine
-    from engine.spec import SpecError, load_spec
+    from engine.io.spec import SpecError, load_spec
 
     data = load_file(spec, missing="no such spec file")
     try:
@@ -104,7 +104,7 @@ def run(
     try:
         store = None
         if cache is not None:
-            from engine.stage_cache import DirStageStore
+            from engine.protocol.stage_cache import DirStageStore
 
             store = DirStageStore(cache, max_bytes=cache_bytes)
         with _sigterm_as_sigint():
@@ -144,7 +144,8 @@ def _sigterm_as_sigint():
 
 def plot_local(results_file: Path, out: Path, formats=("png",)):
     """`wetdem plot FILE`: the figures of a local results file."""
-    from engine import plots, results
+    from engine.io import results
+    from engine.viz import plots
 
     if not results_file.is_file():
         typer.echo(f"error: no such results file: {results_file}", err=True)

@@ -1,6 +1,6 @@
 """`wetdem export` and `wetdem movie`: a run's states and snapshots for ParaView and
-OVITO, and movies of its snapshots — from a local results file (engine.export,
-engine.movie, with a progress bar) or from a job of the service (its export and movie
+OVITO, and movies of its snapshots — from a local results file (engine.viz.export,
+engine.viz.movie, with a progress bar) or from a job of the service (its export and movie
 routes)."""
 
 import io
@@ -56,7 +56,7 @@ class Bar:
 
 
 def _group(stage, sigma):
-    from engine import snapshots
+    from engine.io import snapshots
 
     if stage is None and sigma is None:
         return None
@@ -100,7 +100,7 @@ def export(
     pick one. For a job of the service, the service writes the files (in the
     background, once per result) and this waits for them.
     """
-    from engine import export as ex
+    from engine.viz import export as ex
 
     if format not in ex.FORMATS:
         err(f"error: --format must be one of {', '.join(ex.FORMATS)}, not {format!r}")
@@ -158,8 +158,8 @@ def movie(
     the service, the service renders it (in the background, once per result) and this
     waits for it.
     """
-    from engine import movie as mv
-    from engine import snapshots
+    from engine.viz import movie as mv
+    from engine.io import snapshots
 
     if out.suffix not in mv.FORMATS:
         err(f"error: --out must end in .mp4 or .gif, not {out.name!r}")

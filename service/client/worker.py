@@ -6,7 +6,7 @@ stop working on it) or `ServiceDown` (no answer, a 5xx, any other refusal: log i
 try again later). A 429 (too many uploads at once) is waited out as its Retry-After
 says, for up to `busy_wait_s` in all, then raised as `Busy` (a ServiceDown that says
 when to send again). Files are streamed from and to disk with their SHA-256; a
-downloaded checkpoint passes the HDF5 gate (engine.h5gate) before it is used.
+downloaded checkpoint passes the HDF5 gate (engine.io.h5gate) before it is used.
 """
 
 import hashlib
@@ -74,7 +74,7 @@ def _gate(tmp, dest, max_dataset_bytes, max_total_bytes):
     it aside as unreadable (`checkpoint_corrupt`) and starts over."""
     import h5py
 
-    from engine.h5gate import UnsafeHDF5, check
+    from engine.io.h5gate import UnsafeHDF5, check
 
     try:
         h5py.File(tmp, "r").close()

@@ -1,7 +1,7 @@
 """Stage leases and stage provenance.
 
-A running job computing a stage state (engine/stage_keys.py) holds its key, so that no
-other job computes it at the same time. A stage lease is valid while that job's own
+A running job computing a stage state (engine/protocol/stage_keys.py) holds its key, so that
+no other job computes it at the same time. A stage lease is valid while that job's own
 lease is (state running, same lease token, not expired), so a job cancelled, finished or
 whose worker died holds none: the next job that asks for the stage takes it over.
 

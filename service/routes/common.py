@@ -4,7 +4,7 @@ figure caches' writes."""
 from fastapi import HTTPException
 
 from ..db import Database
-from ..uploads import temp_beside
+from ..http.uploads import temp_beside
 
 ACTOR = "api"
 

@@ -2,12 +2,12 @@
 
 Both are cached by the result's checksum under the data directory (`exports/`,
 `movies/`), so a result is exported or rendered once, and both are written outside the
-request-serving process: the first request starts `python -m engine.export …` (then
-zips its files) or `python -m engine.movie …` in the background (service/renders.py)
-and answers 202 with Retry-After; later requests answer 202 while it works and 200 with
-the file once it is there. Exports and movies share one limit, WETDEM_MAX_RENDERS, over
-every service process of the database, and one output is written once however many
-ask for it at once: a render lock per output, in the database
+request-serving process: the first request starts `python -m engine.viz.export …` (then
+zips its files) or `python -m engine.viz.movie …` in the background
+(service/routes/renders.py) and answers 202 with Retry-After; later requests answer 202
+while it works and 200 with the file once it is there. Exports and movies share one limit,
+WETDEM_MAX_RENDERS, over every service process of the database, and one output is written
+once however many ask for it at once: a render lock per output, in the database
 (service/queue/render_locks.py). Past the limit a request answers 202 `queued` and
 starts nothing. A failed render is reported once (500) and tried again on the next
 request.
@@ -26,14 +26,14 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
 from ..reads import get_job_or_404, result_file
-from ..renders import QUEUED
+from .renders import QUEUED
 from .common import db_of, unprocessable
 
 RETRY_AFTER_S = 2
 
 
 def _group(stage, sigma):
-    from engine import snapshots
+    from engine.io import snapshots
 
     if stage is None:
         if sigma is not None:
@@ -72,7 +72,7 @@ def router(app, settings):
         if not path.exists():
             raise HTTPException(410, f"the results file of job {job_id} is gone")
         if group is not None:
-            from engine import snapshots
+            from engine.io import snapshots
 
             have = snapshots.groups(path)
             if group not in have:
@@ -110,7 +110,7 @@ def router(app, settings):
             folder.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=folder, prefix=f".{name}.") as tmp:
                 tmp = Path(tmp)
-                cmd = [sys.executable, "-m", "engine.export", str(path), "--format", format,
+                cmd = [sys.executable, "-m", "engine.viz.export", str(path), "--format", format,
                        "--out", str(tmp / "files")]
                 if group is not None:
                     cmd += ["--only", group]
@@ -119,7 +119,7 @@ def router(app, settings):
                 if code != 0:
                     if code > 0:
                         msg = (tmp / "err").read_text(errors="replace").strip()[-2000:]
-                        error.write_text(msg or f"engine.export exited with {code}")
+                        error.write_text(msg or f"engine.viz.export exited with {code}")
                     return
                 part = tmp / name
                 with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
@@ -154,7 +154,7 @@ def router(app, settings):
             if out.exists():
                 return
             folder.mkdir(parents=True, exist_ok=True)
-            cmd = [sys.executable, "-m", "engine.movie", str(path), "--stage", stage,
+            cmd = [sys.executable, "-m", "engine.viz.movie", str(path), "--stage", stage,
                    "--out", str(out), "--color-by", color_by, "--error-file", str(error)]
             if sigma is not None:
                 cmd += ["--sigma", repr(sigma)]
@@ -163,7 +163,7 @@ def router(app, settings):
             with open(folder / f"{stem}.{ext}.log", "ab") as log:
                 code = run_child(cmd, stdout=log, stderr=subprocess.STDOUT)
             if code > 0 and not error.exists():
-                error.write_text(f"engine.movie exited with {code} (see {stem}.{ext}.log)")
+                error.write_text(f"engine.viz.movie exited with {code} (see {stem}.{ext}.log)")
 
         state = renders().start(f"movie:{job['result_checksum']}/{stem}.{ext}", "movie",
                                 work)

@@ -5,13 +5,14 @@ import time
 
 from fastapi import APIRouter, Header, HTTPException, Query
 
-from engine.spec import SpecError, canonical_json, load_spec, spec_hash
+from engine.io.spec import SpecError, canonical_json, load_spec, spec_hash
 
-from .. import idempotency, queue
+from .. import queue
+from ..http import idempotency
 from ..models import JobState
-from ..budget_check import enforce_budget
+from ..sweeps.budget_check import enforce_budget
 from ..reads import get_job_or_404
-from ..schemas import JobDetail, JobIn, JobOut, iso, job_out
+from ..contract.schemas import JobDetail, JobIn, JobOut, iso, job_out
 from .common import ACTOR, db_of, spec_errors, unprocessable
 
 

@@ -1,7 +1,7 @@
 """/v1/jobs/{id}/results…, plots and the HDF5 file of a finished job.
 
 Each route reads only what it serves: the stored summary (as the summary contract sees
-it: service/summary_check.py), or the results file's datasets it names, through
+it: service/contract/summary_check.py), or the results file's datasets it names, through
 app.state.results (reads.ResultsReader: the HDF5 gate, a cache bounded in bytes).
 """
 
@@ -13,7 +13,7 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
 from ..reads import ResultsReader, get_job_or_404, num, result_file
-from ..summary_check import stored
+from ..contract.summary_check import stored
 from .common import db_of, store_cached
 
 INTEGER = ("step", "round", "n_particles")
@@ -78,7 +78,7 @@ def router(app, settings):
     @r.get("/results/wetting")
     def wetting(job_id: str):
         """Per wetting stress, the series of equilibrium checks while wetting."""
-        from engine.results import WETTING_COLUMNS
+        from engine.io.results import WETTING_COLUMNS
 
         with loaded(job_id) as (job, res):
             series = res.curves.get("wetting") or {}
@@ -127,14 +127,14 @@ def router(app, settings):
 
     @r.get("/plots")
     def plot_names(job_id: str):
-        from engine import plots
+        from engine.viz import plots
 
         with loaded(job_id) as (_, res):
             return {"plots": plots.plot_names(res)}
 
     @r.get("/plots/{filename}")
     def plot(job_id: str, filename: str):
-        from engine import plots
+        from engine.viz import plots
 
         name, _, fmt = filename.rpartition(".")
         if fmt not in MEDIA or not name:

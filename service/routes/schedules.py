@@ -4,10 +4,10 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response
 from pydantic import ValidationError
 
-from .. import schedules
-from ..schemas import ScheduleIn, SchedulePatch, SweepIn, iso
-from ..budget_check import budget_of
-from ..sweeps import SweepError, expand
+from ..sweeps import schedules
+from ..contract.schemas import ScheduleIn, SchedulePatch, SweepIn, iso
+from ..sweeps.budget_check import budget_of
+from ..sweeps.expansion import SweepError, expand
 from .common import db_of, unprocessable
 
 

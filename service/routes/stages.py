@@ -1,12 +1,12 @@
 """/v1/worker/stages and /v1/worker/jobs/{id}/stage-leases: the stage cache as workers
-reach it (engine/stage_cache.py), with provenance.
+reach it (engine/protocol/stage_cache.py), with provenance.
 
 The service's DirStageStore in `<data_dir>/stages` holds the blobs; `stage_entries` says
 who stored each (service/queue/stages.py). Every call is fenced by the lease of the job
 named in X-Wetdem-Job, and a key must be a cacheable stage of THAT job's plan
-(engine.stage_keys with the job's engine identity; computed once per spec and engine).
-A PUT also needs the key's stage lease (and a job not suspect: service/queue/verify.py),
-all checked before its body is read;
+(engine.protocol.stage_keys with the job's engine identity; computed once per spec and
+engine). A PUT also needs the key's stage lease (and a job not suspect:
+service/queue/verify.py), all checked before its body is read;
 the blob then passes the HDF5 gate and must carry its own key and the job's engine
 identity (422 otherwise). The first entry of a key wins: the same bytes again are a
 no-op, other bytes a 409. A GET serves only a live entry whose file still holds its
@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue
 from ..queue import verify as vq
-from ..uploads import SHA_HEADER, Upload, check_sha
+from ..http.uploads import SHA_HEADER, Upload, check_sha
 from .common import db_of
 
 LEASE_HEADER = "x-wetdem-lease"
@@ -51,9 +51,9 @@ class Plans:
             if (spec_hash, engine) in self.plans:
                 self.plans.move_to_end((spec_hash, engine))
                 return self.plans[(spec_hash, engine)]
-        from engine.protocol import plan
-        from engine.spec import load_spec
-        from engine.stage_keys import cacheable, parents, stage_keys
+        from engine.protocol.stages import plan
+        from engine.io.spec import load_spec
+        from engine.protocol.stage_keys import cacheable, parents, stage_keys
 
         spec = load_spec(spec_json() if callable(spec_json) else spec_json)
         stages = plan(spec)
@@ -77,7 +77,7 @@ def stage_store(app, settings):
     """The service's DirStageStore (one per app)."""
     st = getattr(app.state, "stage_store", None)
     if st is None:
-        from engine.stage_cache import DirStageStore
+        from engine.protocol.stage_cache import DirStageStore
 
         st = app.state.stage_store = DirStageStore(settings.stages_dir,
                                                    settings.stage_cache_bytes)
@@ -85,7 +85,7 @@ def stage_store(app, settings):
 
 
 def stage_key(key):
-    from engine.stage_cache import check_key
+    from engine.protocol.stage_cache import check_key
 
     try:
         return check_key(key)
@@ -96,7 +96,7 @@ def stage_key(key):
 
 def framed_sha(path):
     """The SHA-256 (hex) a framed stage file says its payload has, or None."""
-    from engine.stage_cache import DIGEST_BYTES, MAGIC
+    from engine.protocol.stage_cache import DIGEST_BYTES, MAGIC
 
     try:
         with open(path, "rb") as f:
@@ -121,7 +121,7 @@ def live_blob(st, entry):
 def check_blob(path, offset, key, engine):
     """422 unless the uploaded blob (the file from `offset`) passes the HDF5 gate and
     carries `key` and `engine` (engine/stage_cache.header)."""
-    from engine.stage_cache import StageRefused, header
+    from engine.protocol.stage_cache import StageRefused, header
 
     with open(path, "rb") as f:
         f.seek(offset)
@@ -189,7 +189,7 @@ def router(app, settings):
         store's framed file (engine/stage_cache.frame) once checked; the first entry
         wins (the same bytes: 204, nothing changes; other bytes: 409). Then the store is
         evicted down to stage_cache_bytes."""
-        from engine.stage_cache import MAGIC
+        from engine.protocol.stage_cache import MAGIC
 
         stage_key(key)
         check_sha(sha256)

@@ -7,9 +7,10 @@ import threading
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
-from .. import queue, tidy
+from .. import queue
+from ..sweeps import tidy
 from ..reads import get_sweep_or_404
-from ..summary_check import stored
+from ..contract.summary_check import stored
 from .common import db_of, store_cached, unprocessable
 
 MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
@@ -109,14 +110,14 @@ def router(app, settings):
 
     @r.get("/plots")
     def sweep_plot_names(sweep_id: str):
-        from engine import sweep_plots
+        from engine.viz import sweep_plots
 
         varied, jobs, rows = for_figures(sweep_id, overlay=False)
         return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs))}
 
     @r.get("/plots/{filename}")
     def sweep_plot(sweep_id: str, filename: str):
-        from engine import sweep_plots
+        from engine.viz import sweep_plots
 
         name, _, fmt = filename.rpartition(".")
         if fmt not in MEDIA or not name:

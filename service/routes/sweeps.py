@@ -9,11 +9,13 @@ from pathlib import Path
 from fastapi import APIRouter, Header, HTTPException, Query
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from .. import idempotency, queue, table
+from .. import queue
+from ..http import idempotency
+from ..sweeps import table
 from ..reads import get_sweep_or_404, result_file, sweep_out
-from ..schemas import SweepCreated, SweepIn, SweepOut
-from ..budget_check import budget_of
-from ..sweeps import SweepError, body_json, expand, varied_paths
+from ..contract.schemas import SweepCreated, SweepIn, SweepOut
+from ..sweeps.budget_check import budget_of
+from ..sweeps.expansion import SweepError, body_json, expand, varied_paths
 from .common import ACTOR, db_of, unprocessable
 
 

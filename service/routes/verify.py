@@ -22,8 +22,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from .. import queue
 from ..queue import verify as vq
 from ..reads import get_job_or_404
-from ..schemas import iso
-from ..uploads import SHA_HEADER
+from ..contract.schemas import iso
+from ..http.uploads import SHA_HEADER
 from .common import db_of
 from .stages import LEASE_HEADER, client_addr, framed_sha, live_blob, stage_key, stage_store
 

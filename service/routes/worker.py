@@ -5,7 +5,7 @@ Claim, heartbeat (progress, the child's notes), checkpoint upload and download, 
 fenced by its lease token (header `X-Wetdem-Lease`): a worker that lost its lease is
 answered 409 and changes nothing; an upload is answered 404/409 before any of its body
 is read, at most WETDEM_MAX_CONCURRENT_UPLOADS stream at once per worker token (429 with
-Retry-After), and no HDF5 file is kept unless the gate (engine/h5gate.py) passes it.
+Retry-After), and no HDF5 file is kept unless the gate (engine/io/h5gate.py) passes it.
 Files are stored by the service under its own data directory and recorded relative to
 it (`results/<job>.h5`), so every results route, a reused result and the deletion of a
 sweep work wherever the worker ran. Leases are on the
@@ -27,9 +27,11 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from .. import queue, summary_check
-from ..provenance import check_checkpoint
-from ..uploads import SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha, file_sha256
+from .. import queue
+from ..contract import summary_check
+from ..http.provenance import check_checkpoint
+from ..http.uploads import (SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha,
+                            file_sha256)
 from .common import db_of
 
 LEASE_HEADER = "x-wetdem-lease"
@@ -84,7 +86,7 @@ class WorkersSeen:
     """(worker, engine identity) → when the service last heard from it (claims and
     heartbeats), and why it was idle; in memory, per service process, the most recent
     MAX_TRACKED pairs (names are the workers' own: /metrics labels only the 200 most
-    recent, service/metrics.py)."""
+    recent, service/routes/metrics.py)."""
 
     MAX_TRACKED = 10_000
 
@@ -263,8 +265,8 @@ def router(app, settings):
                                           max_length=200)):
         """Body: the summary JSON (its length in X-Wetdem-Summary-Bytes), then the HDF5
         results file (its SHA-256 in X-Wetdem-Sha256). The summary is checked against
-        its contract (service/summary_check.py) before the file is read, the file by
-        the HDF5 gate before it is kept: a 422 naming the field or the HDF5 object, and
+        its contract (service/contract/summary_check.py) before the file is read, the file
+        by the HDF5 gate before it is kept: a 422 naming the field or the HDF5 object, and
         nothing stored. The job succeeds with both; the worker's child is gone (as
         after fail and release)."""
         check_sha(sha256)

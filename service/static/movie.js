@@ -1,4 +1,4 @@
-/* wetdem job page: play the movies of a job's snapshots (service/movies_page.py).
+/* wetdem job page: play the movies of a job's snapshots (service/web/movies_page.py).
  *
  * Each <video data-movie> asks its movie route with HEAD: 202 while the service renders
  * it (ask again after Retry-After), 200 when it is there (then it plays). One movie at

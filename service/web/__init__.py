@@ -1,6 +1,6 @@
 """The HTML pages of the service: the sweeps and recent jobs, a sweep with its summary
 table and figures, a job with its results and figures (the login form and logout are in
-service/login.py, which uses this package's page shell).
+service/http/login.py, which uses this package's page shell).
 
 Server-rendered with f-strings; every value that comes from the database or from a request
 goes through `esc` (html.escape). `service/static/app.js` polls the JSON API (the routes

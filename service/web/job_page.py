@@ -11,9 +11,9 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import HTMLResponse
 
 from .. import queue, reads
-from ..movies_page import movies_section
-from ..schemas import job_out
-from ..summary_check import stored
+from .movies_page import movies_section
+from ..contract.schemas import job_out
+from ..contract.summary_check import stored
 from .layout import (_mpa, _version, badge, bar, duration, esc, fmt, not_found, page,
                      params_text, when)
 
@@ -301,7 +301,7 @@ def figure_caption(name):
 
 
 def _job_figures(job_id, res):
-    from engine import plots
+    from engine.viz import plots
 
     names = plots.plot_names(res)
     if not names:

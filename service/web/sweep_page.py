@@ -7,8 +7,9 @@ from urllib.parse import quote
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import HTMLResponse
 
-from .. import queue, reads, table, tidy
-from ..summary_check import wetting_of
+from .. import queue, reads
+from ..sweeps import table, tidy
+from ..contract.summary_check import wetting_of
 from .layout import (TERMINAL, _mpa, badge, bar, counts_text, esc, fmt, not_found, page,
                      when)
 
@@ -237,8 +238,8 @@ def _plain(v):
 
 def _trend_figures(sweep_id, rows, varied):
     """The sweep's trend (and map) figures, from its tidy rows."""
-    from engine import sweep_plots
-    from engine.plots import DPI, FIGSIZES
+    from engine.viz import sweep_plots
+    from engine.viz.plots import DPI, FIGSIZES
 
     names = [n for n in sweep_plots.plot_names(rows, varied)
              if n.startswith(("trend_", "map_"))]
@@ -261,7 +262,7 @@ def _trend_figures(sweep_id, rows, varied):
 
 
 def _sweep_figures(jobs, varied):
-    from engine.plots import DPI, FIGSIZES
+    from engine.viz.plots import DPI, FIGSIZES
 
     done = [j for j in jobs if j["state"] == "succeeded" and j["result_path"]]
     if not done:

@@ -1,0 +1,41 @@
+"""What the supervisor keeps of each job it runs (a `Slot`: the lease, the files, the child
+process and its pipe, the last progress, the outcome still to send), and the signature by
+which it tells a new checkpoint from one already uploaded.
+"""
+
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Slot:
+    job_id: str
+    token: str
+    out_path: str
+    ckpt_path: str
+    attempts: int
+    spec_json: str
+    checkpoint: dict | None = None  # the service's checkpoint, still to download
+    process: multiprocessing.Process | None = None
+    pipe: object = None
+    progress: float = 0.0
+    phase: str | None = None
+    message: str | None = None
+    outcome: tuple | None = None
+    last_beat: float = field(default_factory=time.monotonic)
+    sent: tuple | None = None     # (mtime_ns, size, inode) of the last checkpoint uploaded
+    ending: str | None = None     # why the supervisor is ending the child
+    events: list = field(default_factory=list)  # the child's notes not yet sent
+    final: tuple | None = None    # (what, fn()): the call once the child is gone
+    width: int = 1                # slots it uses: 1 + its parallel branches
+    stage_cache: object = None    # worker/stages.py, None for force jobs
+
+
+def file_signature(path):
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_mtime_ns, st.st_size, st.st_ino
