@@ -1,5 +1,6 @@
-"""The engine identity: version + source digest, changed by any engine source change,
-overridable by WETDEM_ENGINE_IDENTITY; result reuse respects it."""
+"""The engine identity: version + a digest of the code that computes numbers and of the
+numpy and numba versions; unchanged by figures, exports and movies; overridable by
+WETDEM_ENGINE_IDENTITY; result reuse respects it."""
 
 import os
 import re
@@ -7,6 +8,7 @@ import shutil
 import subprocess
 import sys
 
+import pytest
 from sqlalchemy import text
 
 import engine
@@ -22,17 +24,57 @@ def test_identity_is_the_version_and_a_digest_of_the_engine_source():
                         identity.compute_identity(engine.__version__))
 
 
-def test_any_change_to_an_engine_source_file_changes_the_identity(tmp_path):
+@pytest.fixture
+def engine_copy(tmp_path):
+    """A copy of the engine's source tree (the test edits the copy, never the repo)."""
     copy = tmp_path / "engine"
-    shutil.copytree(identity.ENGINE_DIR, copy,
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    base = identity.source_digest(copy)
-    assert base == identity.source_digest(identity.ENGINE_DIR)
-    kernel = copy / "kernels" / "contact_law.py"
-    kernel.write_text(kernel.read_text() + "\n# a comment is a change too\n")
-    assert identity.source_digest(copy) != base
+    shutil.copytree(identity.ENGINE_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert identity.source_digest(copy) == identity.source_digest(identity.ENGINE_DIR)
+    return copy
+
+
+def _append(path, line="\n# a comment is a change too\n"):
+    path.write_text(path.read_text() + line)
+
+
+def test_editing_a_kernel_or_the_spec_defaults_changes_the_identity(engine_copy):
+    base = identity.source_digest(engine_copy)
+    kernel = engine_copy / "physics" / "kernels" / "contact_law.py"
+    _append(kernel)
+    changed = identity.source_digest(engine_copy)
+    assert changed != base
     kernel.unlink()
-    assert identity.source_digest(copy) != base   # a removed file as well
+    assert identity.source_digest(engine_copy) not in (base, changed)  # a removed file too
+    for part in ("protocol/stage_runner.py", "analysis/summary.py", "io/spec.py",
+                 "io/state_io.py", "protocol/stage_cache.py"):
+        before = identity.source_digest(engine_copy)
+        _append(engine_copy / part)
+        assert identity.source_digest(engine_copy) != before, part
+
+
+def test_editing_a_figure_an_export_or_a_movie_leaves_the_identity(engine_copy):
+    base = identity.source_digest(engine_copy)
+    # a figure's colour, a sweep figure, the exports, the movies, the results file's
+    # layout, an old-path re-export and a new viz module
+    curves = engine_copy / "viz" / "plots" / "curves.py"
+    src = curves.read_text()
+    assert 'color="tab:blue"' in src
+    curves.write_text(src.replace('color="tab:blue"', 'color="tab:red"'))
+    for part in ("viz/sweep_plots.py", "viz/export.py", "viz/movie.py", "io/results.py",
+                 "io/snapshots.py", "spec.py"):
+        _append(engine_copy / part)
+    (engine_copy / "viz" / "new_figure.py").write_text("X = 1\n")
+    assert identity.source_digest(engine_copy) == base
+
+
+def test_a_different_numpy_or_numba_version_changes_the_identity(engine_copy):
+    installed = identity.library_versions()
+    base = identity.compute_identity("0.1.0", engine_copy, installed)
+    assert base == identity.compute_identity("0.1.0", engine_copy)  # the installed ones
+    assert identity.compute_identity("0.1.0", engine_copy,
+                                     {**installed, "numba": "0.0.1"}) != base
+    assert identity.compute_identity("0.1.0", engine_copy,
+                                     {**installed, "numpy": "0.0.1"}) != base
 
 
 def _identity_in_subprocess(value):
