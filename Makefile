@@ -5,10 +5,12 @@ BIN     = $(VENV)/bin
 
 .PHONY: setup run test bench clean
 
-$(BIN)/.installed: pyproject.toml
+# the runtime dependencies at the versions of constraints.txt (numpy and numba are part of
+# the engine identity: the service and its workers must have the same)
+$(BIN)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[test]'
 	touch $@
 
 setup: $(BIN)/.installed

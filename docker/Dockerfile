@@ -30,12 +30,14 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends ffmpeg \
  && rm -rf /var/lib/apt/lists/*
 
-# the installable project only (pyproject needs README.md for its metadata)
-COPY pyproject.toml README.md /tmp/src/
+# the installable project only (pyproject needs README.md for its metadata), at the
+# dependency versions of constraints.txt: numpy and numba are part of the engine identity,
+# so this image's workers agree with a service installed from the same file
+COPY pyproject.toml README.md constraints.txt /tmp/src/
 COPY engine /tmp/src/engine
 COPY service /tmp/src/service
 COPY worker /tmp/src/worker
-RUN pip install --no-cache-dir /tmp/src "psycopg[binary]>=3.1" \
+RUN pip install --no-cache-dir -c /tmp/src/constraints.txt /tmp/src "psycopg[binary]>=3.1" \
  && rm -rf /tmp/src \
  && useradd --uid "${WETDEM_UID}" --user-group --create-home --home-dir /home/wetdem \
         --shell /usr/sbin/nologin wetdem \
