@@ -198,6 +198,7 @@ def test_a_worker_of_another_engine_claims_nothing_and_is_told_why(service):
     assert answer["job"] is None
     assert "need another engine" in answer["idle"] and "0.0.0+other" in answer["idle"]
     assert engine.ENGINE_IDENTITY in answer["idle"]
+    assert "different numpy/numba versions" in answer["idle"]   # the likely causes
     assert service.get(f"/v1/jobs/{jid}").json()["state"] == "queued"
     text = service.get("/metrics").text
     assert 'wetdem_workers_seen{engine="0.0.0+other"} 1.0' in text

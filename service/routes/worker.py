@@ -193,7 +193,10 @@ def router(app, settings):
             if other:
                 idle = (f"{sum(other.values())} queued job(s) need another engine ("
                         + ", ".join(f"{n} for {e}" for e, n in sorted(other.items()))
-                        + f"); this worker runs {body.engine}")
+                        + f"); this worker runs {body.engine}: different engine code or "
+                        f"different numpy/numba versions (install both sides from the same "
+                        f"code and constraints.txt; `wetdem retry` re-pins a queued job to "
+                        f"the service's engine, {queue.ENGINE_VERSION})")
             else:
                 idle = "no queued job"
             app.state.workers.heard(body.worker, body.engine, idle)
