@@ -104,11 +104,12 @@ def test_cancel_revokes_the_lease_and_retry_requeues(db):
         assert not queue.heartbeat(conn, jid, job["lease_token"], 10)  # the worker stops
         assert queue.cancel(conn, jid, "user") == (False, "cancelled")
         assert queue.retry(conn, jid, "user") == (True, "queued")
-        assert queue.retry(conn, jid, "user") == (False, "queued")
+        assert queue.retry(conn, jid, "user") == (True, "queued")   # a queued one too
         assert queue.cancel(conn, "jnope", "user") == (False, None)
+        assert queue.retry(conn, "jnope", "user") == (False, None)
     j = state(db, jid)
     assert j["state"] == "queued" and j["attempts"] == 0
-    assert events(db, jid) == ["queued", "claimed", "cancelled", "retried"]
+    assert events(db, jid) == ["queued", "claimed", "cancelled", "retried", "retried"]
 
 
 def test_a_failed_job_keeps_its_error(db):
@@ -167,6 +168,33 @@ def test_racing_claims_take_each_job_exactly_once(tmp_path, database_url):
     # Then every job was claimed once, by exactly one thread, with no errors
     assert errors == []
     assert sorted(taken) == sorted(ids)
+
+
+def test_retry_repins_a_job_whose_engine_no_worker_runs(db):
+    old = "0.0.9+0000000000000000"
+    queued, failed = add(db, 2)
+    with db.write() as conn:
+        conn.execute(text("UPDATE jobs SET engine_version = :e"), {"e": old})
+        conn.execute(text("UPDATE jobs SET state = 'failed', error = 'x', attempts = 2 "
+                          "WHERE id = :id"), {"id": failed})
+        assert queue.claim(conn, "w", 10, engine=queue.ENGINE_VERSION) is None
+        # a worker of the old engine is still around: the pin stays
+        assert queue.retry(conn, queued, "user", served={old}) == (True, "queued")
+    assert state(db, queued)["engine_version"] == old
+    with db.write() as conn:
+        assert queue.retry(conn, queued, "user", served={"0.0.8+other"}) == (True, "queued")
+        assert queue.retry(conn, failed, "user") == (True, "queued")
+        for jid in (queued, failed):
+            detail = queue.job_events(conn, jid)[-1]["detail"]
+            assert detail["repinned"] == {"from": old, "to": queue.ENGINE_VERSION}
+            assert old in detail["why"]
+    for jid in (queued, failed):
+        j = state(db, jid)
+        assert (j["state"], j["engine_version"], j["attempts"], j["error"]) == \
+            ("queued", queue.ENGINE_VERSION, 0, None)
+    with db.write() as conn:   # a worker of the service's engine now takes them
+        got = {queue.claim(conn, "w", 10, engine=queue.ENGINE_VERSION)["id"] for _ in range(2)}
+    assert got == {queued, failed}
 
 
 def test_cancel_then_retry_is_not_claimable_until_the_old_child_is_gone(db):

@@ -28,27 +28,39 @@ def cancel(id_: IdArgument, url: UrlOption = None, as_json: JsonOption = False):
         typer.echo(describe(k, obj))
 
 
+def _retried(before, job):
+    """describe(job), and the re-pin if the service re-pinned it."""
+    text = describe("job", job)
+    if before is not None and before != job["engine_version"]:
+        text += (f" (re-pinned from engine {before}, which no worker runs, to "
+                 f"{job['engine_version']})")
+    return text
+
+
 @app.command()
 def retry(id_: IdArgument, url: UrlOption = None, as_json: JsonOption = False):
-    """Queue a failed, cancelled or suspect job again (a sweep: each such job)."""
+    """Queue a failed, cancelled or suspect job again, or give a queued one fresh attempts;
+    a job of an engine identity no worker has is re-pinned to the service's (a sweep: each
+    such job)."""
     k = kind(id_)
     with connect(url) as c:
         if k == "job":
+            before = c.job(id_).get("engine_version")
             job = c.retry_job(id_)
             if as_json:
                 print_json(job)
             else:
-                typer.echo(describe(k, job))
+                typer.echo(_retried(before, job))
             return
         c.sweep(id_)  # 404 for an unknown sweep
         todo = [j for j in c.jobs(sweep=id_, limit=100_000)
-                if j["state"] in ("failed", "cancelled") or j.get("suspect")]
+                if j["state"] in ("failed", "cancelled", "queued") or j.get("suspect")]
         if not todo:
-            err(f"error: sweep {id_} has no failed, cancelled or suspect jobs")
+            err(f"error: sweep {id_} has no failed, cancelled, suspect or queued jobs")
             raise typer.Exit(EXIT_FAILED)
-        retried = [c.retry_job(j["id"]) for j in todo]
+        retried = [(j["engine_version"], c.retry_job(j["id"])) for j in todo]
     if as_json:
-        print_json(retried)
+        print_json([j for _, j in retried])
     else:
-        for j in retried:
-            typer.echo(describe("job", j))
+        for before, j in retried:
+            typer.echo(_retried(before, j))

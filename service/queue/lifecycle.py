@@ -224,26 +224,48 @@ def cancel(conn, job_id, actor):
                                {"id": job_id}).scalar()
 
 
-def retry(conn, job_id, actor):
+def retry(conn, job_id, actor, engine=ENGINE_VERSION, served=()):
     """Failed, cancelled or suspect (succeeded, but a stage it used failed verification:
     its result is dropped, and the stages evicted are computed anew) → queued with fresh
-    attempts, on its own (not attached, no result reused). Returns (changed, state);
+    attempts, on its own (not attached, no result reused); a queued job keeps its place and
+    gets fresh attempts. A job pinned to an engine identity that no worker has (not
+    `engine`, the service's own, nor in `served`, the identities workers were seen with)
+    is re-pinned to `engine`, and its `retried` event says so. Returns (changed, state);
     state is None if there is no such job."""
-    r = conn.execute(text(
-        "UPDATE jobs SET state = 'queued', attempts = 0, error = NULL, finished_at = NULL, "
-        "progress = 0.0, phase = NULL, message = NULL, suspect = :f, "
-        "reused_from = CASE WHEN state = 'succeeded' THEN NULL ELSE reused_from END, "
-        "result_path = CASE WHEN state = 'succeeded' THEN NULL ELSE result_path END, "
-        "result_checksum = CASE WHEN state = 'succeeded' THEN NULL ELSE result_checksum END, "
-        "summary_json = CASE WHEN state = 'succeeded' THEN NULL ELSE summary_json END "
-        "WHERE id = :id AND (state IN ('failed', 'cancelled') "
-        "OR (state = 'succeeded' AND suspect = :t)) RETURNING id"),
-        {"id": job_id, "t": True, "f": False}).fetchone()
-    if r is not None:
-        _event(conn, job_id, actor, "retried")
-        return True, QUEUED
-    return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
-                               {"id": job_id}).scalar()
+    row = conn.execute(text(
+        "SELECT state, engine_version FROM jobs WHERE id = :id AND (state IN "
+        "('failed', 'cancelled', 'queued') OR (state = 'succeeded' AND suspect = :t))"),
+        {"id": job_id, "t": True}).fetchone()
+    if row is None:
+        return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
+                                   {"id": job_id}).scalar()
+    pin = row.engine_version
+    if pin != engine and pin not in set(served):
+        pin = engine
+    if row.state == QUEUED:
+        sql = ("UPDATE jobs SET attempts = 0, engine_version = :pin WHERE id = :id "
+               "AND state = 'queued' RETURNING id")
+    else:
+        sql = ("UPDATE jobs SET state = 'queued', attempts = 0, error = NULL, "
+               "finished_at = NULL, progress = 0.0, phase = NULL, message = NULL, "
+               "suspect = :f, engine_version = :pin, "
+               "reused_from = CASE WHEN state = 'succeeded' THEN NULL ELSE reused_from END, "
+               "result_path = CASE WHEN state = 'succeeded' THEN NULL ELSE result_path END, "
+               "result_checksum = CASE WHEN state = 'succeeded' THEN NULL "
+               "ELSE result_checksum END, "
+               "summary_json = CASE WHEN state = 'succeeded' THEN NULL ELSE summary_json END "
+               "WHERE id = :id AND (state IN ('failed', 'cancelled') "
+               "OR (state = 'succeeded' AND suspect = :t)) RETURNING id")
+    if conn.execute(text(sql), {"id": job_id, "pin": pin, "t": True,
+                                "f": False}).fetchone() is None:
+        return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
+                                   {"id": job_id}).scalar()
+    detail = None
+    if pin != row.engine_version:
+        detail = {"repinned": {"from": row.engine_version, "to": pin},
+                  "why": f"no worker runs engine {row.engine_version}"}
+    _event(conn, job_id, actor, "retried", detail)
+    return True, QUEUED
 
 
 def cancel_sweep(conn, sweep_id, actor):

@@ -82,6 +82,12 @@ def router(app, settings):
 
     @r.post("/{job_id}/retry", response_model=JobOut)
     def retry_job(job_id: str):
-        return transition(job_id, queue.retry, "failed, cancelled or suspect", "retried")
+        """Failed, cancelled, suspect or queued → queued with fresh attempts; a job of an
+        engine identity no worker has is re-pinned to the service's (its events say so)."""
+        seen = getattr(app.state, "workers", None)
+        served = {e for _w, e, _age, _idle in seen.recent()} if seen else set()
+        return transition(job_id, lambda conn, jid, actor: queue.retry(
+            conn, jid, actor, served=served), "failed, cancelled, suspect or queued",
+            "retried")
 
     return r
