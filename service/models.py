@@ -1,24 +1,11 @@
 """The system of record: SQLAlchemy 2 models. Times are UTC epoch seconds (floats), which
 compare the same way in SQLite and PostgreSQL."""
 
-import enum
-
 from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer,
                         String, Text, UniqueConstraint)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-
-class JobState(str, enum.Enum):
-    """One enum for job states: the same strings in the database, the API and the CLI."""
-
-    queued = "queued"
-    running = "running"
-    succeeded = "succeeded"
-    failed = "failed"
-    cancelled = "cancelled"
-
-
-FINISHED = (JobState.succeeded.value, JobState.failed.value, JobState.cancelled.value)
+from .contract.states import FINISHED, JobState  # noqa: F401  (the job states, re-exported)
 
 
 class Base(DeclarativeBase):

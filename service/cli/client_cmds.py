@@ -75,7 +75,7 @@ def list_(
 ):
     """List jobs (newest first), or sweeps with --sweeps."""
     if state is not None:
-        from ..models import JobState
+        from ..contract.states import JobState
 
         if state not in {s.value for s in JobState}:
             err(f"error: --state must be one of {', '.join(s.value for s in JobState)}, "
@@ -145,7 +145,7 @@ def wait(
     cancelled (a sweep: any of its jobs), 124 --timeout ran out.
     """
     from ..client import Unreachable
-    from ..models import FINISHED
+    from ..contract.states import FINISHED
 
     k = kind(id_)
     deadline = None if timeout is None else time.monotonic() + timeout
