@@ -1,7 +1,8 @@
 """Reads shared by the JSON API and the HTML pages: a job or sweep by id (404 without
-it), a sweep's public form, the results files of finished jobs (`ResultsReader`: opened
-through the HDF5 gate, read by parts, the parts kept in memory up to
-WETDEM_RESULTS_CACHE_BYTES), the engine version.
+it), a job with its spec and events, the lists of jobs and sweeps, a sweep's public form,
+the results files of finished jobs (`ResultsReader`: opened through the HDF5 gate, read by
+parts, the parts kept in memory up to WETDEM_RESULTS_CACHE_BYTES), the engine version.
+The pages read through these, as the routes do, never the queue directly.
 """
 
 import json
@@ -29,6 +30,26 @@ def get_job_or_404(conn, job_id):
     if job is None:
         raise HTTPException(404, f"no job {job_id}")
     return job
+
+
+def job_detail(conn, job_id):
+    """(job, its spec's JSON text, its events, the number of its events not kept), or None
+    without the job: what GET /v1/jobs/{id} and the job page show."""
+    job = queue.get_job(conn, job_id)
+    if job is None:
+        return None
+    return (job, queue.spec_of(conn, job["spec_hash"]), queue.job_events(conn, job_id),
+            queue.events_dropped(conn, job_id))
+
+
+def jobs(conn, state=None, sweep=None, limit=1000):
+    """Jobs, newest first (of one state, of one sweep)."""
+    return queue.list_jobs(conn, state, sweep, limit)
+
+
+def sweeps_out(conn, limit=200):
+    """The newest sweeps, in their public form."""
+    return [sweep_out(conn, s) for s in queue.list_sweeps(conn, limit)]
 
 
 def sweep_out(conn, s):

@@ -7,11 +7,10 @@ from fastapi import APIRouter, Header, HTTPException, Query
 
 from engine.io.spec import SpecError, canonical_json, load_spec, spec_hash
 
-from .. import queue
+from .. import queue, reads
 from ..http import idempotency
 from ..models import JobState
 from ..sweeps.budget_check import enforce_budget
-from ..reads import get_job_or_404
 from ..contract.schemas import JobDetail, JobIn, JobOut, iso, job_out
 from .common import ACTOR, db_of, spec_errors, unprocessable
 
@@ -47,17 +46,18 @@ def router(app, settings):
     def list_jobs(state: JobState | None = None, sweep: str | None = None,
                   limit: int = Query(1000, ge=1, le=100_000)):
         with db_of(app).read() as conn:
-            rows = queue.list_jobs(conn, state.value if state else None, sweep, limit)
+            rows = reads.jobs(conn, state.value if state else None, sweep, limit)
         now = time.time()
         return [job_out(j, now) for j in rows]
 
     @r.get("/{job_id}", response_model=JobDetail)
     def show_job(job_id: str):
         with db_of(app).read() as conn:
-            job = get_job_or_404(conn, job_id)
-            spec = json.loads(queue.spec_of(conn, job["spec_hash"]))
-            events = queue.job_events(conn, job_id)
-            dropped = queue.events_dropped(conn, job_id)
+            detail = reads.job_detail(conn, job_id)
+            if detail is None:
+                raise HTTPException(404, f"no job {job_id}")
+            job, spec_json, events, dropped = detail
+            spec = json.loads(spec_json)
         for e in events:
             e["at"] = iso(e["at"])
         return {**job_out(job, time.time()), "spec": spec, "events": events,

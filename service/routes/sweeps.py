@@ -9,7 +9,7 @@ from pathlib import Path
 from fastapi import APIRouter, Header, HTTPException, Query
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from .. import queue
+from .. import queue, reads
 from ..http import idempotency
 from ..sweeps import table
 from ..reads import get_sweep_or_404, result_file, sweep_out
@@ -70,7 +70,7 @@ def router(app, settings):
     @r.get("", response_model=list[SweepOut])
     def list_sweeps(limit: int = Query(200, ge=1, le=10_000)):
         with db_of(app).read() as conn:
-            return [sweep_out(conn, s) for s in queue.list_sweeps(conn, limit)]
+            return reads.sweeps_out(conn, limit)
 
     @r.get("/{sweep_id}", response_model=SweepOut)
     def show_sweep(sweep_id: str):

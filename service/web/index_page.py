@@ -6,7 +6,7 @@ from urllib.parse import quote
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
-from .. import queue, reads
+from .. import reads
 from .layout import badge, bar, counts_text, esc, page, when
 
 
@@ -23,8 +23,8 @@ def router(app, settings) -> APIRouter:
     @r.get("/", response_class=HTMLResponse)
     def index():
         with db().read() as conn:
-            sweeps = [reads.sweep_out(conn, s) for s in queue.list_sweeps(conn, 200)]
-            jobs = queue.list_jobs(conn, limit=50)
+            sweeps = reads.sweeps_out(conn, 200)
+            jobs = reads.jobs(conn, limit=50)
         names = {s["id"]: s["name"] for s in sweeps}
         blank_sweep = {"id": "", "name": "", "state": "queued", "progress": 0.0,
                        "counts": {}, "n_jobs": 0, "created_at": None}

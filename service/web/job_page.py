@@ -10,7 +10,7 @@ from urllib.parse import quote
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import HTMLResponse
 
-from .. import queue, reads
+from .. import reads
 from .movies_page import movies_section
 from ..contract.schemas import job_out
 from ..contract.summary_check import stored
@@ -31,12 +31,10 @@ def router(app, settings) -> APIRouter:
     @r.get("/jobs/{job_id}", response_class=HTMLResponse)
     def job_page(job_id: str):
         with db().read() as conn:
-            job = queue.get_job(conn, job_id)
-            if job is None:
+            detail = reads.job_detail(conn, job_id)
+            if detail is None:
                 return not_found("job", job_id, signed)
-            spec = queue.spec_of(conn, job["spec_hash"])
-            events = queue.job_events(conn, job_id)
-            dropped = queue.events_dropped(conn, job_id)
+            job, spec, events, dropped = detail
             sweep_name = None
             if job["sweep_id"]:
                 try:

@@ -7,7 +7,7 @@ from urllib.parse import quote
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import HTMLResponse
 
-from .. import queue, reads
+from .. import reads
 from ..sweeps import table, tidy
 from ..contract.summary_check import wetting_of
 from .layout import (TERMINAL, _mpa, badge, bar, counts_text, esc, fmt, not_found, page,
@@ -83,7 +83,7 @@ def router(app, settings) -> APIRouter:
             except HTTPException:
                 return not_found("sweep", sweep_id, signed)
             sw = reads.sweep_out(conn, s)
-            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
+            jobs = reads.jobs(conn, sweep=sweep_id, limit=10**9)
             _lean, tidy_rows = tidy.read(conn, sweep_id, sw["varied"])
         varied = sw["varied"]
         rows = table.sweep_rows(jobs, varied)
