@@ -3,7 +3,14 @@
 Public scripting API (SI units throughout; see README "Scripting the engine"):
 Material, Scene, Servo, advance, contacts, wall_contacts, wall_forces, energy,
 safe_dt, sigma_v, settle, unbalanced_force_ratio, dense_packing, load_csv, save_csv,
-spatial_sort.
+spatial_sort; and `run` (engine.run), `results`, `ENGINE_IDENTITY`.
+
+By role, each package importing only those below it: physics/ (the state, contact law,
+kernels, stepping, equilibrium, specimens, breakage) at the bottom, analysis/ (with the
+summary building) beside it, io/ (specs, results and state files, snapshots) above both,
+protocol/ (the stages and their machinery, `run`) above io, viz/ (figures, movies,
+exports) on top. identity.py digests the code that computes numbers; the other modules
+at this level are the old import paths, each the moved module itself.
 """
 
 from .physics.dynamics import (advance, contacts, critical_dt, energy, masses, safe_dt,
