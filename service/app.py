@@ -1,4 +1,4 @@
-"""The FastAPI service: jobs, sweeps and their results (design.md "The service").
+"""The FastAPI service: jobs, sweeps and their results (docs/service.md).
 
 `create_app(settings)` builds the app and does no work at import: middleware (body
 limits, Host/token/Origin guard, JSON checks: service/http/middleware.py), error handlers

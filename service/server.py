@@ -1,6 +1,6 @@
 """Server side of the command line: `serve`, `worker` and `up` (service + workers).
 
-The service never imports `worker` (design.md): workers are started as processes,
+The service never imports `worker` (README "Layout"): workers are started as processes,
 `python -m worker …`. They reach the service as remote workers do: WETDEM_URL and
 WETDEM_WORKER_TOKEN only (no API token, no database URL), each with its own data
 directory.

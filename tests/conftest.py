@@ -3,7 +3,7 @@ import pytest
 
 import engine
 
-# the paper's Table 1 (physics.md §0), friction as needed
+# the paper's Table 1 (docs/model.md §2), friction as needed
 PAPER = dict(kn=3e8, kt=1e8, density=2.7e6, damping=5.0)
 
 

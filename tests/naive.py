@@ -1,5 +1,5 @@
 """Slow reference twins: plain-Python loops over every pair and wall, written from
-physics.md §0 and eq. (1) without sharing code with the kernels."""
+eq. (1) (docs/model.md §2) without sharing code with the kernels."""
 
 import math
 

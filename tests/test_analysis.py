@@ -59,7 +59,7 @@ def test_eq10_smooth_across_series_switch():
 
 
 def test_eq10_paper_value_and_table():
-    # physics.md §5.3: a, b, c = 4.5, 9.0, 0.96 kN -> 0.668649; table row x = 2
+    # eq. (10) with the paper's numbers: a, b, c = 4.5, 9.0, 0.96 kN -> 0.668649; table row x = 2
     assert k0_eq10(4.5e3, 9.0e3, 0.96e3) == pytest.approx(0.668649, abs=1e-6)
     row = k0_eq10(1.0, 2.0, np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5]))
     np.testing.assert_allclose(row, [0.8075, 0.7396, 0.6767, 0.6182, 0.5636, 0.5125], atol=6e-5)

@@ -1,4 +1,4 @@
-"""Breakage: fragment geometry (physics.md §1.2) and the criterion of eqs. (2)–(4)."""
+"""Breakage: fragment geometry (docs/model.md §3) and the criterion of eqs. (2)–(4)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Two-disk collisions against closed forms (physics.md §0, eq. 1)."""
+"""Two-disk collisions against closed forms (eq. 1, docs/model.md §2)."""
 
 import math
 

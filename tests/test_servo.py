@@ -1,4 +1,4 @@
-"""The servo platen (physics.md §2) reaches and holds its target stress."""
+"""The servo platen (docs/model.md §7) reaches and holds its target stress."""
 
 import pytest
 

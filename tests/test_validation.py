@@ -53,14 +53,14 @@ def test_dt_above_stability_limit_is_rejected():
     with pytest.raises(ValueError, match="dt must be"):
         engine.advance(s, mat, 1, dt=-1.0)
     np.testing.assert_array_equal(s.x, x)
-    # the automatic step is 0.2·√(m_min/kn) (physics.md §3)
+    # the automatic step is 0.2·√(m_min/kn) (docs/model.md §2)
     assert engine.safe_dt(s, mat) == pytest.approx(0.4 * limit)
 
 
 def test_mass_floor_sets_the_time_step():
     mat = paper_material(mass_floor_radius=0.5e-3)
     s = engine.Scene([0.01], [0.01], [0.1e-3], box=(0.0, 0.1, 0.0, 0.1))
-    assert engine.safe_dt(s, mat) == pytest.approx(1.68e-5, rel=0.01)  # physics.md §3
+    assert engine.safe_dt(s, mat) == pytest.approx(1.68e-5, rel=0.01)  # docs/model.md §2
 
 
 @pytest.mark.parametrize("field, value", [("kn", -1.0), ("kt", 0.0), ("friction", -0.1),

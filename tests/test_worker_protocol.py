@@ -59,7 +59,7 @@ def client_of(svc, engine_id=engine.ENGINE_IDENTITY, token=WORKER_TOKEN, name="t
 
 
 def test_the_worker_package_imports_only_engine_the_client_and_the_settings():
-    # design.md: the worker imports engine, service.client and service.settings only
+    # the layout's rule: the worker imports engine, service.client and service.settings only
     code = ("import sys, worker, worker.supervisor, worker.child, worker.__main__, "
             "worker.stages\n"
             "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in "

@@ -2,7 +2,7 @@
 engine on them.
 
 May import only `engine`, `service.client` (its `worker` module speaks /v1/worker/)
-and `service.settings` (design.md): the queue, models and database stay behind the service's
+and `service.settings` (README "Layout"): the queue, models and database stay behind the service's
 /v1/worker/ routes (tests/test_worker_protocol.py and tests/test_layout.py check it).
 supervisor.py claims, heartbeats and carries files; slots.py is what it keeps per job,
 outcomes.py what it tells the service when a job's child is gone; child.py runs engine.run

@@ -18,7 +18,7 @@ __all__ = [
 
 
 def contact_angles(nx, ny):
-    """Contact angle θ = atan2(ny, nx) mod π [rad], in [0, π) (physics.md §0).
+    """Contact angle θ = atan2(ny, nx) mod π [rad], in [0, π) (docs/model.md §1).
 
     A normal and its opposite give the same θ."""
     th = np.mod(np.arctan2(np.asarray(ny, float), np.asarray(nx, float)), np.pi)
@@ -27,7 +27,7 @@ def contact_angles(nx, ny):
 
 
 def polar_histogram(nx, ny, fn, ft, bin_deg=10.0):
-    """Angular histogram of contacts with fn > 0 over [0°, 180°) (physics.md §5.1).
+    """Angular histogram of contacts with fn > 0 over [0°, 180°) (docs/model.md §5).
 
     Returns a dict of arrays, one entry per bin:
       "theta_deg" bin centres [deg] (5, 15, …, 175 for 10° bins),

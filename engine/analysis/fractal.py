@@ -1,4 +1,4 @@
-"""Grain-number fractal fit, eq. (11) (physics.md §6)."""
+"""Grain-number fractal fit, eq. (11) (docs/model.md §6)."""
 
 import numpy as np
 
@@ -10,7 +10,7 @@ __all__ = ["fractal_fit"]
 def fractal_fit(r, cutoff_mm=0.5, rel_tol=1e-6):
     """Fit eq. (11) N(d ≥ D) = A·D^(−B), D [mm], to the disks of radii r [m].
 
-    This is the "d ≥ D" variant (physics.md §6; the strict N(d > D) of the paper's
+    This is the "d ≥ D" variant (docs/model.md §6; the strict N(d > D) of the paper's
     printed eq. (11) would drop the largest size and shift B). N_k = #{d ≥ D_k} is
     evaluated at each DISTINCT diameter D_k ≥ cutoff_mm (diameters equal within relative
     rel_tol are one size; the cutoff test is D_k ≥ cutoff_mm·(1 − rel_tol)), and

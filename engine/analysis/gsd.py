@@ -1,4 +1,4 @@
-"""Grain size distribution of the disks (physics.md §6; sizes are discrete generations)."""
+"""Grain size distribution of the disks (docs/model.md §6; sizes are discrete generations)."""
 
 import numpy as np
 

@@ -4,7 +4,7 @@ import numpy as np
 
 
 def void_ratio(r, width, height):
-    """2D void ratio e = (A_box − ΣπR²)/ΣπR² [-] (physics.md §4; overlaps neglected).
+    """2D void ratio e = (A_box − ΣπR²)/ΣπR² [-] (docs/model.md §4; overlaps neglected).
 
     r [m] radii of the disks present, width, height [m] of the box between wall faces."""
     solid = float(np.sum(np.pi * np.asarray(r) ** 2))
@@ -14,7 +14,7 @@ def void_ratio(r, width, height):
 def wall_stresses(wall_forces, width, height):
     """(σv, σh, K0) from the (left, right, bottom, top) wall normal forces [N].
 
-    σv = F_top/(W·1 m), σh = ½(F_left + F_right)/(H·1 m), K0 = σh/σv (physics.md §4)."""
+    σv = F_top/(W·1 m), σh = ½(F_left + F_right)/(H·1 m), K0 = σh/σv (docs/model.md §4)."""
     left, right, _bottom, top = wall_forces
     sv = top / width
     sh = 0.5 * (left + right) / height

@@ -1,4 +1,4 @@
-"""Average (Love–Weber) stress tensor of the disk assembly (physics.md §4)."""
+"""Average (Love–Weber) stress tensor of the disk assembly (docs/model.md §4)."""
 
 import numpy as np
 
@@ -18,7 +18,7 @@ def love_weber_stress(x, y, r, i, j, fn, ft, nx, ny, area,
     """Symmetric Love–Weber stress σ [Pa] (2×2, compression positive), L = 1 m.
 
     σ_ab = −(1/(A·L)) Σ_p Σ_{c∈p} f_a^c (x^c − x_p)_b, f^c the force ON p, x^c the contact
-    point (physics.md §4). Disk pair (i, j), n [-] from i to j: force on j F = fn n + ft t
+    point (docs/model.md §4). Disk pair (i, j), n [-] from i to j: force on j F = fn n + ft t
     [N] at x_j − r_j n, force on i −F at x_i + r_i n, so the pair adds (r_i + r_j) F ⊗ n.
     Wall contact on disk wall_p, n from the wall into the disk: force on p F = fn n + ft t
     at x_p − r_p n, adding r_p F ⊗ n. area A [m²] is the box area.

@@ -1,4 +1,4 @@
-"""HDF5 results, one file per run (design.md "Results"), holding the run's summary
+"""HDF5 results, one file per run (docs/results.md), holding the run's summary
 (built by engine/analysis/summary.py).
 
 Layout (names are a contract; README "Results file"):

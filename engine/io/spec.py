@@ -1,4 +1,4 @@
-"""Experiment specs: what to simulate, as a validated pydantic model (design.md "Specs").
+"""Experiment specs: what to simulate, as a validated pydantic model (docs/spec.md).
 
 Field names carry their units; the sweep service addresses fields by dotted path, so the
 names are a contract. Unknown fields, NaN/inf, values of the wrong type ("20" or true for
@@ -156,7 +156,7 @@ class Wetting(_Strict):
 
 
 class Equilibrium(_Strict):
-    """A "stable step" (physics.md §3a)."""
+    """A "stable step" (docs/model.md §7)."""
 
     tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-3
     check_interval_steps: Annotated[int, Field(ge=1, le=1_000_000)] = 100

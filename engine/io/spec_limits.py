@@ -53,7 +53,7 @@ def check_geometry(radii_field, box_field, rmin, rmax, width, height, generated)
 
 
 def time_step(rmin_mm, density, kn, dt_safety, mass_floor_radius_mm):
-    """The automatic step Δt = dt_safety·√(m_min/kn) [s] (physics.md §3) of the lightest
+    """The automatic step Δt = dt_safety·√(m_min/kn) [s] (docs/model.md §2) of the lightest
     disk, with the mass floor."""
     r = max(rmin_mm, mass_floor_radius_mm) * 1e-3
     return dt_safety * math.sqrt(density * math.pi * r * r / kn)

@@ -1,4 +1,5 @@
-"""Particle breakage: the criterion of eqs. (2)–(4) and the 8-fragment split (physics.md §1).
+"""Particle breakage: the criterion of eqs. (2)–(4) and the 8-fragment split
+(docs/model.md §3).
 
 Topology changes happen only here, between calls to advance (LAMMPS's pre_exchange):
 the broken disks are replaced, their contacts dropped, and the list is rebuilt.
@@ -82,7 +83,7 @@ def breakable(scene, material, crit):
 
 
 def fragments(x, y, r, vx, vy, omega, e1x, e1y):
-    """The eight fragments of each parent (physics.md §1.2), oriented by F1.
+    """The eight fragments of each parent (docs/model.md §3), oriented by F1.
 
     All inputs are arrays over the parents; returns arrays of 8·n fragments (parent by
     parent) with the parents' rigid-body motion: v = v_p + ω_p × (x − x_p), ω = ω_p."""

@@ -10,7 +10,7 @@ from .kernels.stepper import compute_forces, rebuild, run_steps
 from .material import Material, Servo
 from .scene import ContactState, Scene, validate
 
-DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), physics.md §3
+DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), docs/model.md §2
 MAX_DT_FACTOR = 0.5       # an explicit Δt above 0.5·√(m_min/kn) is unstable
 OK = nb.OK
 
@@ -29,7 +29,7 @@ def critical_dt(scene, material):
 
 
 def safe_dt(scene, material, safety=DEFAULT_DT_SAFETY):
-    """The automatic step Δt = safety·√(m_min/kn) [s] (physics.md §3)."""
+    """The automatic step Δt = safety·√(m_min/kn) [s] (docs/model.md §2)."""
     return safety * critical_dt(scene, material)
 
 

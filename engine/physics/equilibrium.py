@@ -1,4 +1,4 @@
-"""When is a state "stable"? The unbalanced-force criterion of physics.md §3a.
+"""When is a state "stable"? The unbalanced-force criterion of docs/model.md §7.
 
 Protocols decide, they never integrate: `settle` only calls `advance` in chunks and
 reads the state between them; every decision is keyed to step counts and state.
@@ -41,7 +41,7 @@ def unbalanced_force_ratio(scene, material, trim_fraction=0.01):
     Rattlers (fewer than two contacts, walls included) are left out, and so is the
     trim_fraction of disks with the largest net force (at least one disk when
     trim_fraction > 0): a single trapped disk oscillating forever must not hold the
-    whole specimen "unstable" (physics.md §3a). Returns (trimmed, untrimmed); NaN when
+    whole specimen "unstable" (docs/model.md §7). Returns (trimmed, untrimmed); NaN when
     nothing is in contact.
     """
     c = contacts(scene, material)

@@ -24,9 +24,9 @@ class Material:
     density       disk density ρ [kg/m³] (mass scaling: the paper uses 2.7e6)
     damping       global damping α = β = γ of eq. (1) [1/s]
     wall_friction disk–wall friction coefficient [-] (walls use kn, kt too)
-    gravity       gravitational acceleration along −y [m/s²] (physics.md §3: off)
+    gravity       gravitational acceleration along −y [m/s²] (docs/model.md §1: off)
     mass_floor_radius  disks smaller than this get the mass and inertia of a disk of
-                  this radius [m] (physics.md §3); 0 disables the floor
+                  this radius [m] (docs/model.md §2); 0 disables the floor
     """
 
     kn: float
@@ -54,7 +54,7 @@ class Servo:
     """Stress-controlled top platen: holds σv = F_top / (width · 1 m) at sigma_v [Pa].
 
     gain       fraction of the force error corrected per step through the stiffness of
-               the platen's contacts (physics.md §2, PFC's relaxation factor; < 1)
+               the platen's contacts (docs/model.md §7, PFC's relaxation factor; < 1)
     max_speed  cap on the platen speed [m/s]; None = 1e-3 · smallest radius per step
     """
 

@@ -1,4 +1,4 @@
-"""The oedometer protocol (design.md "Protocol = ordered stages").
+"""The oedometer protocol (docs/spec.md "What a run does").
 
     specimen → compression ramp (equilibrium at each level; breakage checked if the
     grains are breakable) → at each wetting stress, from the dry state at that stress:
@@ -234,7 +234,7 @@ def _quasi_static(ctx, material, target):
 
 
 def settle(ctx, sub, material, target, curve=None):
-    """Advance until stable at the servo target (physics.md §3a), resumably: the checks
+    """Advance until stable at the servo target (docs/model.md §7), resumably: the checks
     held and steps taken live in sub["settle"]. Returns True if it converged."""
     eq = ctx.spec.protocol.equilibrium
     servo = Servo(target)
@@ -275,7 +275,7 @@ def settle(ctx, sub, material, target, curve=None):
 
 
 def settle_and_break(ctx, sub, material, crit, target, curve=None):
-    """The breaking–rearranging loop (physics.md §1.3): at each stable state break every
+    """The breaking–rearranging loop (docs/model.md §3): at each stable state break every
     disk that meets the criterion at once, re-equilibrate, until a stable state has no
     breakable disk. Without a criterion it only settles. Returns (converged, events)."""
     sub.setdefault("phase", "settle")
@@ -352,7 +352,7 @@ def stage_wet(ctx, sub, sigma):
     material = ctx.material()
     # A lubrication switch needs no explicit step: advance() refreshes the forces from
     # the stored history with the new μ first, which caps every stored shear force:
-    # Ft ← sgn(Ft)·min(|Ft|, μ_new·Fn) (physics.md §0).
+    # Ft ← sgn(Ft)·min(|Ft|, μ_new·Fn) (docs/model.md §8).
     converged, events = settle_and_break(ctx, sub, material, ctx.criterion(), sigma,
                                          curve=sub["curve"])
     ctx.states[f"{label}_after"] = state_record(ctx.scene, material)

@@ -30,7 +30,8 @@ def pack(
     kt_n_per_m: Annotated[float, typer.Option(help="tangential contact stiffness [N/m]")] = 1e8,
     density_kg_m3: Annotated[float, typer.Option(help="density (mass-scaled) [kg/m³]")] = 2.7e6,
     damping_per_s: Annotated[float, typer.Option(help="global damping α [1/s]")] = 5.0,
-    tolerance: Annotated[float, typer.Option(help="equilibrium tolerance (physics.md §3a)")] = 1e-3,
+    tolerance: Annotated[float, typer.Option(
+        help="equilibrium tolerance (docs/model.md §7)")] = 1e-3,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ):
     """Generate a seeded dense specimen, compacted by the servo platen to σv, as CSV."""

@@ -1,4 +1,4 @@
-"""Pure ASGI middleware of the service, outermost first (design.md "Security"):
+"""Pure ASGI middleware of the service, outermost first (docs/security.md):
 
 - `Forwarded`: only with WETDEM_FORWARDED_ALLOW_IPS set, and only for a peer it names,
   the client address and scheme come from X-Forwarded-For and X-Forwarded-Proto

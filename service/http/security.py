@@ -1,4 +1,4 @@
-"""Access control (design.md "Security"): the pure checks; the session and login-limit
+"""Access control (docs/security.md): the pure checks; the session and login-limit
 rows they rely on live in service/http/sessions.py.
 
 The service binds to 127.0.0.1 by default; on any other address it refuses to start

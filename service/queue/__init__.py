@@ -1,4 +1,5 @@
-"""The job queue: every statement about jobs' states lives here (design.md "The queue").
+"""The job queue: every statement about jobs' states lives here (docs/service.md, "The
+queue and the workers").
 
 Each operation is one transaction: the state change (one UPDATE … RETURNING, or an
 INSERT) and its line in the append-only job_events log. A worker's writes about a job

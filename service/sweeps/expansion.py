@@ -2,7 +2,7 @@
 
 jobs = every combination override × grid point × zip tuple; each spec = base
 deep-merged with the override, then the grid point's values, then the zip tuple's, set
-at their dotted paths (design.md "Sweeps").
+at their dotted paths.
 """
 
 import copy

@@ -1,4 +1,4 @@
-"""Schedules: cron expressions that submit a sweep template (design.md "Schedules").
+"""Schedules: cron expressions that submit a sweep template (docs/service.md "Schedules").
 
 The service fires due schedules every second. A firing is recorded once — the table
 schedule_firings is unique per (schedule, fire time) — and the sweep is created in the

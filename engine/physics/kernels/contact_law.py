@@ -1,4 +1,4 @@
-"""Scalar contact physics (physics.md §0): linear springs with a Coulomb cap."""
+"""Scalar contact physics (eq. 1; docs/model.md §2): linear springs with a Coulomb cap."""
 
 from .._jit import jit
 

@@ -1,6 +1,6 @@
 """Contact forces: disk–disk over the Verlet list, disk–wall over the wall candidates.
 
-Sign convention (physics.md §0): for a pair (i, j) the normal n points from i to j and
+Sign convention (docs/model.md §1): for a pair (i, j) the normal n points from i to j and
 t = n rotated +90°; the force on j is fn·n + ft·t, the force on i its opposite.
 """
 

@@ -20,7 +20,7 @@ E_DAMPING, E_FRICTION, E_WALL_WORK = 0, 1, 2
 
 @jit
 def servo_velocity(force, n_contacts, target_force, kn, dt, gain, vmax):
-    """Velocity [m/s] of the platen along its outward normal (physics.md §2).
+    """Velocity [m/s] of the platen along its outward normal (docs/model.md §7).
 
     v = G (F − F_target) with G = gain / (kn · max(Nc, 1) · dt): each step corrects
     `gain` of the force error through the stiffness of the wall's contacts; |v| ≤ vmax.
