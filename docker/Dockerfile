@@ -30,14 +30,15 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends ffmpeg \
  && rm -rf /var/lib/apt/lists/*
 
-# the installable project only (pyproject needs README.md for its metadata), at the
-# dependency versions of constraints.txt: numpy and numba are part of the engine identity,
-# so this image's workers agree with a service installed from the same file
+# the installable project only (pyproject needs README.md for its metadata) with the
+# extras of a service and its workers (the web stack, PostgreSQL's driver, VTK for the
+# exports), at the dependency versions of constraints.txt: numpy and numba are part of the
+# engine identity, so this image's workers agree with a service installed from the same file
 COPY pyproject.toml README.md constraints.txt /tmp/src/
 COPY engine /tmp/src/engine
 COPY service /tmp/src/service
 COPY worker /tmp/src/worker
-RUN pip install --no-cache-dir -c /tmp/src/constraints.txt /tmp/src "psycopg[binary]>=3.1" \
+RUN pip install --no-cache-dir -c /tmp/src/constraints.txt "/tmp/src[service,vtk]" \
  && rm -rf /tmp/src \
  && useradd --uid "${WETDEM_UID}" --user-group --create-home --home-dir /home/wetdem \
         --shell /usr/sbin/nologin wetdem \
@@ -46,6 +47,8 @@ RUN pip install --no-cache-dir -c /tmp/src/constraints.txt /tmp/src "psycopg[bin
 
 USER wetdem
 WORKDIR /home/wetdem
+# the examples, so that `docker run … wetdem submit examples/paper_sweep.toml` finds them
+COPY --chown=wetdem:wetdem examples /home/wetdem/examples
 
 # Compile every numba kernel (cache=True) into NUMBA_CACHE_DIR now, not at the first job:
 # a tiny lubrication run, a tiny breakage run and the advance/energy/contacts entry points.

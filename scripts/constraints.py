@@ -1,5 +1,6 @@
-"""Write constraints.txt: the exact versions of wetdem's runtime dependencies, and of
-theirs, as installed in this environment (the test extra left out).
+"""Write constraints.txt: the exact versions of wetdem's runtime dependencies — the base
+and the extras that run jobs or serve them (`worker`, `service`, `vtk`) — and of theirs,
+as installed in this environment (the `docs` and `test` extras left out).
 
     python scripts/constraints.py > constraints.txt
 
@@ -22,15 +23,22 @@ HEADER = """\
 # workers must have the same ones. Written by `python scripts/constraints.py`."""
 
 
-def closure(dist="wetdem"):
-    """{name: version} of the installed runtime requirements of `dist`, transitively."""
+RUNTIME_EXTRAS = ("worker", "service", "vtk")
+
+
+def closure(dist="wetdem", extras=RUNTIME_EXTRAS):
+    """{name: version} of the installed runtime requirements of `dist` and its `extras`,
+    transitively (`dist` itself, which its extras name, left out)."""
     seen = {}
-    stack = [(Requirement(r), "") for r in md.requires(dist) or []]
+    stack = [(Requirement(r), extra) for extra in ("", *extras)
+             for r in md.requires(dist) or []]
     while stack:
         req, extra = stack.pop()
         if req.marker and not req.marker.evaluate({"extra": extra}):
             continue
         name = canonicalize_name(req.name)
+        if name == canonicalize_name(dist):
+            continue
         d = md.distribution(req.name)
         if name not in seen:
             seen[name] = d.version

@@ -25,7 +25,11 @@ def pins():
 def test_every_runtime_dependency_is_pinned_with_numpy_numba_and_llvmlite():
     pinned = pins()
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    wanted = {canonicalize_name(Requirement(r).name) for r in project["dependencies"]}
+    runtime = project["dependencies"] + [      # the extras that run or serve jobs
+        r for extra in ("worker", "service", "vtk")
+        for r in project["optional-dependencies"][extra]]
+    wanted = {canonicalize_name(Requirement(r).name) for r in runtime} - {"wetdem"}
+    assert {"numpy", "httpx", "fastapi", "psycopg", "vtk"} <= wanted
     assert wanted - set(pinned) == set(), "runtime dependencies constraints.txt leaves free"
     assert {"numpy", "numba", "llvmlite"} <= set(pinned)
 
@@ -45,5 +49,5 @@ def test_make_and_the_dockerfile_install_from_it():
     assert re.search(r"^\$\(BIN\)/\.installed: .*constraints\.txt", make, re.M)
     docker = (ROOT / "docker" / "Dockerfile").read_text()
     assert re.search(r"^COPY .*constraints\.txt /tmp/src/", docker, re.M)
-    assert re.search(r"pip install .*-c /tmp/src/constraints\.txt /tmp/src", docker)
+    assert re.search(r"pip install .*-c /tmp/src/constraints\.txt \"?/tmp/src", docker)
     assert "!constraints.txt" in (ROOT / "docker" / "Dockerfile.dockerignore").read_text()

@@ -270,7 +270,17 @@ def test_dockerfile():
     assert "WETDEM_DATA_DIR=/data" in env
     assert re.search(r"NUMBA_CACHE_DIR=/\S+", env)
     assert any(word == "VOLUME" and "/data" in rest for word, rest in ins)
-    assert any(word == "RUN" and "psycopg[binary]" in rest for word, rest in ins)
+    # the project with the extras of a service and its workers, naming no dependency a
+    # second time (PostgreSQL's driver and VTK come with the extras)
+    installs = [rest for word, rest in ins if word == "RUN" and "pip install" in rest]
+    assert len(installs) == 1
+    args = shlex.split(installs[0].split("pip install", 1)[1].split("&&")[0])
+    targets = [a for a in args if not a.startswith("-") and "constraints.txt" not in a]
+    assert targets == ["/tmp/src[service,vtk]"]
+    # the examples ship in the image, where `wetdem submit examples/…` finds them
+    workdir = last["WORKDIR"].strip()
+    assert any(word == "COPY" and shlex.split(rest)[-2:] == ["examples", f"{workdir}/examples"]
+               for word, rest in ins)
 
     # every COPY source exists in the repository ...
     sources = _copy_sources(ins)

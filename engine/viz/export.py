@@ -69,6 +69,8 @@ def export(path, out_dir, fmt="vtk", only=None, progress=None):
     progress(done, total) is called after each frame."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    if fmt == "vtk":
+        require_vtk()
     available = series(path)
     names = list(available) if only is None else list(only)
     for n in names:
@@ -93,6 +95,16 @@ def export(path, out_dir, fmt="vtk", only=None, progress=None):
 
 
 # ---------------------------------------------------------------- VTK
+
+
+def require_vtk():
+    """VTK is an extra (`pip install 'wetdem[vtk]'`): without it, say so before writing."""
+    try:
+        import vtkmodules.vtkIOXML  # noqa: F401
+    except ModuleNotFoundError:
+        raise ModuleNotFoundError("the VTK export needs VTK, which this installation lacks: "
+                                  "pip install 'wetdem[vtk]' (or use --format lammps-dump)",
+                                  name="vtkmodules") from None
 
 
 def _points(fr):

@@ -62,4 +62,14 @@ app.add_typer(slurm.app, name="slurm")
 
 
 def main():
-    app()
+    try:
+        app()
+    except ModuleNotFoundError as exc:     # an extra this installation lacks
+        from .common import EXIT_BAD_INPUT, err
+        from .extras import explain
+
+        message = explain(exc)
+        if message is None:
+            raise
+        err(message)
+        raise SystemExit(EXIT_BAD_INPUT) from None

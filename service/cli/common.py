@@ -49,6 +49,9 @@ def load_settings(**kw):
 @contextmanager
 def connect(url):
     """A Client for --url; the service's errors become a message and an exit status."""
+    from .extras import require
+
+    require("worker")
     from ..client import APIError, BadURL, Client, Unreachable
 
     url = url or load_settings().url

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from .common import EXIT_BAD_INPUT, err, load_settings
+from .extras import require
 
 app = typer.Typer()
 
@@ -51,6 +52,7 @@ def serve(
     = None,
 ):
     """Run the API service (no workers; start them with `wetdem worker`)."""
+    require("service")
     from ..server import serve as serve_
 
     settings = load_settings()
@@ -70,6 +72,7 @@ def worker(
     It needs only WETDEM_URL and WETDEM_WORKER_TOKEN (no database URL); its own files go
     to WETDEM_DATA_DIR. SIGTERM uploads checkpoints and releases its jobs.
     """
+    require("worker")
     cmd = [sys.executable, "-m", "worker", "--concurrency", str(concurrency)]
     if burst:
         cmd.append("--burst")
@@ -99,6 +102,7 @@ def up(
     On the embedded defaults (SQLite in the data directory). Ctrl-C stops both; running
     jobs are released.
     """
+    require("service")
     from ..server import up as up_
 
     settings = load_settings(**({"data_dir": data_dir} if data_dir is not None else {}))
