@@ -36,6 +36,8 @@ class Settings(BaseSettings):
                                                         "in the data directory")
     host: str = "127.0.0.1"
     port: int = 8000
+    workers: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1,
+                         description="the worker slots `wetdem up` starts")
     lease_seconds: float = Field(20.0, gt=0, description="a worker's claim lasts this long "
                                                          "without a heartbeat")
     heartbeat_seconds: float = Field(1.0, gt=0)

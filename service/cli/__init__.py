@@ -20,15 +20,14 @@ from typing import Annotated
 
 import typer
 
-from . import client_cmds, control_cmds, local, results_cmds, schedules, server, slurm, viz
+from . import (client_cmds, control_cmds, exits, local, results_cmds, schedules, server,
+               slurm, viz)
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="wetdem: 2D DEM of wetting-induced collapse in an oedometer.",
-                  epilog="Exit status: 0 ok, 1 job/sweep failed or cancelled (or refused), "
-                         "2 bad input, 3 cannot reach the service, 4 not found, "
-                         "5 service error, 124 wait timed out.")
+                  epilog=exits.epilog())
 
 
 def _print_version(value: bool):

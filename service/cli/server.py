@@ -44,18 +44,23 @@ def check_port(host, port):
         raise typer.Exit(EXIT_BAD_INPUT)
 
 
+DataDirOption = Annotated[Path | None, typer.Option(
+    help="database, results and checkpoints (default: WETDEM_DATA_DIR or ./wetdem-data)")]
+
+
 @app.command()
 def serve(
     host: Annotated[str | None, typer.Option(help="address to bind (default: WETDEM_HOST "
                                                   "or 127.0.0.1)")] = None,
     port: Annotated[int | None, typer.Option(help="port (default: WETDEM_PORT or 8000)")]
     = None,
+    data_dir: DataDirOption = None,
 ):
     """Run the API service (no workers; start them with `wetdem worker`)."""
     require("service")
     from ..server import serve as serve_
 
-    settings = load_settings()
+    settings = load_settings(**({"data_dir": data_dir} if data_dir is not None else {}))
     check_port(host or settings.host, port or settings.port)
     serve_(settings, host or settings.host, port or settings.port)
 
@@ -91,11 +96,10 @@ def up(
                                                   "or 127.0.0.1)")] = None,
     port: Annotated[int | None, typer.Option(help="port (default: WETDEM_PORT or 8000)")]
     = None,
-    workers: Annotated[int, typer.Option(min=1, help="worker slots (jobs at once)")]
-    = os.cpu_count() or 1,
-    data_dir: Annotated[Path | None, typer.Option(
-        help="database, results and checkpoints (default: WETDEM_DATA_DIR or "
-             "./wetdem-data)")] = None,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="worker slots, jobs at once (default: WETDEM_WORKERS or the number of "
+                    "CPUs)", show_default=False)] = None,
+    data_dir: DataDirOption = None,
 ):
     """Run the service and its workers in one command.
 
@@ -107,4 +111,4 @@ def up(
 
     settings = load_settings(**({"data_dir": data_dir} if data_dir is not None else {}))
     check_port(host or settings.host, port or settings.port)  # before workers start
-    up_(settings, host or settings.host, port or settings.port, workers)
+    up_(settings, host or settings.host, port or settings.port, workers or settings.workers)
