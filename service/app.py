@@ -165,4 +165,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     web.install(app, settings)
     app.include_router(login.router(app, settings))   # /login, /logout
+    from .contract import openapi
+
+    openapi.install(app)   # the statuses and media types FastAPI cannot infer
     return app

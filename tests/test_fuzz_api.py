@@ -1,8 +1,12 @@
 """Property-based fuzzing of the whole API (issue 8): schemathesis generates requests
 from the OpenAPI schema of a real running service (uvicorn, SQLite file) — valid and
 invalid bodies, query strings, headers and path parameters for every operation — and
-every answer must be below 500; every rejected request (4xx) must leave every table's
-row count as it was.
+every answer must be below 500 and agree with the document — every schemathesis check
+(status codes, content types, response headers and schemas, negative data rejected, a
+missing required header, an unsupported method, auth ignored, …) but the acceptance of
+schema-valid data, which cross-field rules the schema cannot say (kt ≤ kn, the work
+budget, the geometry) refuse with a 422 naming the rule; every rejected request (4xx)
+must leave every table's row count as it was.
 
 The service has both tokens (issue 17): the user routes are called with the API token,
 the /v1/worker/ routes with the worker token, and with the real ids, lease token and
@@ -23,10 +27,16 @@ schemathesis = pytest.importorskip("schemathesis")
 from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 from hypothesis.errors import Unsatisfiable  # noqa: E402
 from schemathesis import GenerationMode  # noqa: E402
+from schemathesis.checks import CHECKS, load_all_checks  # noqa: E402
+from schemathesis.specs.openapi.checks import positive_data_acceptance  # noqa: E402
+
+load_all_checks()
+# every check but positive data acceptance (see the docstring)
+ALL_CHECKS = [c for c in CHECKS.get_all() if c is not positive_data_acceptance]
 
 pytestmark = pytest.mark.integration
 
-TIME_CAP_S = 90.0
+TIME_CAP_S = 150.0
 EXAMPLES = 12                     # per operation and generation mode
 TABLES = ("jobs", "sweeps", "experiments", "job_events", "schedules", "schedule_firings",
           "idempotency_keys", "stage_leases", "stage_entries", "stage_uses",
@@ -108,6 +118,10 @@ def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
             r = case.call(timeout=30, headers=headers)
             seen["calls"] += 1
             what = f"{case.method} {case.formatted_path} -> {r.status_code}"
+            try:
+                case.validate_response(r, checks=ALL_CHECKS, headers=headers)
+            except BaseException as exc:      # schemathesis' FailureGroup
+                failures.append(f"{what}: {str(exc)[:400]}")
             if r.status_code >= 500:
                 failures.append(f"{what}: {r.text[:300]} (body {str(case.body)[:200]})")
             elif r.status_code >= 400:

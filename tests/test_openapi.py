@@ -30,3 +30,35 @@ def test_operation_ids_are_unique_and_the_document_is_the_same_in_every_process(
     assert len(ids) == len(set(ids)), sorted(i for i in ids if ids.count(i) > 1)
     movie = docs[0]["paths"]["/v1/jobs/{job_id}/movie.{ext}"]
     assert list(movie) == ["get"]   # HEAD is served, not listed
+
+
+def test_the_document_says_what_the_routes_answer(tmp_path):
+    doc = openapi(tmp_path, 0)
+    paths = doc["paths"]
+    ok = {p: paths[p]["get"]["responses"]["200"]["content"] for p in (
+        "/metrics", "/v1/jobs/{job_id}/hdf5", "/v1/jobs/{job_id}/export",
+        "/v1/jobs/{job_id}/plots/{filename}", "/v1/sweeps/{sweep_id}/results")}
+    assert list(ok["/metrics"]) == ["text/plain"]
+    assert list(ok["/v1/jobs/{job_id}/hdf5"]) == ["application/x-hdf5"]
+    assert list(ok["/v1/jobs/{job_id}/export"]) == ["application/zip"]
+    assert set(ok["/v1/jobs/{job_id}/plots/{filename}"]) == {"image/png", "image/svg+xml",
+                                                             "application/pdf"}
+    assert set(ok["/v1/sweeps/{sweep_id}/results"]) == {"application/json", "text/csv"}
+    assert "Retry-After" in paths["/v1/jobs/{job_id}/export"]["get"]["responses"]["202"][
+        "headers"]
+    for p in ("/v1/jobs/{job_id}/results", "/v1/jobs/{job_id}/results/gsd",
+              "/v1/jobs/{job_id}/results/k0", "/v1/jobs/{job_id}/results/fabric",
+              "/v1/sweeps/{sweep_id}/results"):
+        assert len(paths[p]["get"].get("description", "")) > 40, p
+    for path, item in paths.items():
+        for method, op in item.items():
+            codes = set(op["responses"])
+            if path != "/healthz":
+                assert {"401", "403"} <= codes, (method, path)
+            if "{" in path:
+                assert "404" in codes, (method, path)
+            if "requestBody" in op:
+                assert {"413", "422"} <= codes, (method, path)
+            if path.startswith("/v1/worker/jobs/{job_id}"):
+                assert "409" in codes, (method, path)
+    assert doc["components"]["schemas"]["Error"]["required"] == ["detail"]
