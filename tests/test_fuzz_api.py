@@ -18,6 +18,7 @@ run), and a total time cap, so it runs in the default suite in about a minute an
 
 import sqlite3
 import time
+from itertools import zip_longest
 
 import pytest
 
@@ -36,7 +37,7 @@ ALL_CHECKS = [c for c in CHECKS.get_all() if c is not positive_data_acceptance]
 
 pytestmark = pytest.mark.integration
 
-TIME_CAP_S = 150.0
+TIME_CAP_S = 240.0
 EXAMPLES = 12                     # per operation and generation mode
 TABLES = ("jobs", "sweeps", "experiments", "job_events", "schedules", "schedule_firings",
           "idempotency_keys", "stage_leases", "stage_entries", "stage_uses",
@@ -103,6 +104,11 @@ def test_no_request_gets_a_5xx_and_no_rejected_request_stores_a_row(service):
                                            headers={"authorization": f"Bearer {API_TOKEN}"})
     operations = [r.ok() for r in schema.get_all_operations()]
     assert len(operations) >= 25
+    # worker and user operations in turn, so that a slow machine's time cap cuts both
+    of_workers = [op for op in operations if op.path.startswith("/v1/worker/")]
+    of_users = [op for op in operations if not op.path.startswith("/v1/worker/")]
+    operations = [op for pair in zip_longest(of_users, of_workers) for op in pair
+                  if op is not None]
     start = time.time()
     failures, seen = [], {"calls": 0, "rejected": 0, "accepted": 0}
 

@@ -2,6 +2,7 @@
 process (schema clients and the fuzz test key on operation ids)."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -62,3 +63,19 @@ def test_the_document_says_what_the_routes_answer(tmp_path):
             if path.startswith("/v1/worker/jobs/{job_id}"):
                 assert "409" in codes, (method, path)
     assert doc["components"]["schemas"]["Error"]["required"] == ["detail"]
+
+
+def test_a_jobs_spec_is_described_by_the_models_that_validate_it(tmp_path):
+    from engine.io.spec import Experiment
+
+    schemas = openapi(tmp_path, 0)["components"]["schemas"]
+    assert schemas["JobIn"]["properties"]["spec"]["$ref"] == \
+        "#/components/schemas/SpecExperiment"
+    spec = schemas["SpecExperiment"]
+    assert set(spec["properties"]) == set(Experiment.model_fields)
+    specimen = schemas["SpecSpecimen"]["properties"]
+    assert {"radii_mm", "fractions", "count", "width_mm", "seed"} <= set(specimen)
+    # every reference resolves inside the document
+    text = json.dumps(schemas)
+    for ref in set(re.findall(r'"#/components/schemas/([^"]+)"', text)):
+        assert ref in schemas, ref

@@ -2,8 +2,9 @@
 statuses each operation answers (the guards' 401 and 403, the body limits' 413, the
 JSON guard's 422, 404 for the resource its path names, 409 and 410 for a job without
 results or a lease that is not its own, 429 for the uploads), the 202 of the renders, the
-media types of the routes that answer files or text, and the descriptions of the user
-result routes. `install(app)` makes `app.openapi()` return the completed document."""
+media types of the routes that answer files or text, the descriptions of the user
+result routes, and the spec's JSON schema (engine.io.spec's pydantic models, the ones
+that validate it) for a job's `spec`. `install(app)` makes `app.openapi()` return the completed document."""
 
 import copy
 
@@ -85,10 +86,26 @@ def statuses(path, method, op):
     return out
 
 
+def spec_schemas():
+    """{name: schema} of the spec's models, named Spec<Model> in the components."""
+    from engine.io.spec import Experiment
+
+    top = Experiment.model_json_schema(ref_template="#/components/schemas/Spec{model}")
+    defs = top.pop("$defs", {})
+    return {"SpecExperiment": top, **{f"Spec{k}": v for k, v in defs.items()}}
+
+
 def complete(doc):
     """The document with every operation's statuses and media types (a deep copy)."""
     doc = copy.deepcopy(doc)
-    doc.setdefault("components", {}).setdefault("schemas", {})["Error"] = ERROR
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    schemas["Error"] = ERROR
+    if "JobIn" in schemas:
+        schemas.update(spec_schemas())
+        spec = schemas["JobIn"]["properties"]["spec"]
+        schemas["JobIn"]["properties"]["spec"] = {
+            "$ref": "#/components/schemas/SpecExperiment",
+            "description": spec.get("description", "the experiment (docs/spec.md)")}
     for path, item in doc.get("paths", {}).items():
         for method, op in item.items():
             if not isinstance(op, dict) or "responses" not in op:
