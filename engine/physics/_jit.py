@@ -1,6 +1,8 @@
-"""The one numba decorator used by every kernel: compiled once, cached on disk.
+"""The numba decorators used by every kernel: compiled once, cached on disk.
 
-No fastmath and no parallel reductions: results are bitwise reproducible.
+No fastmath: results are bitwise reproducible. `pjit` kernels run numba's parallel
+loops over fixed ranges; they take no parallel reductions of floating-point sums, so
+their numbers do not depend on the thread count.
 """
 
 from functools import partial
@@ -8,3 +10,4 @@ from functools import partial
 from numba import njit
 
 jit = partial(njit, cache=True, nogil=True)
+pjit = partial(njit, cache=True, nogil=True, parallel=True)
