@@ -187,6 +187,9 @@ class Numerics(_Strict):
     dt_safety: Annotated[float, Field(ge=1e-3, le=0.5)] = 0.2
     mass_floor_radius_mm: Annotated[float, Field(ge=0, le=1000)] = 0.5
     checkpoint_every_s: Annotated[float, Field(ge=0.1, le=86400)] = 30.0
+    # numba threads of one specimen; the numbers do not depend on it, so it is left out
+    # of the canonical JSON (the hash) and the stage keys
+    threads: Annotated[int, Field(ge=1, le=256)] = 1
 
 
 class Experiment(_Strict):
@@ -287,12 +290,14 @@ def load_spec(source):
 
 def canonical_json(experiment):
     """Sorted keys, defaults filled in, no whitespace: the spec's identity. `output` is
-    left out when it records nothing, so such specs keep their hash."""
+    left out when it records nothing, so such specs keep their hash; `numerics.threads`
+    always (it changes no number)."""
     data = experiment.model_dump(mode="json")
     if not experiment.output.records():
         data.pop("output", None)
     if data["specimen"].get("compaction_friction") is None:
         data["specimen"].pop("compaction_friction", None)
+    data["numerics"].pop("threads", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 

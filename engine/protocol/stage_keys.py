@@ -62,8 +62,9 @@ def _output_part(spec, kind):
 def stage_fields(spec, stage):
     """The spec fields (dotted path → JSON value) that stage `stage` = (kind, σ [Pa],
     label) of plan(spec) depends on, beyond its input state. Anything not named here
-    (other stages' stresses, `numerics.checkpoint_every_s`, output options of stages
-    that record nothing) does not change what the stage computes."""
+    (other stages' stresses, `numerics.checkpoint_every_s` and `numerics.threads`,
+    output options of stages that record nothing) does not change what the stage
+    computes."""
     kind, sigma, label = stage
     m, eq, num = spec.material, spec.protocol.equilibrium, spec.numerics
     if kind == "generate":
