@@ -27,8 +27,8 @@ def _die_with_parent(parent_pid):
 def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
             stage_cache=None, branch_workers=1, job_id=None):
     """stage_cache: a StageStore (worker/stages.py) or None (force); branch_workers: the
-    slots this job may use for its parallel branches; job_id: written into (and checked
-    in) the job's checkpoints."""
+    slots this job may use, for its parallel branches or as threads of one process;
+    job_id: written into (and checked in) the job's checkpoints."""
     _die_with_parent(parent_pid)
     if nice > 0:
         os.nice(nice)
@@ -48,7 +48,7 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
         summary = engine.run(json.loads(spec_json), out_path, progress=progress,
                              checkpoint=checkpoint_path, on_event=on_event,
                              stage_cache=stage_cache, branch_workers=branch_workers,
-                             job_id=job_id)
+                             job_id=job_id, threads=branch_workers)
         pipe.send(("done", json.dumps(summary)))
     except BaseException as exc:  # report everything, then exit non-zero
         pipe.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))

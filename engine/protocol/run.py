@@ -5,6 +5,7 @@ import types
 
 from . import budget as work_budget
 from ..io import results, snapshots
+from ..physics.dynamics import using_threads
 from .progress import Tracker
 from ..io.spec import Experiment, load_spec, spec_hash
 from .compiling import kernels_compiled, warm_up
@@ -12,7 +13,7 @@ from .stage_runner import PlanRun, run_serial
 
 
 def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
-        budget=None, stage_cache=None, branch_workers=1, job_id=None):
+        budget=None, stage_cache=None, branch_workers=1, job_id=None, threads=None):
     """Run `experiment` (an Experiment, a dict, JSON/TOML text or a spec file path) and
     write its HDF5 results to out_path atomically; return the summary (a JSON-ready
     dict).
@@ -36,6 +37,8 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
     stage_cache: a StageStore (engine/protocol/stage_cache.py); the run takes every stage
     state it holds for this plan and stores every stage it computes. branch_workers > 1 runs
     the independent branches (wetting stresses, reference curve) in that many processes.
+    threads: numba threads for the stages run in this process (None: the spec's
+    numerics.threads); branch processes take one each.
     Resumed, cached and parallel runs give bitwise the same results (all but `timing`),
     `[output]` snapshots included (engine/io/snapshots.py; kept beside the checkpoint while
     the run goes on).
@@ -66,7 +69,8 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
         if not kernels_compiled():
             tracker.emit("compiling kernels", "compiling kernels", force=True)
             warm_up(spec)
-        run_serial(plan_run, tracker)
+        with using_threads(spec.numerics.threads if threads is None else threads):
+            run_serial(plan_run, tracker)
     records, states = plan_run.merged()
     recorded = types.SimpleNamespace(records=records, snapshot_dir=plan_run.snapshot_dir)
     analyses = {label: results.analyze_state(st) for label, st in states.items()}
