@@ -7,6 +7,8 @@ Each run can take a thread count, so the same digests check threads = 1 and 2.
     python tests/golden/bitwise.py [--update] [--threads N]
 """
 
+import copy
+import functools
 import hashlib
 import json
 import sys
@@ -54,11 +56,23 @@ def _advance(scene, mat, steps, threads, **kw):
     return engine.advance(scene, mat, steps, threads=threads, **kw)
 
 
+@functools.lru_cache(maxsize=None)
+def _packing(n, width, seed, sigma_v, compaction_friction):
+    mat = engine.Material(friction=0.5, **MAT)
+    return engine.dense_packing([4e-3, 3e-3, 2e-3], [1, 1, 1], n, width, mat, seed=seed,
+                                sigma_v=sigma_v, tolerance=1e-2,
+                                compaction_friction=compaction_friction)
+
+
+def packing(*args):
+    """A seeded dense packing (built once per process, handed out as a copy)."""
+    return copy.deepcopy(_packing(*args))
+
+
 def core(threads=None):
     """The golden run of engine_core.py, with energy tracking."""
     mat = engine.Material(friction=0.5, **MAT)
-    s = engine.dense_packing([4e-3, 3e-3, 2e-3], [1, 1, 1], 150, 0.08, mat, seed=11,
-                             sigma_v=2e5, tolerance=1e-2)
+    s = packing(150, 0.08, 11, 2e5, None)
     _advance(s, mat, 4000, threads, servo=engine.Servo(6e5), track_energy=True)
     return digest(s, mat)
 
@@ -66,8 +80,7 @@ def core(threads=None):
 def dense(threads=None):
     """1,500 disks at 1.2 MPa, shaken, then held by the servo."""
     mat = engine.Material(friction=0.5, **MAT)
-    s = engine.dense_packing([4e-3, 3e-3, 2e-3], [1, 1, 1], 1500, 0.25, mat, seed=7,
-                             sigma_v=1.2e6, tolerance=1e-2, compaction_friction=0.2)
+    s = packing(1500, 0.25, 7, 1.2e6, 0.2)
     s.vx += 0.05 * np.sin(s.y * 300.0)
     _advance(s, mat, 3000, threads, servo=engine.Servo(1.2e6), track_energy=True)
     return digest(s, mat)
