@@ -172,6 +172,9 @@ def _prepare(scene, material):
     contacts, wall_forces, energy, … — are called many times per equilibrium check)."""
     if not isinstance(scene, Scene) or not isinstance(material, Material):
         _check_inputs(scene, material)  # raises TypeError naming the argument
+    st = scene._contacts
+    if st is not None and not hasattr(st, "slide"):  # pickled before the parallel scratch
+        st._alloc_tmp(st.pair_j.shape[0])
     if _unchanged(scene, material, scene._contacts):
         return scene._contacts
     _check_inputs(scene, material)
