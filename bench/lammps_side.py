@@ -81,7 +81,7 @@ def run(scene, material, dt, skin, steps, warm=200):
     steps after `warm`; returns a dict: seconds, ns (per particle-step, wall), cpu_ns
     (per particle-step, processor time), breakdown
     {section: percent of the loop}, coordination, sigma_yy [Pa] (pair virial)."""
-    from engine.dynamics import masses
+    from engine.physics.dynamics import masses
 
     mass, _ = masses(scene.r, material)
     data, type_mass = _data(scene, mass)

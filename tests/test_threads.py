@@ -11,7 +11,7 @@ import pytest
 
 import engine
 from engine import dynamics
-from engine.kernels.stepper import plan_ranges
+from engine.physics.kernels.stepper import plan_ranges
 from engine.spec import SpecError, canonical_json, load_spec, spec_hash
 from engine.stage_keys import stage_keys
 

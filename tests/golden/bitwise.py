@@ -21,7 +21,7 @@ sys.path.insert(0, str(HERE.parent.parent))
 sys.path.insert(0, str(HERE.parent))
 
 import engine  # noqa: E402
-from engine.scene import ContactState  # noqa: E402
+from engine.physics.scene import ContactState  # noqa: E402
 
 GOLDEN = HERE / "bitwise.json"
 SCENE = ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque")
