@@ -4,14 +4,17 @@ spec's identity."""
 
 import importlib.util
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import engine
-from engine import dynamics
-from engine.physics.kernels.stepper import plan_ranges
+from engine.physics import threads as thr
+from engine.physics.kernels.ranges import plan_ranges
 from engine.spec import SpecError, canonical_json, load_spec, spec_hash
 from engine.stage_keys import stage_keys
 
@@ -93,13 +96,13 @@ def test_advance_refuses_bad_thread_counts(bad):
 
 def test_run_uses_the_spec_thread_count_and_an_explicit_one_over_it(tmp_path, monkeypatch):
     seen = []
+    threaded = thr.run_steps
 
-    class Plan(dynamics._Plan):
-        def __init__(self, threads):
-            seen.append(threads)
-            super().__init__(threads)
+    def run_steps(threads, st, args):
+        seen.append(threads)
+        return threaded(threads, st, args)
 
-    monkeypatch.setattr(dynamics, "_Plan", Plan)
+    monkeypatch.setattr(thr, "run_steps", run_steps)
     spec = {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 24,
                          "width_mm": 25.0, "seed": 9},
             "protocol": {"wet_at_mpa": [0.1], "ramp_increment_mpa": 0.1,
@@ -107,10 +110,36 @@ def test_run_uses_the_spec_thread_count_and_an_explicit_one_over_it(tmp_path, mo
                          "equilibrium": {"tolerance": 0.02}},
             "numerics": {"threads": 2}}
     a = engine.run(spec, tmp_path / "a.h5")
-    assert seen and set(seen) >= {2}   # every advance of the stages: 2 threads
+    assert set(seen) == {2}            # every advance of the stages: 2 threads
     seen.clear()
     b = engine.run(spec, tmp_path / "b.h5", threads=1)
-    assert seen and 2 not in seen
+    assert not seen                    # one thread: the serial step, never the parallel one
     a.pop("timing"), b.pop("timing")
     assert a == b
-    assert dynamics._default_threads == [1]  # the run's setting does not outlive it
+    assert thr._default == [1]  # the run's setting does not outlive it
+
+
+_PROBE = """
+import sys
+import numba.np.ufunc.parallel as P
+import engine
+from engine.physics.kernels import stepper
+s = engine.Scene([0.01, 0.0205], [0.01, 0.01], [0.005, 0.005], box=(0, 0.04, 0, 0.04))
+m = engine.Material(friction=0.5, kn=3e8, kt=1e8, density=2.7e6, damping=5.0)
+engine.advance(s, m, 5)
+one = ("engine.physics.kernels.parallel" in sys.modules, P._is_initialized,
+       len(stepper.run_steps.signatures))
+engine.advance(s, m, 5, threads=2)
+from engine.physics.kernels import parallel
+print(one, ("engine.physics.kernels.parallel" in sys.modules, P._is_initialized,
+            len(parallel.run_steps_parallel.signatures)))
+"""
+
+
+def test_one_thread_never_loads_the_parallel_kernels_or_starts_numba_threads():
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True,
+                         text=True, timeout=600, check=True).stdout.strip()
+    # one thread: the serial step compiled, the parallel module never imported and
+    # numba's threading layer never started; the first 2-thread call brings both
+    assert out == "(False, False, 1) (True, True, 1)", out

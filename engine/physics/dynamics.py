@@ -3,7 +3,6 @@
 import contextlib
 import math
 
-import numba
 import numpy as np
 
 from .kernels import neighbors as nb
@@ -11,43 +10,11 @@ from .kernels.forces import elastic_energy
 from .kernels.stepper import compute_forces, rebuild, run_steps
 from .material import Material, Servo
 from .scene import ContactState, Scene, validate
+from . import threads as thr
 
 DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), physics.md §3
 MAX_DT_FACTOR = 0.5       # an explicit Δt above 0.5·√(m_min/kn) is unstable
 OK = nb.OK
-_default_threads = [1]
-
-
-def _threads(threads):
-    """The thread count for a call: `threads`, or the default (1; see using_threads)."""
-    if threads is None:
-        return _default_threads[-1]
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
-            or threads < 1:
-        raise ValueError(f"threads must be a positive integer, got {threads!r}")
-    return int(threads)
-
-
-@contextlib.contextmanager
-def using_threads(threads):
-    """Within the block, advance() without `threads` uses this many (engine.run's
-    numerics.threads)."""
-    _default_threads.append(_threads(threads))
-    try:
-        yield
-    finally:
-        _default_threads.pop()
-
-
-class _Plan:
-    """Per-call scratch of the parallel ranges (one entry per range)."""
-
-    def __init__(self, threads):
-        self.threads = threads
-        self.bounds = np.zeros(threads + 1, np.int64)
-        self.hlims = np.full(threads, -1, np.int64)
-        self.counts = np.zeros(threads, np.int64)
-        self.maxd = np.zeros(threads)
 
 
 def masses(r, material):
@@ -130,13 +97,11 @@ def _rebuild(scene, st):
 
 
 def _forces(scene, material, st, dt_slip, clear=True):
-    p = _Plan(1)
     compute_forces(scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r, st.row_start,
                    st.pair_j, st.pair_ft, st.wc_p, st.wc_w, st.wall_ft, scene.box_array(),
                    material.kn, material.kt, material.friction, material.wall_friction,
                    dt_slip, scene.fx, scene.fy, scene.torque, st.wall_fn, st.wall_nc,
-                   st.counters, st.energy, clear, 1, p.bounds, p.hlims, p.counts,
-                   st.pair_fx, st.pair_fy, st.row_def, st.slide)
+                   st.counters, st.energy, clear)
 
 
 # what the forces stored in a scene were computed from (and the forces themselves)
@@ -172,9 +137,6 @@ def _prepare(scene, material):
     contacts, wall_forces, energy, … — are called many times per equilibrium check)."""
     if not isinstance(scene, Scene) or not isinstance(material, Material):
         _check_inputs(scene, material)  # raises TypeError naming the argument
-    st = scene._contacts
-    if st is not None and not hasattr(st, "slide"):  # pickled before the parallel scratch
-        st._alloc_tmp(st.pair_j.shape[0])
     if _unchanged(scene, material, scene._contacts):
         return scene._contacts
     _check_inputs(scene, material)
@@ -195,12 +157,10 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     every wall where `scene.box` puts it. track_energy accumulates damping dissipation
     (friction dissipation and platen work are always kept); see energy().
     rebuild_every > 0 forces a neighbour rebuild at that interval (tests only).
-    threads: numba threads for this call (None: 1, or engine.run's numerics.threads);
-    the numbers are bitwise the same for every count.
     """
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
-    threads = _threads(threads)
+    threads = thr.count(threads)
     if servo is not None and not isinstance(servo, Servo):
         raise TypeError(f"servo must be an engine.Servo, got {type(servo).__name__}")
     if servo is not None and scene.box is None:
@@ -216,42 +176,32 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     if servo_on:
         vmax = servo.max_speed if servo.max_speed is not None else \
             1e-3 * float(scene.r.min()) / dt
-    plan = _Plan(threads)
     done = 0
-    before = numba.get_num_threads()
-    if threads > 1:
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    try:
+    with thr.numba_threads(threads) if threads > 1 else contextlib.nullcontext():
         while done < steps:
-            k, code = _run(scene, material, st, plan, steps - done, mass, inertia, box,
-                           servo_on, target, gain, vmax, track_energy, rebuild_every, dt)
+            args = (steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega,
+                    scene.r, mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy,
+                    scene.torque, st.row_start, st.pair_i, st.pair_j, st.pair_ft,
+                    st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp, st.wc_p, st.wc_w,
+                    st.wall_ft, box, st.box_build, st.x_build, st.y_build, st.wall_fn,
+                    st.wall_nc, st.counters, st.energy, material.kn, material.kt,
+                    material.friction, material.wall_friction, 0.0, -material.gravity,
+                    material.damping, dt, st.skin, servo_on, target, gain, vmax,
+                    track_energy, rebuild_every)
+            if threads > 1:
+                k, code = thr.run_steps(threads, st, args)
+            else:
+                k, code = run_steps(*args)
             done += k
             if code != OK:  # a rebuild ran out of room mid-step: grow, finish that step
                 _rebuild(scene, st)
                 _forces(scene, material, st, dt, clear=False)
                 done += 1
-    finally:
-        if threads > 1:
-            numba.set_num_threads(before)
     scene.t += steps * dt
     scene.steps += steps
     st.dt = dt
     _stamp(scene, material, st)
     return scene
-
-
-def _run(scene, material, st, plan, n, mass, inertia, box, servo_on, target, gain, vmax,
-         track_energy, rebuild_every, dt):
-    return run_steps(
-        n, scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r, mass, inertia,
-        1.0 / mass, 1.0 / inertia, scene.fx, scene.fy, scene.torque, st.row_start,
-        st.pair_i, st.pair_j, st.pair_ft, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp,
-        st.wc_p, st.wc_w, st.wall_ft, box, st.box_build, st.x_build, st.y_build,
-        st.wall_fn, st.wall_nc, st.counters, st.energy, material.kn, material.kt,
-        material.friction, material.wall_friction, 0.0, -material.gravity,
-        material.damping, dt, st.skin, servo_on, target, gain, vmax, track_energy,
-        rebuild_every, plan.threads, plan.bounds, plan.hlims, plan.counts, st.pair_fx,
-        st.pair_fy, st.row_def, st.slide, plan.maxd)
 
 
 def contacts(scene, material):

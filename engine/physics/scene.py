@@ -155,16 +155,10 @@ class ContactState:
         self.stamp = None                         # what the stored forces belong to
 
     def _alloc_tmp(self, cap):
-        """Scratch of the kernels (never saved): the list being built, and the pair
-        forces, row sums and sliding dissipation that parallel ranges keep back."""
         self.row_tmp = np.zeros(self.n + 1, np.uint32)
         self.pi_tmp = np.zeros(cap, np.uint32)
         self.pj_tmp = np.zeros(cap, np.uint32)
         self.ft_tmp = np.zeros(cap)
-        self.pair_fx = np.zeros(cap)
-        self.pair_fy = np.zeros(cap)
-        self.slide = np.zeros(cap)
-        self.row_def = np.zeros((self.n, 3))
 
     def grow_pairs(self, needed):
         cap = int(needed * 1.5) + 64

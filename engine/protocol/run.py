@@ -5,7 +5,7 @@ import types
 
 from . import budget as work_budget
 from ..io import results, snapshots
-from ..physics.dynamics import using_threads
+from ..physics.threads import count as thread_count, using_threads
 from .progress import Tracker
 from ..io.spec import Experiment, load_spec, spec_hash
 from .compiling import kernels_compiled, warm_up
@@ -66,10 +66,11 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
 
         run_parallel(plan_run, tracker, int(branch_workers))
     elif todo:
-        if not kernels_compiled():
+        threads = thread_count(spec.numerics.threads if threads is None else threads)
+        if not kernels_compiled(threads):
             tracker.emit("compiling kernels", "compiling kernels", force=True)
-            warm_up(spec)
-        with using_threads(spec.numerics.threads if threads is None else threads):
+            warm_up(spec, threads)
+        with using_threads(threads):
             run_serial(plan_run, tracker)
     records, states = plan_run.merged()
     recorded = types.SimpleNamespace(records=records, snapshot_dir=plan_run.snapshot_dir)

@@ -23,23 +23,16 @@ def clear_forces(fx, fy, tq):
 
 
 @jit
-def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, dt,
-                   fx, fy, tq, a, b, hlim, pair_fx, pair_fy, row_def, slide):
-    """Add the pair forces of CSR rows [a, b) of the half list; update shear history.
+def disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft,
+                     kn, kt, mu, dt, fx, fy, tq):
+    """Add pair forces and torques; update shear history. Returns friction dissipation [J].
 
-    The force on i is summed in registers over its row, the force on j added as the row
-    goes; the slip increment is the relative tangential velocity at the contact point
-    times dt (velocities of the half step that moved the positions). Every disk's force
-    is therefore the sum of its contributions in pair order: from the rows before its
-    own, then its own row's sum. Additions to disks ≤ hlim (the disks an earlier range
-    of rows also reaches, when ranges run in parallel) are kept instead — pair forces in
-    pair_fx/pair_fy, row sums in row_def — for replay_deferred() to add in that order.
-    The friction dissipation of sliding contacts [J] goes to slide[row_start[a]:], in
-    pair order; returns how many.
+    Loops over the CSR rows of the half list; the force on i is summed in registers over
+    its row. The slip increment is the relative tangential velocity at the contact
+    point times dt (velocities of the half step that moved the positions).
     """
-    n_slide = 0
-    s0 = row_start[a]
-    for i in range(a, b):
+    dissipated = 0.0
+    for i in range(row_start.shape[0] - 1):
         xi = x[i]
         yi = y[i]
         ri = r[i]
@@ -57,9 +50,6 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
             d2 = dx * dx + dy * dy
             if d2 >= rs * rs:
                 pair_ft[k] = 0.0
-                if np.int64(j) <= hlim:  # adds nothing when replayed (x + -0.0 = x)
-                    pair_fx[k] = -0.0
-                    pair_fy[k] = -0.0
                 continue
             d = np.sqrt(d2)
             if d > 0.0:
@@ -73,49 +63,19 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
             vt = (vx[j] - vxi) * (-ny) + (vy[j] - vyi) * nx - wri - w[j] * rj
             fn, ft, dis = linear_contact(rs - d, vt * dt, pair_ft[k], kn, kt, mu)
             pair_ft[k] = ft
-            if dis != 0.0:  # the sum of all dis ≥ 0 in pair order skips the zeros
-                slide[s0 + n_slide] = dis
-                n_slide += 1
+            dissipated += dis
             fxj = fn * nx - ft * ny
             fyj = fn * ny + ft * nx
-            if np.int64(j) <= hlim:
-                pair_fx[k] = fxj
-                pair_fy[k] = fyj
-            else:
-                fx[j] += fxj
-                fy[j] += fyj
-                tq[j] -= rj * ft
+            fx[j] += fxj
+            fy[j] += fyj
+            tq[j] -= rj * ft
             fxi -= fxj
             fyi -= fyj
             tqi -= ri * ft
-        if i <= hlim:
-            row_def[i, 0] = fxi
-            row_def[i, 1] = fyi
-            row_def[i, 2] = tqi
-        else:
-            fx[i] += fxi
-            fy[i] += fyi
-            tq[i] += tqi
-    return n_slide
-
-
-@jit
-def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy, row_def,
-                    fx, fy, tq):
-    """Add what disk_disk_rows(a, b, hlim) kept back, in pair order: for rows a … hlim
-    (below b), the forces on disks ≤ hlim, each row's sum at its end. Run after the
-    range before [a, b) has added its own."""
-    for i in range(a, min(b, hlim + 1)):
-        for k in range(row_start[i], row_start[i + 1]):
-            j = pair_j[k]
-            if np.int64(j) > hlim:
-                break
-            fx[j] += pair_fx[k]
-            fy[j] += pair_fy[k]
-            tq[j] -= r[j] * pair_ft[k]
-        fx[i] += row_def[i, 0]
-        fy[i] += row_def[i, 1]
-        tq[i] += row_def[i, 2]
+        fx[i] += fxi
+        fy[i] += fyi
+        tq[i] += tqi
+    return dissipated
 
 
 @jit

@@ -5,18 +5,14 @@
 
 Forces at the end of a step belong to the positions at the end of that step, so the
 state between calls is consistent (contacts(), wall_forces() read it as it is).
-With n_ranges > 1 the integration and the disk–disk forces run in parallel over that
-many ranges (parallel.py), with bitwise the numbers of one range.
+This is the one-thread step; parallel.py runs the same step on several threads.
 """
 
-import numpy as np
-
 from .._jit import jit
-from .forces import clear_forces, disk_disk_rows, disk_wall_forces, replay_deferred
+from .forces import clear_forces, disk_disk_forces, disk_wall_forces
 from .integrate import damping_work, integrate
 from .neighbors import (OK, build_verlet, build_wall_candidates, carry_history,
                         max_displacement)
-from .parallel import integrate_parallel, rows_parallel
 
 # indices into the integer counters array
 N_PAIRS, N_WALL, N_REBUILDS = 0, 1, 2
@@ -69,70 +65,18 @@ def rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
     return OK
 
 @jit
-def plan_ranges(row_start, pair_j, n_ranges, bounds, hlims):
-    """Split the rows into n_ranges ranges of about equal pair counts: bounds[c] … bounds[c
-    + 1]; hlims[c] = the largest disk the rows before range c reach (−1 for the first).
-    Returns the number of ranges to use: 1 when a range would reach past its neighbour
-    (too few disks for that many ranges)."""
-    n = row_start.shape[0] - 1
-    n_pairs = np.int64(row_start[n])
-    bounds[0] = 0
-    hlims[0] = -1
-    i = 0
-    for c in range(1, n_ranges):
-        target = n_pairs * c // n_ranges
-        while i < n and np.int64(row_start[i]) < target:
-            i += 1
-        bounds[c] = i
-    bounds[n_ranges] = n
-    for c in range(1, n_ranges):
-        if bounds[c] <= bounds[c - 1]:
-            return 1
-        h = np.int64(-1)
-        for k in range(row_start[bounds[c - 1]], row_start[bounds[c]]):
-            h = max(h, np.int64(pair_j[k]))
-        if c + 1 <= n_ranges and h >= bounds[c + 1]:
-            return 1
-        hlims[c] = h
-    if n_ranges > 1 and bounds[n_ranges] <= bounds[n_ranges - 1]:
-        return 1
-    return n_ranges
-
-
-@jit
 def compute_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wall_ft,
                    box, kn, kt, mu, mu_wall, dt_slip, fx, fy, tq, wall_fn, wall_nc,
-                   counters, energy, clear, n_ranges, bounds, hlims, counts, pair_fx,
-                   pair_fy, row_def, slide):
+                   counters, energy, clear):
     """Add disk–disk and disk–wall forces (into cleared arrays if `clear`). dt_slip = 0
-    refreshes forces from the stored history without a shear increment. n_ranges > 1:
-    the disk–disk forces over the ranges of plan_ranges(), in parallel."""
+    refreshes forces from the stored history without a shear increment."""
     if clear:
         clear_forces(fx, fy, tq)
-    n = x.shape[0]
-    if n_ranges > 1:
-        rows_parallel(n_ranges, bounds, hlims, counts, x, y, vx, vy, w, r, row_start,
-                      pair_j, pair_ft, kn, kt, mu, dt_slip, fx, fy, tq, pair_fx, pair_fy,
-                      row_def, slide)
-        for c in range(1, n_ranges):
-            replay_deferred(r, row_start, pair_j, pair_ft, bounds[c], bounds[c + 1],
-                            hlims[c], pair_fx, pair_fy, row_def, fx, fy, tq)
-    else:
-        bounds[0] = 0
-        bounds[1] = n
-        counts[0] = disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt,
-                                   mu, dt_slip, fx, fy, tq, 0, n, -1, pair_fx, pair_fy,
-                                   row_def, slide)
-    # friction dissipation summed in pair order, as one loop over the pairs would
-    d1 = 0.0
-    for c in range(max(n_ranges, 1)):
-        s0 = row_start[bounds[c]]
-        for m in range(counts[c]):
-            d1 += slide[s0 + m]
+    d1 = disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft,
+                          kn, kt, mu, dt_slip, fx, fy, tq)
     d2 = disk_wall_forces(x, y, vx, vy, w, r, wc_p, wc_w, counters[N_WALL], wall_ft, box,
                           kn, kt, mu_wall, dt_slip, fx, fy, tq, wall_fn, wall_nc)
     energy[E_FRICTION] += d1 + d2
-
 
 @jit
 def run_steps(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv_inertia, fx, fy, tq,
@@ -140,50 +84,32 @@ def run_steps(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv_inertia,
               wc_p, wc_w, wall_ft, box, box_build, x_build, y_build, wall_fn, wall_nc,
               counters, energy,
               kn, kt, mu, mu_wall, gx, gy, damping, dt, skin,
-              servo_on, target_force, gain, vmax, track_energy, rebuild_every,
-              threads, bounds, hlims, counts, pair_fx, pair_fy, row_def, slide, maxd):
+              servo_on, target_force, gain, vmax, track_energy, rebuild_every):
     """Take up to n_steps steps. Returns (steps completed, code).
 
     On a buffer overflow during a rebuild the step in progress is left integrated but
     without forces; the caller grows the buffers, rebuilds, computes forces and goes on.
-    rebuild_every > 0 forces a rebuild at that interval (for tests). threads > 1 splits
-    the integration and the pair forces into that many parallel ranges (bounds, hlims,
-    counts, maxd: one entry per range, +1 for bounds), with the same numbers.
+    rebuild_every > 0 forces a rebuild at that interval (for tests).
     """
-    n_ranges = 1
-    if threads > 1:
-        n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
     for s in range(n_steps):
         if track_energy:
             energy[E_DAMPING] += damping_work(vx, vy, w, fx, fy, tq, mass, inertia,
                                               inv_mass, inv_inertia, gx, gy, damping, dt)
-        if threads > 1:
-            maxd_now = integrate_parallel(threads, x, y, vx, vy, w, fx, fy, tq, inv_mass,
-                                          inv_inertia, gx, gy, damping, dt, x_build,
-                                          y_build, maxd)
-        else:
-            integrate(x, y, vx, vy, w, fx, fy, tq, inv_mass, inv_inertia, gx, gy, damping,
-                      dt)
+        integrate(x, y, vx, vy, w, fx, fy, tq, inv_mass, inv_inertia, gx, gy, damping, dt)
         if servo_on:
             v_top = servo_velocity(wall_fn[3], wall_nc[3], target_force, kn, dt, gain, vmax)
             box[3] += v_top * dt
             energy[E_WALL_WORK] -= wall_fn[3] * v_top * dt
-        if threads > 1:
-            maxd_s = maxd_now
-        else:
-            maxd_s = max_displacement(x, y, x_build, y_build)
+        maxd = max_displacement(x, y, x_build, y_build)
         wall_moved = abs(box[3] - box_build[3])
-        if (2.0 * maxd_s > skin or maxd_s + wall_moved > skin
+        if (2.0 * maxd > skin or maxd + wall_moved > skin
                 or (rebuild_every > 0 and (s + 1) % rebuild_every == 0)):
             code = rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
                            row_tmp, pi_tmp, pj_tmp, ft_tmp, wc_p, wc_w, x_build, y_build,
                            box_build, counters)
             if code != OK:
                 return s, code
-            if threads > 1:
-                n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
         compute_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wall_ft,
                        box, kn, kt, mu, mu_wall, dt, fx, fy, tq, wall_fn, wall_nc,
-                       counters, energy, False, n_ranges, bounds, hlims, counts, pair_fx,
-                       pair_fy, row_def, slide)  # integrate() cleared the arrays
+                       counters, energy, False)  # integrate() cleared the arrays
     return n_steps, OK
