@@ -16,7 +16,9 @@ time. The first-call cost is measured in a fresh process: with an empty numba ca
 real compile) and with the cache filled (a load).
 
     python bench/engine_throughput.py [--sizes 1000 4000 16000 64000] [--steps 20000]
-        [--steps-large 5000] [--threads 1 2] [--no-lammps]
+        [--steps-large 5000] [--threads 1 2] [--no-lammps] [--lammps-sizes 4000]
+
+--lammps-sizes runs LAMMPS at those sizes only (default: every size).
 """
 
 import argparse
@@ -102,6 +104,8 @@ def main():
     ap.add_argument("--steps-large", type=int, default=5000, help="steps for N > 8000")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--no-lammps", action="store_true")
+    ap.add_argument("--lammps-sizes", type=int, nargs="+", default=None,
+                    help="run LAMMPS at these sizes only (default: all)")
     args = ap.parse_args()
 
     import lammps_side
@@ -145,11 +149,13 @@ def main():
                f"{best[1][0] * per:>9.1f} {best[1][1] * per:>7.1f}"]
         row += [f"{best[t][0] * per:>9.1f} {best[1][0] / best[t][0]:>5.2f}"
                 for t in args.threads if t != 1]
-        if lmp:
+        if lmp and (args.lammps_sizes is None or n in args.lammps_sizes):
             skin = 0.2 * float(start.r.min())
             res = lammps_side.run(start, mat, engine.safe_dt(start, mat), skin, steps)
             row += [f"{res['cpu_ns']:>13.1f} {res['cpu_ns'] / (best[1][1] * per):>6.2f} "
                     f"{res['coordination']:>5.2f} {res['sigma_yy'] / 1e6:>8.3f}"]
+        elif lmp:
+            row += [f"{'-':>13} {'-':>6} {'-':>5} {'-':>8}"]
         print(" ".join(row) + f" {prep:>7.1f}", flush=True)
     print("z: contacts per particle at the end; reb: list rebuilds in the timed steps; "
           "x: speed-up over 1 thread (wall); ratio: LAMMPS/wetdem processor time per "
