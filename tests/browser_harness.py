@@ -52,8 +52,10 @@ class Watch:
                 self.failed.append(f"{r.request.method} {r.url}: HTTP {r.status}"))
 
     def request_failed(self, req):
-        # a poll cut short by leaving or reloading the page is not a failure
-        if req.failure == "net::ERR_ABORTED" and req.resource_type == "fetch":
+        # a poll or an image cut short by leaving or reloading the page is the browser's
+        # choice, not a failure (a server error arrives as a response >= 400; the tests
+        # check that the images of the page left standing loaded: assert_images_loaded)
+        if req.failure == "net::ERR_ABORTED" and req.resource_type in ("fetch", "image"):
             return
         self.failed.append(f"{req.method} {req.url}: {req.failure}")
 
