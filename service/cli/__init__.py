@@ -4,8 +4,9 @@ commands (httpx against --url, default WETDEM_URL or http://127.0.0.1:8000):
 client_cmds.py (`submit`, `ls`, `show`, `wait`), results_cmds.py (`results`, `plot ID`,
 `download`), control_cmds.py (`cancel`, `retry`); schedules.py
 (`schedule …`), viz.py (`export`, `movie`), slurm.py (`slurm submit|ls|cancel`: workers
-as a Slurm job array); tables.py and progress.py render, common.py holds the shared
-options, the service connection and the exit statuses.
+as a Slurm job array), autoscale.py (`slurm autoscale`, deciding by autoscale_plan.py);
+tables.py and progress.py render, common.py holds the shared options, the service
+connection and the exit statuses.
 
 Progress and logs go to stderr, results to stdout (a table on a terminal, tab-separated
 lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
@@ -20,7 +21,8 @@ from typing import Annotated
 
 import typer
 
-from . import client_cmds, control_cmds, local, results_cmds, schedules, server, slurm, viz
+from . import (autoscale, client_cmds, control_cmds, local, results_cmds, schedules,
+               server, slurm, viz)
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar

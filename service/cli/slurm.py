@@ -27,8 +27,8 @@ import typer
 
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_NOT_FOUND, EXIT_UNREACHABLE, err
 from .common import JsonOption, print_json
-from .slurm_script import (DEFAULT_STOP_S, JOB_NAME, default_stop_before, exports,
-                           render_script, source_root, walltime_seconds)
+from .slurm_script import (DEFAULT_STOP_S, JOB_NAME, autoscale_tag, default_stop_before,
+                           exports, render_script, source_root, walltime_seconds, why_of)
 from .tables import table
 
 app = typer.Typer(no_args_is_help=True, help="Workers as a Slurm job array.")
@@ -39,8 +39,10 @@ ACTIVE = ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "SUSPENDED", "REQUE
           "REQUEUE_HOLD", "REQUEUE_FED", "SPECIAL_EXIT")
 JOB_ID = re.compile(r"^[0-9]+(_[0-9]+)?$")
 SQUEUE_FIELDS = ("job_id", "raw_job_id", "array_job_id", "task_id", "state", "elapsed",
-                 "time_limit", "node", "reason", "name")
-SQUEUE_FORMAT = "|".join(("%i", "%A", "%F", "%K", "%T", "%M", "%l", "%N", "%r", "%j"))
+                 "time_limit", "node", "reason", "name", "comment")
+# the comment last: the only field a user's --sbatch-arg=--comment=… may fill with "|"
+SQUEUE_FORMAT = "|".join(("%i", "%A", "%F", "%K", "%T", "%M", "%l", "%N", "%r", "%j",
+                          "%k"))
 
 
 def private_dir(root: Path):
@@ -115,6 +117,78 @@ def check_secrets(url, extra, worker_token, api_token):
                 f"worker needs ({exports(os.environ)}); it cannot be changed")
 
 
+MEM = re.compile(r"^[0-9]+[KMGT]?$")
+NAME_LIST = re.compile(r"^[A-Za-z0-9_.,+-]+$")
+
+
+def prepare(*, cpus_per_task, time_limit, partition=None, mem=None, account=None,
+            throttle=None, sbatch_arg=None, stop_before=None, url=None,
+            directory=DEFAULT_DIR, data_dir=None, job_name=JOB_NAME):
+    """Check the options of a submission (exit 2 naming the bad one) and the token rules;
+    the render_script arguments but `workers`, `burst` and `directory`, with "where"
+    (the submissions' root) and "token" (the worker token of this environment)."""
+    try:
+        wall = walltime_seconds(time_limit)
+    except ValueError as exc:
+        bad(str(exc))
+    stop = stop_before if stop_before is not None else default_stop_before(wall)
+    if stop >= wall:
+        bad(f"--stop-before {stop} s is not shorter than --time {time_limit} ({wall} s)")
+    url = url or os.environ.get("WETDEM_URL")
+    if not url or not url.strip():
+        bad("no service URL: set WETDEM_URL (or --url) to the service's address as the "
+            "compute nodes reach it")
+    if not re.match(r"^https?://[^\s/]+", url):
+        bad(f"--url/WETDEM_URL {url!r} is not an http:// or https:// URL")
+    if partition is not None and not NAME_LIST.match(partition):
+        bad(f"--partition {partition!r}: a partition name (or a comma-separated list)")
+    if mem is not None and not MEM.match(mem.strip()):
+        bad(f"--mem {mem!r}: a size such as 4000 (MB), 500M, 4G or 1T")
+    if account is not None and not re.match(r"^[A-Za-z0-9_.+-]+$", account):
+        bad(f"--account {account!r}: a Slurm account name (letters, digits and _.+-)")
+    if not re.match(r"^[A-Za-z0-9_.+-]+$", job_name):
+        bad(f"--job-name {job_name!r}: use letters, digits and _.+-")
+    extra = list(sbatch_arg or [])
+    token = os.environ.get("WETDEM_WORKER_TOKEN")
+    if token is not None and not token.strip():
+        bad("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set the service's "
+            "worker token, or unset it for a service that needs none")
+    check_secrets(url, extra, token, os.environ.get("WETDEM_API_TOKEN"))
+    where = directory.expanduser().absolute()
+    if re.search(r"[\s'\"\\%]", str(where)):
+        bad(f"--dir {str(where)!r}: choose a path without spaces, quotes, backslashes or % "
+            f"(sbatch directives and file patterns cannot hold them)")
+    kw = dict(python=os.path.abspath(sys.executable), cpus_per_task=cpus_per_task,
+              time_limit=time_limit.strip(), stop_before_s=stop, url=url.strip(),
+              partition=partition, job_name=job_name, extra_args=extra,
+              data_dir=data_dir.expanduser().absolute() if data_dir else None,
+              export=exports(os.environ), pythonpath=source_root(),
+              mem=mem.strip() if mem else None, account=account, throttle=throttle)
+    probe = render_script(directory=where / "<submission>", workers=1, **kw)
+    for secret in (token, os.environ.get("WETDEM_API_TOKEN")):
+        if secret and secret.strip() and secret.strip() in probe:
+            bad("a token would be written into the script (in --dir, --data-dir or "
+                "--job-name): choose names that do not hold it")
+    return {**kw, "where": where, "token": token}
+
+
+def launch(plan, workers, burst, comment=None):
+    """Write the script into a fresh private directory and sbatch it (with --comment if
+    given: no token is in it); (array job ID, the directory)."""
+    kw = {k: v for k, v in plan.items() if k not in ("where", "token")}
+    d = private_dir(plan["where"])
+    script = d / "worker.sbatch"
+    write_private(script, render_script(directory=d, workers=workers, burst=burst, **kw))
+    # --export on the command line too: it wins over an SBATCH_EXPORT of the shell
+    args = ["sbatch", "--parsable", f"--export={kw['export']}"]
+    if comment:
+        args.append(f"--comment={comment}")
+    out = slurm([*args, *kw["extra_args"], str(script)], "submit")
+    job_id = out.strip().split(";")[0]
+    (d / "job_id").write_text(job_id + "\n")
+    return job_id, d
+
+
 @app.command("submit")
 def submit(
     workers: Annotated[int, typer.Option(min=1, max=100_000,
@@ -125,6 +199,12 @@ def submit(
                                             "HH:MM:SS or D-HH:MM:SS")],
     partition: Annotated[str | None, typer.Option(help="Slurm partition (default: the "
                                                   "cluster's default)")] = None,
+    mem: Annotated[str | None, typer.Option(help="memory of each task (sbatch --mem: "
+                                            "4000 MB, 500M, 4G)")] = None,
+    account: Annotated[str | None, typer.Option(help="the Slurm account to charge")] = None,
+    throttle: Annotated[int | None, typer.Option(
+        min=1, help="at most this many tasks of the array run at once (--array=…%K)")]
+        = None,
     sbatch_arg: Annotated[list[str] | None, typer.Option(
         "--sbatch-arg", help="one more argument for sbatch, e.g. --sbatch-arg=--qos=long "
                              "(repeatable; overrides the script's directives)")] = None,
@@ -149,68 +229,29 @@ def submit(
     as_json: JsonOption = False,
 ):
     """Submit N workers as a Slurm job array; print the array's job ID."""
-    try:
-        wall = walltime_seconds(time_limit)
-    except ValueError as exc:
-        bad(str(exc))
-    stop = stop_before if stop_before is not None else default_stop_before(wall)
-    if stop >= wall:
-        bad(f"--stop-before {stop} s is not shorter than --time {time_limit} ({wall} s)")
-    url = url or os.environ.get("WETDEM_URL")
-    if not url or not url.strip():
-        bad("no service URL: set WETDEM_URL (or --url) to the service's address as the "
-            "compute nodes reach it")
-    if not re.match(r"^https?://[^\s/]+", url):
-        bad(f"--url/WETDEM_URL {url!r} is not an http:// or https:// URL")
-    if partition is not None and not re.match(r"^[A-Za-z0-9_.,+-]+$", partition):
-        bad(f"--partition {partition!r}: a partition name (or a comma-separated list)")
-    if not re.match(r"^[A-Za-z0-9_.+-]+$", job_name):
-        bad(f"--job-name {job_name!r}: use letters, digits and _.+-")
-    extra = list(sbatch_arg or [])
-    token = os.environ.get("WETDEM_WORKER_TOKEN")
-    if token is not None and not token.strip():
-        bad("WETDEM_WORKER_TOKEN is blank (empty or whitespace only): set the service's "
-            "worker token, or unset it for a service that needs none")
-    check_secrets(url, extra, token, os.environ.get("WETDEM_API_TOKEN"))
-    python = os.path.abspath(sys.executable)
-    where = directory.expanduser().absolute()
-    if re.search(r"[\s'\"\\%]", str(where)):
-        bad(f"--dir {str(where)!r}: choose a path without spaces, quotes, backslashes or % "
-            f"(sbatch directives and file patterns cannot hold them)")
-    export = exports(os.environ)
-    kw = dict(python=python, workers=workers, cpus_per_task=cpus_per_task,
-              time_limit=time_limit.strip(), stop_before_s=stop, url=url.strip(),
-              partition=partition, burst=burst, job_name=job_name, extra_args=extra,
-              data_dir=data_dir.expanduser().absolute() if data_dir else None,
-              export=export, pythonpath=source_root())
-    probe = render_script(directory=where / "<submission>", **kw)
-    for secret in (token, os.environ.get("WETDEM_API_TOKEN")):
-        if secret and secret.strip() and secret.strip() in probe:
-            bad("a token would be written into the script (in --dir, --data-dir or "
-                "--job-name): choose names that do not hold it")
+    plan = prepare(cpus_per_task=cpus_per_task, time_limit=time_limit,
+                   partition=partition, mem=mem, account=account, throttle=throttle,
+                   sbatch_arg=sbatch_arg, stop_before=stop_before, url=url,
+                   directory=directory, data_dir=data_dir, job_name=job_name)
     if dry_run:
-        typer.echo(probe, nl=False)
+        kw = {k: v for k, v in plan.items() if k not in ("where", "token")}
+        typer.echo(render_script(directory=plan["where"] / "<submission>",
+                                 workers=workers, burst=burst, **kw), nl=False)
         return
-    if not token:
+    if not plan["token"]:
         err("warning: WETDEM_WORKER_TOKEN is not set: the workers will send no token "
             "(only a service on a loopback bind without one accepts that)")
-    reachable(url.strip())
-    d = private_dir(where)
-    script = d / "worker.sbatch"
-    write_private(script, render_script(directory=d, **kw))
-    # --export on the command line too: it wins over an SBATCH_EXPORT of the shell
-    out = slurm(["sbatch", "--parsable", f"--export={export}", *extra, str(script)],
-                "submit")
-    job_id = out.strip().split(";")[0]
-    (d / "job_id").write_text(job_id + "\n")
+    url, stop = plan["url"], plan["stop_before_s"]
+    reachable(url)
+    job_id, d = launch(plan, workers, burst)
     if as_json:
-        print_json({"job_id": job_id, "tasks": workers, "script": str(script),
-                    "logs": str(d / f"task-{job_id}_%a.out"), "url": url.strip(),
+        print_json({"job_id": job_id, "tasks": workers, "script": str(d / "worker.sbatch"),
+                    "logs": str(d / f"task-{job_id}_%a.out"), "url": url,
                     "stop_before_s": stop})
         return
     err(f"submitted array {job_id}: {workers} task(s) of {cpus_per_task} CPU(s), "
         f"{time_limit} each, SIGTERM {stop} s before the limit; workers against "
-        f"{url.strip()}; script {script}, logs {d}/task-{job_id}_<task>.out")
+        f"{url}; script {d / 'worker.sbatch'}, logs {d}/task-{job_id}_<task>.out")
     typer.echo(job_id)
 
 
@@ -226,9 +267,11 @@ def squeue_tasks(job_name, job_id=None):
             "--me", f"--format={SQUEUE_FORMAT}"]
     rows = []
     for line in slurm(args, "ls").splitlines():
-        parts = line.split("|")
+        parts = line.split("|", len(SQUEUE_FIELDS) - 1)
         if len(parts) == len(SQUEUE_FIELDS):
-            rows.append(dict(zip(SQUEUE_FIELDS, (p.strip() for p in parts))))
+            row = dict(zip(SQUEUE_FIELDS, (p.strip() for p in parts)))
+            row["comment"] = "" if row["comment"] == "(null)" else row["comment"]
+            rows.append(row)
     return [r for r in rows if matches(r, job_id)]
 
 
@@ -251,7 +294,7 @@ def sacct_tasks(job_name):
         rows.append({"job_id": p[0], "raw_job_id": p[1], "array_job_id": array,
                      "task_id": task or None, "state": p[2].split()[0] if p[2] else "",
                      "elapsed": p[3], "time_limit": p[4], "node": p[5], "reason": "",
-                     "name": job_name})
+                     "name": job_name, "comment": ""})
     return rows, None
 
 
@@ -264,6 +307,7 @@ def tasks(job_name, job_id=None):
     rows = [r for r in rows if matches(r, job_id)]
     for r in rows:
         r["task_id"] = int(r["task_id"]) if (r["task_id"] or "").isdigit() else None
+        r["autoscale"] = autoscale_tag(r["comment"])
     rows.sort(key=lambda r: (-int(r["array_job_id"]) if r["array_job_id"].isdigit()
                              else 0, r["task_id"] if r["task_id"] is not None else -1))
     return rows, excuse
@@ -283,9 +327,10 @@ def ls(job_id: Annotated[str | None, typer.Argument(
         return
     if excuse and not rows:
         err(f"(sacct: {excuse[0]}; tasks that ended long ago are not shown)")
-    table(["job", "state", "elapsed", "limit", "node", "reason"],
+    table(["job", "state", "elapsed", "limit", "node", "reason", "why"],
           [[r["job_id"], r["state"], r["elapsed"], r["time_limit"], r["node"],
-            r["reason"] if r["reason"] not in ("None", "") else None] for r in rows],
+            r["reason"] if r["reason"] not in ("None", "") else None,
+            why_of(r["autoscale"])] for r in rows],
           title=f"{job_name} tasks")
 
 

@@ -81,7 +81,7 @@ def default_stop_before(walltime_s):
 def render_script(*, python, workers, cpus_per_task, time_limit, stop_before_s, url,
                   directory, partition=None, burst=True, data_dir=None,
                   job_name=JOB_NAME, extra_args=(), export=",".join(EXPORTS),
-                  pythonpath=None):
+                  pythonpath=None, mem=None, account=None, throttle=None):
     """The sbatch script of a worker array, as text. Pure: names no secret (the worker
     token reaches the tasks through the variables `export` lists), reads nothing.
 
@@ -90,15 +90,22 @@ def render_script(*, python, workers, cpus_per_task, time_limit, stop_before_s, 
     workers' WETDEM_DATA_DIR (default: a fresh directory per task under $TMPDIR,
     removed when the task ends); extra_args: the sbatch arguments given on its command
     line too, recorded in a comment; export: the --export list (exports());
-    pythonpath: source_root(), set as the tasks' PYTHONPATH when not None.
+    pythonpath: source_root(), set as the tasks' PYTHONPATH when not None; mem: each
+    task's memory (sbatch --mem, e.g. 4G); account: the Slurm account to charge;
+    throttle: at most that many of the array's tasks run at once (--array=…%K).
     """
     q = shlex.quote
-    directives = [f"--job-name={job_name}", f"--array=0-{workers - 1}", "--nodes=1",
+    array = f"0-{workers - 1}" + (f"%{throttle}" if throttle else "")
+    directives = [f"--job-name={job_name}", f"--array={array}", "--nodes=1",
                   "--ntasks=1", f"--cpus-per-task={cpus_per_task}", f"--time={time_limit}",
                   f"--signal=B:TERM@{stop_before_s}", f"--export={export}",
                   f"--chdir={directory}", f"--output={directory}/task-%A_%a.out"]
     if partition:
         directives.append(f"--partition={partition}")
+    if mem:
+        directives.append(f"--mem={mem}")
+    if account:
+        directives.append(f"--account={account}")
     worker = [python, "-m", "service.cli", "worker", "--concurrency", str(cpus_per_task)]
     if burst:
         worker.append("--burst")
@@ -116,3 +123,26 @@ def render_script(*, python, workers, cpus_per_task, time_limit, stop_before_s, 
         lines += ["scratch=", f"export WETDEM_DATA_DIR={q(str(data_dir))}"]
     lines += [f"{shlex.join(worker)} &", *TAIL]
     return "\n".join(lines) + "\n"
+
+
+# The Slurm comment that marks a task of `wetdem slurm autoscale` (its engine identity,
+# its role, and why it was submitted): the autoscaler finds its own tasks by it in
+# squeue, so a restart of the autoscaler submits nothing twice.
+TAG = "wetdem-autoscale"
+TAG_RE = re.compile(r"^wetdem-autoscale engine=(\S+) role=(floor|burst)(?:: (.*))?$", re.S)
+
+
+def autoscale_comment(engine, role, why):
+    """The --comment of an autoscaled array ("|" would break squeue's fields)."""
+    return f"{TAG} engine={engine} role={role}: {why}".replace("|", "/")
+
+
+def autoscale_tag(comment):
+    """{"engine", "role", "why"} of an autoscaled task's comment, else None."""
+    m = TAG_RE.match(comment or "")
+    return None if m is None else {"engine": m[1], "role": m[2], "why": m[3] or ""}
+
+
+def why_of(tag):
+    """The `why` column of `wetdem slurm ls`."""
+    return None if tag is None else f"autoscale {tag['role']}: {tag['why']}"

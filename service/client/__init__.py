@@ -118,6 +118,12 @@ class Client:
     def health(self):
         return self._json("GET", "/healthz")
 
+    def work_waiting(self, engine):
+        """GET /v1/worker/queue (with the worker token): {"engine", "queued", "running",
+        "verifications", "other_engines"} of engine identity `engine`."""
+        return self._json("GET", "/v1/worker/queue", params={"engine": engine},
+                          retry_dropped=True)
+
     def _submit(self, path, body, key):
         key = key or str(uuid.uuid4())
         return self._json("POST", path, json=body, headers={"Idempotency-Key": key},

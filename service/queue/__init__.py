@@ -26,7 +26,8 @@ The statements by role (this package re-exports every public name, so callers us
     events.py     workers' notes in a job's events, bounded and counted
     verify.py     verification of stored stages by another worker; suspect jobs
     sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
-    reading.py    jobs, events, specs and sweeps as the API and the pages read them
+    reading.py    jobs, events, specs and sweeps as the API and the pages read them;
+                  the work waiting per engine identity (demand, for the autoscaler)
 """
 
 from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUNNING,
@@ -34,8 +35,9 @@ from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUN
 from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, delete_sweep,
                         enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
                         retry, waiting_by_engine)
-from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
-                      sweep_counts, sweep_result_rows, sweep_results_mark, sweep_summaries)
+from .reading import (SWEEP_COLUMNS, demand, get_job, get_sweep, job_events, list_jobs,
+                      list_sweeps, sweep_counts, sweep_result_rows, sweep_results_mark,
+                      sweep_summaries)
 from .events import events_dropped, record_worker_events
 from .spec_store import pack_body, spec_of, store_experiments
 from .reuse import inflight_jobs, reusable_results, settle_attached
@@ -47,8 +49,8 @@ from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seco
 __all__ = [
     "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
     "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
-    "db_now", "delete_sweep", "enqueue", "fail", "fail_overtime", "finish", "get_job",
-    "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
+    "db_now", "delete_sweep", "demand", "enqueue", "fail", "fail_overtime", "finish",
+    "get_job", "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
     "job_plan_source", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",

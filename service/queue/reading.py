@@ -134,3 +134,26 @@ def sweep_results_mark(conn, sweep_id):
                           "WHERE sweep_id = :s AND state = 'succeeded'"),
                      {"s": sweep_id}).one()
     return int(r.n_done), float(r.last_done or 0.0)
+
+
+def demand(conn, engine):
+    """The work waiting for and held by workers of engine identity `engine` (what
+    `wetdem slurm autoscale` sizes its fleet by): {"queued": jobs a claim could take
+    (not attached to a twin, attempts left), "running": jobs running,
+    "verifications": stage verifications queued or running, "other_engines":
+    {identity: queued jobs} of the others}."""
+    jobs = conn.execute(text(
+        "SELECT engine_version, state, COUNT(*) FROM jobs WHERE (state = 'running' OR "
+        "(state = 'queued' AND attempts < max_attempts AND reused_from IS NULL)) "
+        "GROUP BY engine_version, state")).fetchall()
+    checks = conn.execute(text(
+        "SELECT COUNT(*) FROM stage_verifications WHERE engine = :e AND state IN "
+        "('queued', 'running')"), {"e": engine}).scalar()
+    out = {"queued": 0, "running": 0, "verifications": int(checks or 0),
+           "other_engines": {}}
+    for identity, state, n in jobs:
+        if identity == engine:
+            out[state] += int(n)
+        elif state == "queued":
+            out["other_engines"][identity] = int(n)
+    return out

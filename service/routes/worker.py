@@ -1,6 +1,7 @@
 """/v1/worker/: the one protocol of workers, which reach the queue only through it.
 
-Claim, heartbeat (progress, the child's notes), checkpoint upload and download, finish
+Claim, the work waiting per engine identity (GET /queue, read-only), heartbeat
+(progress, the child's notes), checkpoint upload and download, finish
 (the results file streamed with its SHA-256), fail, release. Every route about a job is
 fenced by its lease token (header `X-Wetdem-Lease`): a worker that lost its lease is
 answered 409 and changes nothing; an upload is answered 404/409 before any of its body
@@ -22,7 +23,7 @@ import time
 from collections import OrderedDict
 from pathlib import Path
 
-from fastapi import APIRouter, Header, HTTPException, Request
+from fastapi import APIRouter, Header, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
@@ -203,6 +204,14 @@ def router(app, settings):
             return {"job": None, "idle": idle, **timing}
         app.state.workers.heard(body.worker, body.engine)
         return {"job": job, **timing}
+
+    @r.get("/queue")
+    def work_waiting(engine: str = Query(..., min_length=1, max_length=80)):
+        """Read-only: the jobs queued for and running on workers of engine identity
+        `engine`, the stage verifications waiting for them, and the queued jobs of
+        other identities (what `wetdem slurm autoscale` sizes its fleet by)."""
+        with db_of(app).read() as conn:
+            return {"engine": engine, **queue.demand(conn, engine)}
 
     @r.post("/jobs/{job_id}/heartbeat")
     def heartbeat(job_id: str, body: HeartbeatIn,
