@@ -21,7 +21,7 @@ from .http import errors, idempotency
 from .routes import metrics
 from .sweeps import schedules
 from .db import Database
-from .http.middleware import BodyLimit, Forwarded, Guard, JsonGuard
+from .http.middleware import BodyLimit, Forwarded, Guard, JsonGuard, Replica
 from .reads import version as _version
 from .routes.renders import Renders
 from .routes import (docs, exports, jobs, results, stages, sweep_results, sweeps, verify,
@@ -123,7 +123,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "experiments, sweeps and their results.")
     app.state.settings = settings
     errors.install(app)
-    # added innermost first: Forwarded sees the request first, JsonGuard last
+    # added innermost first: Replica sees the request first, JsonGuard last
     app.add_middleware(JsonGuard, max_depth=settings.max_json_depth,
                        max_bytes=settings.max_body_bytes)
     app.add_middleware(Guard, settings=settings)
@@ -131,6 +131,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        limits=[("/v1/worker/", settings.max_upload_bytes),
                                ("/login", LOGIN_BODY_BYTES)])
     app.add_middleware(Forwarded, trusted=settings.forwarded_allow_ips)
+    app.state.replica = settings.replica
+    app.add_middleware(Replica, replica=app.state.replica)
 
     @app.get("/healthz", tags=["health"])
     def healthz():
@@ -146,7 +148,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/metrics", tags=["health"], include_in_schema=True)
     def prometheus_metrics():
         body, content_type = metrics.render(app.state.db, settings.data_dir,
-                                            workers=app.state.workers)
+                                            workers=app.state.workers,
+                                            replica=app.state.replica)
         return Response(body, media_type=content_type)
 
     app.include_router(docs.router(app))

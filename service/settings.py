@@ -7,6 +7,8 @@ environment finds the service's queue and results.
 import ipaddress
 import logging
 import os
+import re
+import socket
 from functools import cached_property
 from pathlib import Path
 
@@ -106,6 +108,23 @@ class Settings(BaseSettings):
     login_window_s: float = Field(60.0, gt=0)
     idempotency_seconds: float = Field(24 * 3600.0, gt=0, description="how long an "
                                        "Idempotency-Key is remembered")
+
+    replica_id: str | None = Field(None, description="this service process's name in "
+                                   "/metrics (wetdem_replica_info) and in the "
+                                   "X-Wetdem-Replica header of every answer; default "
+                                   "<host>:<pid>")
+
+    @field_validator("replica_id")
+    @classmethod
+    def _replica_name(cls, v):
+        if v is not None and not re.match(r"^[A-Za-z0-9_.:@-]{1,64}$", v):
+            raise ValueError("WETDEM_REPLICA_ID: 1 to 64 letters, digits and _.:@-")
+        return v
+
+    @property
+    def replica(self) -> str:
+        """The replica id: replica_id, or this host's name and this process's id."""
+        return self.replica_id or f"{socket.gethostname()}:{os.getpid()}"[:64]
 
     @model_validator(mode="after")
     def _dataset_default(self):

@@ -1,5 +1,8 @@
 """Pure ASGI middleware of the service, outermost first (design.md "Security"):
 
+- `Replica`: every answer carries `X-Wetdem-Replica: <replica id>` (WETDEM_REPLICA_ID,
+  default host:pid), so that behind a reverse proxy one can tell which service process
+  answered.
 - `Forwarded`: only with WETDEM_FORWARDED_ALLOW_IPS set, and only for a peer it names,
   the client address and scheme come from X-Forwarded-For and X-Forwarded-Proto
   (uvicorn's ProxyHeadersMiddleware); otherwise no proxy header is believed (`wetdem
@@ -90,6 +93,25 @@ class BodyLimit:
             pass
         if over and not started:
             await _too_large(limit)(scope, receive, send)
+
+
+class Replica:
+    """Adds the X-Wetdem-Replica header to every HTTP answer."""
+
+    def __init__(self, app, replica):
+        self.app, self.header = app, (b"x-wetdem-replica", replica.encode("latin-1"))
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def tagged(message):
+            if message["type"] == "http.response.start":
+                message = {**message,
+                           "headers": [*message.get("headers", ()), self.header]}
+            await send(message)
+
+        await self.app(scope, receive, tagged)
 
 
 class Forwarded:

@@ -35,8 +35,8 @@ from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUN
 from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, delete_sweep,
                         enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
                         retry, waiting_by_engine)
-from .reading import (SWEEP_COLUMNS, demand, get_job, get_sweep, job_events, list_jobs,
-                      list_sweeps, sweep_counts, sweep_result_rows, sweep_results_mark,
+from .reading import (SWEEP_COLUMNS, demand, engines_heard, get_job, get_sweep,
+                      job_events, list_jobs, list_sweeps, sweep_counts, sweep_result_rows, sweep_results_mark,
                       sweep_summaries)
 from .events import events_dropped, record_worker_events
 from .spec_store import pack_body, spec_of, store_experiments
@@ -49,7 +49,7 @@ from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seco
 __all__ = [
     "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
     "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
-    "db_now", "delete_sweep", "demand", "enqueue", "fail", "fail_overtime", "finish",
+    "db_now", "delete_sweep", "demand", "engines_heard", "enqueue", "fail", "fail_overtime", "finish",
     "get_job", "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
     "job_plan_source", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",

@@ -157,3 +157,14 @@ def demand(conn, engine):
         elif state == "queued":
             out["other_engines"][identity] = int(n)
     return out
+
+
+def engines_heard(conn, seconds, now=None):
+    """Engine identities of the jobs claimed or heartbeated in the last `seconds` (on
+    the database's clock): workers that served any replica of the database lately."""
+    from .common import db_now
+
+    now = db_now(conn) if now is None else now
+    return {r[0] for r in conn.execute(text(
+        "SELECT DISTINCT engine_version FROM jobs WHERE heartbeat_at > :since"),
+        {"since": now - seconds})}

@@ -13,6 +13,7 @@ from ..models import JobState
 from ..sweeps.budget_check import enforce_budget
 from ..contract.schemas import JobDetail, JobIn, JobOut, iso, job_out
 from .common import ACTOR, db_of, spec_errors, unprocessable
+from .worker import SEEN_SECONDS
 
 
 def router(app, settings):
@@ -86,8 +87,12 @@ def router(app, settings):
         engine identity no worker has is re-pinned to the service's (its events say so)."""
         seen = getattr(app.state, "workers", None)
         served = {e for _w, e, _age, _idle in seen.recent()} if seen else set()
-        return transition(job_id, lambda conn, jid, actor: queue.retry(
-            conn, jid, actor, served=served), "failed, cancelled, suspect or queued",
-            "retried")
+
+        def retry(conn, jid, actor):     # and those other replicas served lately
+            heard = served | queue.engines_heard(conn, SEEN_SECONDS)
+            return queue.retry(conn, jid, actor, served=heard)
+
+        return transition(job_id, retry, "failed, cancelled, suspect or queued",
+                          "retried")
 
     return r

@@ -1,5 +1,8 @@
 """GET /metrics in Prometheus text format (prometheus-client), computed from the database
-at each scrape, so every service process reports the same numbers.
+at each scrape, so every service process reports the same numbers — but for
+wetdem_replica_info, which names the replica that answered, and the workers heard from
+lately (wetdem_workers_seen, _idle, wetdem_worker_last_seen_seconds), which each process
+counts from the claims and heartbeats it served.
 
 Worker names and engine identities are chosen by workers, so their series are bounded:
 the MAX_WORKER_SERIES most recently heard workers (and MAX_ENGINE_SERIES engines) have
@@ -33,11 +36,20 @@ def _fold(names, limit):
 
 
 class _Collector:
-    def __init__(self, db, data_dir=None, workers=None):
+    def __init__(self, db, data_dir=None, workers=None, replica=None):
         self.db, self.data_dir, self.workers = db, data_dir, workers
+        self.replica = replica
 
     def collect(self):
         now = time.time()
+        if self.replica is not None:
+            info = GaugeMetricFamily("wetdem_replica_info", "The service process that "
+                                     "answered this scrape (WETDEM_REPLICA_ID); the "
+                                     "other series are the database's, the same on "
+                                     "every replica, but the wetdem_workers_seen family's",
+                                     labels=["replica"])
+            info.add_metric([self.replica], 1)
+            yield info
         with self.db.read() as conn:
             by_state = dict(conn.execute(text(
                 "SELECT state, COUNT(*) FROM jobs GROUP BY state")).fetchall())
@@ -169,7 +181,7 @@ class _Collector:
                                 value=len(folded))
 
 
-def render(db, data_dir=None, workers=None):
+def render(db, data_dir=None, workers=None, replica=None):
     registry = CollectorRegistry(auto_describe=False)
-    registry.register(_Collector(db, data_dir, workers))
+    registry.register(_Collector(db, data_dir, workers, replica))
     return generate_latest(registry), CONTENT_TYPE_LATEST
