@@ -127,7 +127,7 @@ def autoscale(
                    partition=partition, mem=mem, account=account, sbatch_arg=sbatch_arg,
                    stop_before=stop_before, url=url, directory=directory,
                    data_dir=data_dir, job_name=job_name)
-    if any(re.match(r"^--?(comment|array|job-name|J)\b", a.strip()) for a in plan[
+    if any(re.match(r"^--?(comment|array|job-name|J|a)\b", a.strip()) for a in plan[
             "extra_args"]):
         bad("--sbatch-arg --comment, --array or --job-name: the autoscaler sets them "
             "(it finds its tasks by their comment)")
