@@ -2,11 +2,13 @@
 two workers computing (their job processes niced: WETDEM_WORKER_NICE, default 10), and the
 delay from submission to claim; then the worker protocol: 50 simulated workers
 heartbeating every second over HTTP while 4 client threads read jobs (p50/p99 of both),
-and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s).
+and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s). With
+--replicas, only: GET /v1/jobs/{id} p50/p99 under the simulated workers with one service
+replica, then two on one PostgreSQL database (workers and readers spread over them).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
-                                 [--sim-workers 50] [--tiny-jobs 500]
+                                 [--sim-workers 50] [--tiny-jobs 500] [--replicas]
 
 For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
 (SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
@@ -94,7 +96,12 @@ def main():
                     help="only the worker-protocol measurements")
     ap.add_argument("--backends", nargs="+", default=["sqlite", "postgresql"],
                     choices=["sqlite", "postgresql"])
+    ap.add_argument("--replicas", action="store_true",
+                    help="only: GET /v1/jobs/{id} with one service replica, then two, on "
+                         "one PostgreSQL database, under --sim-workers simulated workers")
     args = ap.parse_args()
+    if args.replicas:
+        return replicas(args)
     for backend in args.backends:
         with tempfile.TemporaryDirectory() as tmp:
             if backend == "sqlite":
@@ -252,6 +259,89 @@ def run(svc, args, backend):
     print(f"[{backend}] submission to claim, idle workers (poll 0.2 s): "
           f"median {1e3 * statistics.median(delays):.0f} ms, "
           f"max {1e3 * max(delays):.0f} ms over {len(delays)} jobs")
+
+
+def replicas(args):
+    """GET /v1/jobs/{id} p50/p99 (args.threads client threads, spread over the replicas)
+    while args.sim_workers simulated workers heartbeat every second (spread likewise):
+    one replica, then two on the same fresh PostgreSQL database and data directory."""
+    from conftest import postgres_database
+    from engine.identity import ENGINE_IDENTITY
+    from service.client.worker import WorkerClient
+
+    n = max(args.sim_workers, 1)
+    for count in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp, postgres_database() as url:
+            env = {"WETDEM_LEASE_SECONDS": "20", "WETDEM_HEARTBEAT_SECONDS": "1"}
+            svcs = []
+            try:
+                for k in range(count):
+                    svcs.append(Service(tmp, env={**env, "WETDEM_REPLICA_ID": f"r{k}"},
+                                        database_url=url).start())
+                body = {"name": "replicas", "base": tiny_spec(1, count=20),
+                        "grid": {"specimen.seed": list(range(30_001, 30_001 + n))}}
+                ids = svcs[0].post("/v1/sweeps", body, timeout=300).json()["job_ids"]
+                clients = [WorkerClient(svcs[k % count].url, None, f"sim-{k}",
+                                        ENGINE_IDENTITY) for k in range(n)]
+                held = [c.claim()["job"] for c in clients]
+                assert all(h is not None for h in held), "a simulated worker got no job"
+                reads, beats, wall = _replica_load(svcs, ids, clients, held, args)
+                for c in clients:
+                    c.close()
+            finally:
+                for svc in svcs:
+                    svc.stop()
+        print(f"[PostgreSQL, {count} replica(s)] {n} simulated workers heartbeating every "
+              f"1 s, {args.threads} client threads for {wall:.1f} s: GET /v1/jobs/{{id}} "
+              f"{len(reads) / wall:.0f} requests/s, p50 {1e3 * statistics.median(reads):.1f}"
+              f" ms, p99 {1e3 * percentile(reads, 99):.1f} ms; heartbeat p99 "
+              f"{1e3 * percentile(beats, 99):.1f} ms")
+
+
+def _replica_load(svcs, ids, clients, held, args):
+    """Heartbeats of the simulated workers and reads of client thread k from replica
+    k mod len(svcs), for args.seconds; (read latencies, heartbeat latencies, wall)."""
+    beats, reads, lock, stop = [], [], threading.Lock(), threading.Event()
+    n = len(clients)
+
+    def beat(k):
+        local, nxt = [], time.perf_counter() + k / n
+        while not stop.is_set():
+            time.sleep(max(0.0, nxt - time.perf_counter()))
+            t = time.perf_counter()
+            clients[k].heartbeat(held[k]["id"], held[k]["lease_token"], 0.5, "sim", None)
+            local.append(time.perf_counter() - t)
+            nxt += 1.0
+        with lock:
+            beats.extend(local)
+
+    def read(k):
+        local, end = [], time.perf_counter() + args.seconds
+        with httpx.Client(base_url=svcs[k % len(svcs)].url, timeout=30) as c:
+            i = k
+            while time.perf_counter() < end:
+                t = time.perf_counter()
+                assert c.get(f"/v1/jobs/{ids[i % len(ids)]}").status_code == 200
+                local.append(time.perf_counter() - t)
+                i += args.threads
+        with lock:
+            reads.extend(local)
+
+    beaters = [threading.Thread(target=beat, args=(k,)) for k in range(n)]
+    for t in beaters:
+        t.start()
+    time.sleep(2.0)
+    readers = [threading.Thread(target=read, args=(k,)) for k in range(args.threads)]
+    t0 = time.perf_counter()
+    for t in readers:
+        t.start()
+    for t in readers:
+        t.join()
+    wall = time.perf_counter() - t0
+    stop.set()
+    for t in beaters:
+        t.join()
+    return reads, beats, wall
 
 
 if __name__ == "__main__":
