@@ -174,6 +174,7 @@ def test_the_service_counts_the_work_waiting_by_engine_identity(tmp_path):
 
 
 def test_the_dry_run_prints_the_decision_and_calls_no_sbatch(service, tmp_path):
+    earlier = {r["job_id"] for r in rows()}     # ended tasks of the tests before
     sweep(service, 4)
     p = autoscale(service, tmp_path, "--max-workers", "3", "--dry-run", "--once")
     assert p.returncode == 0, p.stderr
@@ -186,7 +187,8 @@ def test_the_dry_run_prints_the_decision_and_calls_no_sbatch(service, tmp_path):
     d = json.loads(p.stdout)
     assert (d["submit_floor"], d["submit_burst"], d["cancel"], d["dry_run"]) == (
         1, 2, [], True)
-    assert rows() == [] and not (tmp_path / "slurm").exists()
+    assert active() == [] and not (tmp_path / "slurm").exists()
+    assert {r["job_id"] for r in rows()} <= earlier
     # bad bounds and --sbatch-args that would hide its tasks are refused
     p = autoscale(service, tmp_path, "--max-workers", "2", "--min-workers", "3", "--once")
     assert p.returncode == 2 and "--min-workers 3 is more than --max-workers 2" in p.stderr
@@ -194,7 +196,7 @@ def test_the_dry_run_prints_the_decision_and_calls_no_sbatch(service, tmp_path):
     assert p.returncode == 2 and "the autoscaler sets them" in p.stderr
     p = autoscale(service, tmp_path, "--max-workers", "2", f"--sbatch-arg=--qos={TOKEN}")
     assert p.returncode == 2 and "an --sbatch-arg holds the worker token" in p.stderr
-    assert rows() == []
+    assert active() == [] and {r["job_id"] for r in rows()} <= earlier
 
 
 def test_a_restart_submits_nothing_twice_and_a_drained_queue_cancels_pending_tasks(
@@ -246,10 +248,12 @@ def test_a_live_fleet_grows_to_its_maximum_survives_a_restart_and_shrinks_to_not
             cwd=ROOT, env=shell(service), stdout=log, stderr=subprocess.STDOUT)
         return proc, log
 
+    earlier = {r["array_job_id"] for r in rows()}   # ended tasks of the tests before
     proc, log = start()
     try:
         time.sleep(4)                  # idle: no task
-        assert rows() == [] and proc.poll() is None
+        assert active() == [] and proc.poll() is None
+        assert {r["array_job_id"] for r in rows()} == earlier
         s = sweep(service, 4)
         seen, deadline = 0, time.time() + 60
         while seen < 3:
@@ -276,7 +280,7 @@ def test_a_live_fleet_grows_to_its_maximum_survives_a_restart_and_shrinks_to_not
         while active():
             assert time.time() < deadline, rows()
             time.sleep(0.5)
-        arrays = {r["array_job_id"] for r in rows()}
+        arrays = {r["array_job_id"] for r in rows()} - earlier
         assert len(arrays) == 1, rows()           # one submission, never a duplicate
         time.sleep(2.5)                             # and it stays empty
         assert active() == []
