@@ -10,6 +10,8 @@ an --sbatch-arg is refused. Before the walltime Slurm sends SIGTERM to the task'
 shell (--signal=B:TERM@margin), which hands it to the worker: the worker ends its job
 processes, hands their checkpoints back and releases the jobs, and another worker
 resumes them. `scancel` does the same (SIGTERM to every process of the task).
+`prepare` (the checks) and `launch` (the private script, sbatch) are also those of
+`wetdem slurm autoscale` (service/cli/autoscale.py), whose tasks `ls` shows with why.
 """
 
 import os
