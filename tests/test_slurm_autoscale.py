@@ -189,6 +189,10 @@ def test_the_dry_run_prints_the_decision_and_calls_no_sbatch(service, tmp_path):
         1, 2, [], True)
     assert active() == [] and not (tmp_path / "slurm").exists()
     assert {r["job_id"] for r in rows()} <= earlier
+    # a service that does not answer: exit 3, nothing decided
+    p = autoscale(service, tmp_path, "--max-workers", "3", "--dry-run", "--once",
+                  "--url", "http://127.0.0.1:9")
+    assert p.returncode == 3 and "does not answer" in p.stderr and p.stdout == ""
     # bad bounds and --sbatch-args that would hide its tasks are refused
     p = autoscale(service, tmp_path, "--max-workers", "2", "--min-workers", "3", "--once")
     assert p.returncode == 2 and "--min-workers 3 is more than --max-workers 2" in p.stderr
