@@ -5,6 +5,7 @@
 
 Forces at the end of a step belong to the positions at the end of that step, so the
 state between calls is consistent (contacts(), wall_forces() read it as it is).
+This is the one-thread step; parallel.py runs the same step on several threads.
 """
 
 from .._jit import jit
