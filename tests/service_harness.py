@@ -44,6 +44,8 @@ def _signal_group(proc, sig):
 
 
 class Service:
+    server_module = "uvicorn"   # tests/slow_disk_uvicorn.py: the same on a slow disk
+
     def __init__(self, data_dir, env=None, database_url=None):
         self.data_dir = Path(data_dir)
         self.port = free_port()
@@ -64,7 +66,7 @@ class Service:
         self.server = subprocess.Popen(
             # as `wetdem serve` runs it: proxy headers are the app's (by
             # WETDEM_FORWARDED_ALLOW_IPS), uvicorn's own would believe any loopback client
-            [sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app",
+            [sys.executable, "-m", self.server_module, "--factory", "service.app:create_app",
              "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning",
              "--no-proxy-headers"],
             cwd=ROOT, env=self.env, stdout=self.log, stderr=subprocess.STDOUT)

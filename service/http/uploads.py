@@ -6,6 +6,7 @@ the HDF5 gate on an arrived file (`check_hdf5`), and the removal of the temporar
 a stopped service left (`remove_stale_temps`).
 """
 
+import asyncio
 import hashlib
 import os
 import re
@@ -21,6 +22,7 @@ SHA_HEADER = "x-wetdem-sha256"
 SHA_RE = re.compile(r"^[0-9a-f]{64}$")
 TEMP_RE = re.compile(r"^\..+\.[0-9a-f]{8}\.tmp$")   # temp_beside's names
 RETRY_AFTER_S = 1
+WRITE_BLOCK = 1 << 20   # bytes gathered per write on the worker thread
 STALE_TEMP_S = 60.0   # a temporary file untouched this long belongs to no live upload
 
 
@@ -143,30 +145,72 @@ class Upload:
         return out
 
     async def save(self, dest: Path, sha256: str, head: bytes = b"") -> Path:
-        """`head`: bytes written first, not part of the body (nor of its SHA-256)."""
-        dest.parent.mkdir(parents=True, exist_ok=True)
+        """`head`: bytes written first, not part of the body (nor of its SHA-256).
+        Writing, hashing and the fsync run on a worker thread (the event loop only
+        gathers chunks), one block at a time while the next one arrives."""
         tmp = temp_beside(dest)
-        h = hashlib.sha256()
+        writer = _BlockWriter()
         try:
-            with open(tmp, "wb") as f:
-                f.write(head)
-                chunk = self.buffer
-                while chunk is not None:
-                    if chunk:
-                        f.write(chunk)
-                        h.update(chunk)
-                    chunk = await self._next()
-                f.flush()
-                os.fsync(f.fileno())
-            if h.hexdigest() != sha256:
+            await asyncio.to_thread(writer.open, tmp, head)
+            pending, block = None, [self.buffer] if self.buffer else []
+            size = len(self.buffer)
+            while True:
+                chunk = await self._next()
+                if chunk:
+                    block.append(chunk)
+                    size += len(chunk)
+                if size >= WRITE_BLOCK or (chunk is None and block):
+                    if pending is not None:
+                        await pending
+                    pending = asyncio.ensure_future(
+                        asyncio.to_thread(writer.write, b"".join(block)))
+                    block, size = [], 0
+                if chunk is None:
+                    break
+            if pending is not None:
+                await pending
+            digest = await asyncio.to_thread(writer.close)
+            if digest != sha256:
                 raise HTTPException(422, [{"loc": ["header", SHA_HEADER],
                                            "type": "value_error",
-                                           "msg": f"the body's SHA-256 is {h.hexdigest()}, "
+                                           "msg": f"the body's SHA-256 is {digest}, "
                                                   f"not the one sent"}])
         except BaseException:
-            tmp.unlink(missing_ok=True)
+            if pending is not None and not pending.done():
+                await asyncio.shield(asyncio.wait([pending]))
+            await asyncio.to_thread(writer.discard, tmp)
             raise
         return tmp
+
+
+class _BlockWriter:
+    """A temporary file and the SHA-256 of what is written to it after its head, used
+    from one worker thread at a time (Upload.save awaits each call before the next)."""
+
+    def __init__(self):
+        self.f, self.h = None, hashlib.sha256()
+
+    def open(self, tmp, head):
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(tmp, "wb")
+        self.f.write(head)
+
+    def write(self, data):
+        self.f.write(data)
+        self.h.update(data)
+
+    def close(self):
+        self.f.flush()
+        os.fsync(self.f.fileno())
+        self.f.close()
+        self.f = None
+        return self.h.hexdigest()
+
+    def discard(self, tmp):
+        if self.f is not None:
+            self.f.close()
+            self.f = None
+        tmp.unlink(missing_ok=True)
 
 
 def file_sha256(path) -> str:
