@@ -111,6 +111,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                         every=settings.scheduler_seconds)
         scheduler.start()
         yield
+        await app.state.claim_wakeups.close()
         sweeper.stop.set()
         scheduler.stop.set()
         app.state.renders.stop()

@@ -2,7 +2,7 @@
 compare the same way in SQLite and PostgreSQL."""
 
 from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer,
-                        String, Text, UniqueConstraint)
+                        String, Text, UniqueConstraint, text)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 from .contract.states import FINISHED, JobState  # noqa: F401  (the job states, re-exported)
@@ -64,9 +64,17 @@ class Job(Base):
     events_dropped: Mapped[int] = mapped_column(Integer, default=0)  # worker events not kept
     # a stage it used (or computed) failed verification: its results are in doubt
     suspect: Mapped[bool] = mapped_column(Boolean, default=False)
+    claim_key: Mapped[str | None] = mapped_column(String(200), nullable=True)  # idempotency
 
     __table_args__ = (
-        Index("ix_jobs_claim", "state", "priority", "created_at"),
+        # the claim's order over claimable rows only (migration 0011)
+        Index("ix_jobs_claimable", "engine_version", text("priority DESC"), "created_at",
+              "seq", "id", postgresql_where=text("state = 'queued' AND reused_from IS NULL"),
+              sqlite_where=text("state = 'queued' AND reused_from IS NULL")),
+        Index("ix_jobs_running_lease", "lease_expires_at",
+              postgresql_where=text("state = 'running'"),
+              sqlite_where=text("state = 'running'")),
+        Index("ix_jobs_claim_key", "claim_key"),
         Index("ix_jobs_sweep", "sweep_id"),
         Index("ix_jobs_reuse", "spec_hash", "engine_version", "state"),
     )

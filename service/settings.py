@@ -39,6 +39,8 @@ class Settings(BaseSettings):
     lease_seconds: float = Field(20.0, gt=0, description="a worker's claim lasts this long "
                                                          "without a heartbeat")
     heartbeat_seconds: float = Field(1.0, gt=0)
+    max_claim_wait_s: float = Field(30.0, ge=0, le=3600, description="longest wait of a "
+                                    "long-poll claim (its wait_s is capped at this)")
     max_attempts: int = Field(3, ge=1, description="claims of one job before it fails")
     sweeper_seconds: float = Field(2.0, gt=0, description="how often expired leases are "
                                                           "requeued by the service")

@@ -162,7 +162,7 @@ class Supervisor(Outcomes):
         if not force and time.monotonic() < self.next_claim:
             return 0
         while self._used() < self.concurrency and not self.stopping:
-            answer = self._call("claim", self.client.claim)
+            answer = self._call("claim", lambda: self.client.claim(long_poll=not (self.burst or self._used())))
             if answer is DOWN or answer is LOST:
                 return None
             self._timing(answer)

@@ -12,6 +12,7 @@ downloaded checkpoint passes the HDF5 gate (engine.io.h5gate) before it is used.
 import hashlib
 import json
 import os
+import secrets
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ SHA_HEADER = "x-wetdem-sha256"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 JOB_HEADER = "x-wetdem-job"
 TIMEOUT = httpx.Timeout(30.0, connect=5.0)
+CLAIM_WAIT_S = 10.0   # a long-running worker's long-poll (the service may cap it lower)
 BLOCK = 1 << 20
 
 
@@ -106,6 +108,7 @@ class WorkerClient:
             headers["authorization"] = f"Bearer {token}"
         self.worker, self.engine = worker, engine
         self.busy_wait_s = busy_wait_s
+        self.claim_key = None    # the key of a claim not answered yet: sent again
         self.http = httpx.Client(base_url=url.rstrip("/"), headers=headers,
                                  timeout=timeout, transport=transport)
 
@@ -156,10 +159,21 @@ class WorkerClient:
             raise ServiceDown(f"the answer to {method} {path} is not JSON") from None
 
     # -- the protocol
-    def claim(self):
-        """{"job": {...} | None, "idle": why, "lease_seconds", "heartbeat_seconds"}."""
-        return self._json("POST", "/v1/worker/claim",
-                          json={"worker": self.worker, "engine": self.engine})
+    def claim(self, wait_s=0.0, long_poll=False):
+        """{"job": {...} | None, "idle": why, "lease_seconds", "heartbeat_seconds"}.
+        wait_s: a long-poll, the service answers when a job came or after that long
+        (long_poll: CLAIM_WAIT_S). A claim that got no answer is sent again with the
+        same Idempotency-Key by the next call, which then gets the same job."""
+        wait_s = CLAIM_WAIT_S if long_poll else float(wait_s)
+        body = {"worker": self.worker, "engine": self.engine}
+        if wait_s > 0:
+            body["wait_s"] = wait_s
+        self.claim_key = self.claim_key or secrets.token_hex(16)
+        answer = self._json("POST", "/v1/worker/claim", json=body,
+                            headers={"Idempotency-Key": self.claim_key},
+                            timeout=httpx.Timeout(TIMEOUT.read + wait_s, connect=5.0))
+        self.claim_key = None
+        return answer
 
     def heartbeat(self, job_id, token, progress=None, phase=None, message=None,
                   events=()):

@@ -5,9 +5,9 @@ INSERT) and its line in the append-only job_events log. A worker's writes about 
 (heartbeat, finish, fail, release) carry its lease token in the WHERE clause, so a worker
 that lost its lease — expired, or the job was cancelled — changes nothing.
 
-Claims are one atomic statement: on SQLite `UPDATE … WHERE id = (SELECT … LIMIT 1)
-RETURNING …` inside BEGIN IMMEDIATE; on PostgreSQL the same through a CTE with
-`FOR UPDATE SKIP LOCKED`. A claim also takes running jobs whose lease expired.
+Claims pick the job by a partial index over queued jobs (and one over running leases)
+inside BEGIN IMMEDIATE on SQLite, with `FOR UPDATE SKIP LOCKED` on PostgreSQL, then take
+it in one UPDATE. A claim also takes running jobs whose lease expired.
 
 A job taken from its worker by someone else (cancelled, or failed by the wall-time limit)
 keeps its lease token and expiry: retried, it stays queued but is not claimable until
@@ -18,7 +18,8 @@ The statements by role (this package re-exports every public name, so callers us
 `service.queue.<name>`):
 
     common.py     the state names, the job columns, ids, the database's clock, events
-    lifecycle.py  submit (enqueue), claim, heartbeat, finish, fail, release, child_ended,
+    claims.py     claim (by the claim index, with an idempotency key), claimable
+    lifecycle.py  submit (enqueue), heartbeat, finish, fail, release, child_ended,
                   record_event; cancel, retry, cancel_sweep, delete_sweep
     reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
     stages.py     stage leases (the stage cache, one holder at a time), stage provenance
@@ -31,9 +32,9 @@ The statements by role (this package re-exports every public name, so callers us
 
 from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUNNING,
                      SUCCEEDED, db_now, new_id)
-from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, delete_sweep,
-                        enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
-                        retry, waiting_by_engine)
+from .claims import claim, claimable, claimable_engines, waiting_by_engine
+from .lifecycle import (cancel, cancel_sweep, child_ended, delete_sweep, enqueue, fail,
+                        finish, heartbeat, holds_lease, record_event, release, retry)
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
                       sweep_counts, sweep_result_rows, sweep_results_mark, sweep_summaries)
 from .events import events_dropped, record_worker_events
@@ -47,6 +48,7 @@ from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seco
 __all__ = [
     "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
     "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
+    "claimable_engines",
     "db_now", "delete_sweep", "enqueue", "fail", "fail_overtime", "finish", "get_job",
     "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
     "job_plan_source", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",

@@ -1,15 +1,14 @@
-"""The job lifecycle: submitting (enqueue), a worker's claim, heartbeat, finish, fail,
+"""The job lifecycle: submitting (enqueue), a worker's heartbeat, finish, fail,
 release, child_ended and events, all fenced by the lease token; users' cancel, retry,
 cancel_sweep and delete_sweep."""
 
 import json
-import secrets
 
 from sqlalchemy import text
 
 from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now, new_id
 from .reuse import inflight_jobs, reusable_results
-from .spec_store import expand, store_experiments
+from .spec_store import store_experiments
 
 
 # ------------------------------------------------------------------ submitting
@@ -65,47 +64,6 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
 
 
 # ------------------------------------------------------------------ workers
-
-
-def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
-          take_expired=True, detail=None):
-    """Take the most urgent queued job of engine identity `engine` whose last lease is
-    void (cleared or expired), or (take_expired) a running one whose lease expired.
-    Returns the job (with its new lease_token and spec_json) or None."""
-    now = db_now(conn) if now is None else now
-    token = secrets.token_hex(16)
-    args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds, "v": engine}
-    expired = "OR (state = 'running' AND lease_expires_at < :now)" if take_expired else ""
-    pick = ("SELECT id FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
-            "OR lease_expires_at IS NULL OR lease_expires_at < :now)) "
-            f"{expired}) AND attempts < max_attempts AND engine_version = :v "
-            "AND reused_from IS NULL "
-            "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
-    sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
-            "lease_expires_at = :exp, heartbeat_at = :now, attempts = attempts + 1, "
-            "started_at = COALESCE(started_at, :now), error = NULL")
-    if conn.dialect.name == "postgresql":
-        sql = (f"WITH c AS ({pick} FOR UPDATE SKIP LOCKED) UPDATE jobs SET {sets} "
-               f"FROM c WHERE jobs.id = c.id RETURNING jobs.id, jobs.attempts, "
-               f"jobs.spec_hash")
-    else:
-        sql = f"UPDATE jobs SET {sets} WHERE id = ({pick}) RETURNING id, attempts, spec_hash"
-    r = conn.execute(text(sql), args).fetchone()
-    if r is None:
-        return None
-    spec = expand(conn, conn.execute(text(
-        "SELECT spec_json FROM experiments WHERE spec_hash = :h"),
-        {"h": r.spec_hash}).scalar_one())
-    _event(conn, r.id, worker, "claimed", {"attempt": r.attempts, **(detail or {})}, at=now)
-    return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
-            "spec_json": spec, "lease_token": token}
-
-
-def waiting_by_engine(conn):
-    """engine identity → number of queued jobs (why a worker of another one is idle)."""
-    return dict(conn.execute(text(
-        "SELECT engine_version, COUNT(*) FROM jobs WHERE state = 'queued' "
-        "GROUP BY engine_version")).fetchall())
 
 
 def holds_lease(conn, job_id, token):
@@ -193,16 +151,6 @@ def record_event(conn, job_id, token, worker, event, detail=None, at=None):
     if held is not None:
         _event(conn, job_id, worker, event, detail, at=at)
     return held is not None
-
-
-def claimable(conn, now=None):
-    """True if a claim would find a job now (reads only; the same condition as claim)."""
-    now = db_now(conn) if now is None else now
-    return conn.execute(text(
-        "SELECT 1 FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
-        "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "
-        "AND lease_expires_at < :now)) AND attempts < max_attempts "
-        "AND reused_from IS NULL LIMIT 1"), {"now": now}).fetchone() is not None
 
 
 # ------------------------------------------------------------------ users

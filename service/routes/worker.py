@@ -28,7 +28,9 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue
+from ..queue.wakeups import ClaimWakeups
 from ..contract import summary_check
+from ..http import idempotency
 from ..http.provenance import check_checkpoint
 from ..http.uploads import (SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha,
                             file_sha256)
@@ -38,6 +40,7 @@ LEASE_HEADER = "x-wetdem-lease"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 MAX_SUMMARY_BYTES = 64 * 1024 * 1024
 SEEN_SECONDS = 300.0   # /metrics counts the workers heard from this recently
+MAX_WAIT_S = 3600.0   # a claim's wait_s above it is a 422; above the setting, capped
 CLOSE = {"Connection": "close"}   # an answer before the body is read ends the connection
 
 
@@ -45,6 +48,8 @@ class ClaimIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     worker: str = Field(..., min_length=1, max_length=200)
     engine: str = Field(..., min_length=1, max_length=80)
+    # a long-poll: wait up to this long for a job (capped at WETDEM_MAX_CLAIM_WAIT_S)
+    wait_s: float = Field(0.0, ge=0, le=MAX_WAIT_S)
 
 
 class EventIn(BaseModel):
@@ -163,42 +168,66 @@ def router(app, settings):
         if not ok:
             raise lease_lost(job_id)
 
-    @r.post("/claim")
-    def claim(body: ClaimIn):
-        """The most urgent job of the worker's engine identity, with a fresh lease;
-        {"job": null, "idle": why} when there is none."""
-        take_expired = time.monotonic() >= getattr(app.state, "grace_until", 0.0)
+    def take_expired():
+        return time.monotonic() >= getattr(app.state, "grace_until", 0.0)
 
+    wakeups = app.state.claim_wakeups = ClaimWakeups(lambda: db_of(app),
+                                                     take_expired=take_expired)
+
+    def claim_once(body, key):
         def tx(conn):
             job = queue.claim(conn, body.worker, settings.lease_seconds,
-                              engine=body.engine, take_expired=take_expired,
-                              detail={"engine": body.engine})
+                              engine=body.engine, take_expired=take_expired(),
+                              detail={"engine": body.engine}, key=key)
             if job is None:
-                return None, queue.waiting_by_engine(conn)
+                return None
             job["force"] = queue.job_force(conn, job["id"])   # bypasses the stage cache
             job["waiting"] = queue.claimable(conn)              # others wait: no branches
             ckpt = checkpoint_file(job["id"])
             if ckpt.exists():
                 job["checkpoint"] = {"sha256": file_sha256(ckpt),
                                      "bytes": ckpt.stat().st_size}
-                queue.record_event(conn, job["id"], job["lease_token"], body.worker,
-                                   "resuming", job["checkpoint"])
+                if not job.get("again"):
+                    queue.record_event(conn, job["id"], job["lease_token"], body.worker,
+                                       "resuming", job["checkpoint"])
             else:
                 job["checkpoint"] = None
-            return job, None
+            return job
 
-        job, waiting = write(tx)
+        return write(tx)
+
+    def idle_reason(engine):
+        with db_of(app).read() as conn:
+            waiting = queue.waiting_by_engine(conn)
+        other = {e: n for e, n in waiting.items() if e != engine}
+        if not other:
+            return "no queued job"
+        return (f"{sum(other.values())} queued job(s) need another engine ("
+                + ", ".join(f"{n} for {e}" for e, n in sorted(other.items()))
+                + f"); this worker runs {engine}: different engine code or "
+                f"different numpy/numba versions (install both sides from the same "
+                f"code and constraints.txt; `wetdem retry` re-pins a queued job to "
+                f"the service's engine, {queue.ENGINE_VERSION})")
+
+    @r.post("/claim")
+    async def claim(body: ClaimIn, request: Request,
+                    key: str | None = Header(None, alias=idempotency.HEADER)):
+        """The most urgent job of the worker's engine identity, with a fresh lease;
+        {"job": null, "idle": why} when there is none. With "wait_s", a long-poll: waits
+        up to that long (at most WETDEM_MAX_CLAIM_WAIT_S) for a job, holding no thread.
+        With an Idempotency-Key, a repeated claim (its answer was lost) gets the same
+        job and lease again."""
+        idempotency.check_key(key)
+        deadline = time.monotonic() + min(body.wait_s, settings.max_claim_wait_s)
+        while True:
+            seen = wakeups.seen(body.engine)
+            job = await run_in_threadpool(claim_once, body, key)
+            left = deadline - time.monotonic()
+            if job is not None or left <= 0 or await request.is_disconnected():
+                break
+            await wakeups.wait(body.engine, seen, left)
         if job is None:
-            other = {e: n for e, n in waiting.items() if e != body.engine}
-            if other:
-                idle = (f"{sum(other.values())} queued job(s) need another engine ("
-                        + ", ".join(f"{n} for {e}" for e, n in sorted(other.items()))
-                        + f"); this worker runs {body.engine}: different engine code or "
-                        f"different numpy/numba versions (install both sides from the same "
-                        f"code and constraints.txt; `wetdem retry` re-pins a queued job to "
-                        f"the service's engine, {queue.ENGINE_VERSION})")
-            else:
-                idle = "no queued job"
+            idle = await run_in_threadpool(idle_reason, body.engine)
             app.state.workers.heard(body.worker, body.engine, idle)
             return {"job": None, "idle": idle, **timing}
         app.state.workers.heard(body.worker, body.engine)
