@@ -62,29 +62,45 @@ class Sweeper(threading.Thread):
     wall-time limit (job_wall_seconds: workers reach the queue only over HTTP, so the
     service applies it); purges expired idempotency keys; settles jobs attached to a
     finished twin (queue.settle_attached). For the first `grace` seconds it expires
-    nothing, so that workers that outlived a restart of the service can heartbeat first."""
+    nothing, so that workers that outlived a restart of the service can heartbeat first;
+    nor for `grace` seconds after it regained the database (a tick that failed or waited
+    `outage_s` or more for it): the workers' heartbeats were kept out as long."""
 
     def __init__(self, db, every, idempotency_seconds=24 * 3600.0, wall_seconds=None,
-                 grace=0.0, beat_slack=None):
+                 grace=0.0, beat_slack=None, outage_s=None):
         super().__init__(name="wetdem-sweeper", daemon=True)
         self.db, self.every, self.wall_seconds = db, every, wall_seconds
-        self.beat_slack = beat_slack
         self.idempotency_seconds = idempotency_seconds
+        self.grace = grace
         self.grace_until = time.monotonic() + grace
         self.beat_slack = beat_slack
+        self.outage_s = (max(3 * every, beat_slack or 0.0, grace / 4) if outage_s is None
+                         else outage_s)
+        self.last_ok = time.monotonic()
         self.stop = threading.Event()
+
+    def in_contact(self):
+        """False while the database may be out of reach (and until the tick after it
+        came back): expired leases are then taken over by nobody, claims included."""
+        now = time.monotonic()
+        return now >= self.grace_until and now - self.last_ok < self.outage_s
 
     def run(self):
         while not self.stop.wait(self.every):
-            if time.monotonic() < self.grace_until:
-                continue
             try:
                 with self.db.write() as conn:
+                    now = time.monotonic()
+                    if now - self.last_ok >= self.outage_s + self.every:
+                        self.grace_until = max(self.grace_until, now + self.grace)
+                    self.last_ok = now
+                    if now < self.grace_until:
+                        continue
                     queue.requeue_expired(conn, actor="service",
                                           wall_seconds=self.wall_seconds,
                                           beat_slack=self.beat_slack)
                     idempotency.purge(conn, time.time() - self.idempotency_seconds)
                     queue.settle_attached(conn, actor="service")
+                self.last_ok = time.monotonic()
             except Exception:  # the database may be briefly unavailable; try again
                 pass
 
@@ -103,9 +119,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.db = db
         app.state.renders = Renders(db, settings.max_renders, settings.render_lock_seconds)
         app.state.grace_until = time.monotonic() + settings.lease_seconds
-        sweeper = Sweeper(db, settings.sweeper_seconds, settings.idempotency_seconds,
-                          settings.job_wall_seconds, grace=settings.lease_seconds,
-                          beat_slack=2 * settings.heartbeat_seconds)
+        sweeper = app.state.sweeper = Sweeper(
+            db, settings.sweeper_seconds, settings.idempotency_seconds,
+            settings.job_wall_seconds, grace=settings.lease_seconds,
+            beat_slack=2 * settings.heartbeat_seconds)
         sweeper.start()
         scheduler = schedules.Scheduler(db, settings, create_sweep_in,
                                         every=settings.scheduler_seconds)

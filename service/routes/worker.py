@@ -169,7 +169,11 @@ def router(app, settings):
             raise lease_lost(job_id)
 
     def take_expired():
-        return time.monotonic() >= getattr(app.state, "grace_until", 0.0)
+        """Not for a lease period after a restart, nor while the sweeper is out of
+        contact with the database or within a lease period of regaining it."""
+        sweeper = getattr(app.state, "sweeper", None)
+        return time.monotonic() >= getattr(app.state, "grace_until", 0.0) and \
+            (sweeper is None or sweeper.in_contact())
 
     wakeups = app.state.claim_wakeups = ClaimWakeups(lambda: db_of(app),
                                                      take_expired=take_expired)
