@@ -75,6 +75,9 @@ class Job(Base):
               postgresql_where=text("state = 'running'"),
               sqlite_where=text("state = 'running'")),
         Index("ix_jobs_claim_key", "claim_key"),
+        Index("ix_jobs_attached", "reused_from",
+              postgresql_where=text("state = 'queued' AND reused_from IS NOT NULL"),
+              sqlite_where=text("state = 'queued' AND reused_from IS NOT NULL")),
         Index("ix_jobs_sweep", "sweep_id"),
         Index("ix_jobs_reuse", "spec_hash", "engine_version", "state"),
     )

@@ -40,16 +40,21 @@ def inflight_jobs(conn, hashes):
     return out
 
 
-def settle_attached(conn, actor="service", now=None):
+def settle_attached(conn, actor="service", now=None, ended=None):
     """Attached jobs whose job finished: succeeded with its result, or (it failed, was
-    cancelled or is gone) detached to run on their own; the others follow its progress.
-    Also drops stage leases that are void. Returns (succeeded ids, detached ids)."""
+    cancelled or is gone) detached to run on their own. With `ended` (the id of the job
+    that just ended), only the jobs attached to it are read and written; without (the
+    sweeper's tick), all of them, and the others follow their job's progress (rows whose
+    progress changed only). Also drops stage leases that are void. Returns (succeeded
+    ids, detached ids)."""
     now = db_now(conn) if now is None else now
+    which = "AND a.reused_from = :e " if ended is not None else ""
     rows = conn.execute(text(
         "SELECT a.id, a.reused_from, s.state, s.result_path, s.result_checksum, "
         "s.summary_json FROM jobs a LEFT JOIN jobs s ON s.id = a.reused_from "
-        "WHERE a.state = 'queued' AND a.reused_from IS NOT NULL "
-        "AND (s.id IS NULL OR s.state IN ('succeeded', 'failed', 'cancelled'))")).fetchall()
+        "WHERE a.state = 'queued' AND a.reused_from IS NOT NULL " + which +
+        "AND (s.id IS NULL OR s.state IN ('succeeded', 'failed', 'cancelled'))"),
+        {"e": ended}).fetchall()
     done, detached = [], []
     for r in rows:
         if r.state == SUCCEEDED:
@@ -73,8 +78,10 @@ def settle_attached(conn, actor="service", now=None):
                        {"from": r.reused_from, "reason": f"that job {r.state or 'is gone'}"},
                        at=now)
                 detached.append(r.id)
-    conn.execute(text(
-        "UPDATE jobs SET progress = COALESCE((SELECT s.progress FROM jobs s "
-        "WHERE s.id = jobs.reused_from), progress) WHERE state = 'queued' AND reused_from IS NOT NULL"))
+    if ended is None:
+        follow = "COALESCE((SELECT s.progress FROM jobs s WHERE s.id = jobs.reused_from), " \
+                 "progress)"
+        conn.execute(text(f"UPDATE jobs SET progress = {follow} WHERE state = 'queued' "
+                          f"AND reused_from IS NOT NULL AND progress <> {follow}"))
     conn.execute(text(f"DELETE FROM stage_leases WHERE NOT {_LEASE_VALID}"), {"now": now})
     return done, detached

@@ -325,7 +325,7 @@ def router(app, settings):
                     os.replace(tmp, dest)  # only the lease holder gets here
                     checkpoint_file(job_id).unlink(missing_ok=True)
                 queue.child_ended(conn, job_id, lease, worker, "finished")
-                queue.settle_attached(conn, actor=worker)
+                queue.settle_attached(conn, actor=worker, ended=job_id)
                 return ok
 
             await gated(tmp, "results")
@@ -338,7 +338,7 @@ def router(app, settings):
         def tx(conn):
             ok = queue.fail(conn, job_id, lease, body.worker, body.error)
             queue.child_ended(conn, job_id, lease, body.worker, "failed")
-            queue.settle_attached(conn, actor=body.worker)
+            queue.settle_attached(conn, actor=body.worker, ended=job_id)
             return ok
 
         if not write(tx):

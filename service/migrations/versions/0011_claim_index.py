@@ -1,6 +1,7 @@
 """Claims by an index that matches them: ix_jobs_claimable over queued unattached jobs
 (engine identity, priority DESC, created_at, seq, id), ix_jobs_running_lease over running
-jobs' lease expiry; jobs.claim_key (a claim's idempotency key); on PostgreSQL a trigger
+jobs' lease expiry, ix_jobs_attached over jobs attached to a twin (settle_attached);
+jobs.claim_key (a claim's idempotency key); on PostgreSQL a trigger
 that NOTIFYs wetdem_claimable (payload: the engine identity) when a job becomes queued,
 which wakes long-poll claims
 
@@ -43,6 +44,9 @@ def upgrade():
                     postgresql_where=sa.text("state = 'running'"),
                     sqlite_where=sa.text("state = 'running'"))
     op.create_index("ix_jobs_claim_key", "jobs", ["claim_key"])
+    op.create_index("ix_jobs_attached", "jobs", ["reused_from"],
+                    postgresql_where=sa.text("state = 'queued' AND reused_from IS NOT NULL"),
+                    sqlite_where=sa.text("state = 'queued' AND reused_from IS NOT NULL"))
     if op.get_bind().dialect.name == "postgresql":
         op.execute(NOTIFY_FUNCTION)
         op.execute(NOTIFY_TRIGGER)
@@ -52,6 +56,7 @@ def downgrade():
     if op.get_bind().dialect.name == "postgresql":
         op.execute("DROP TRIGGER IF EXISTS jobs_claimable ON jobs")
         op.execute("DROP FUNCTION IF EXISTS wetdem_notify_claimable()")
+    op.drop_index("ix_jobs_attached", table_name="jobs")
     op.drop_index("ix_jobs_claim_key", table_name="jobs")
     op.drop_index("ix_jobs_running_lease", table_name="jobs")
     op.drop_index("ix_jobs_claimable", table_name="jobs")
