@@ -180,6 +180,15 @@ class Protocol(_Strict):
             raise ValueError("wet_at_mpa must list at least one stress")
         if len(set(v)) != len(v):
             raise ValueError("wet_at_mpa must not repeat a stress")
+        by_label = {}
+        for s in sorted(v):   # results name each wetting by this label (io/frames.label)
+            by_label.setdefault(f"{float(s):.3f}MPa", []).append(s)
+        clash = [(lab, ss) for lab, ss in by_label.items() if len(ss) > 1]
+        if clash:
+            raise ValueError("wet_at_mpa: " + "; ".join(
+                f"{' and '.join(f'{s:g}' for s in ss)} would "
+                f"{'both' if len(ss) == 2 else 'all'} be named {lab}" for lab, ss in clash)
+                + " (results name a wetting stress to 0.001 MPa: make them differ there)")
         return sorted(v)
 
 
