@@ -2,11 +2,15 @@
 two workers computing (their job processes niced: WETDEM_WORKER_NICE, default 10), and the
 delay from submission to claim; then the worker protocol: 50 simulated workers
 heartbeating every second over HTTP while 4 client threads read jobs (p50/p99 of both),
-and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s).
+and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s); first, the
+claim latency p50/p99 with 100,000 finished + 10,000 queued jobs (--only-claims: that
+alone; the tidy routes of a 10,000-job sweep are bench/sweep_results.py's).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
                                  [--sim-workers 50] [--tiny-jobs 500]
+                                 [--claim-finished 100000] [--claim-queued 10000]
+                                 [--claim-samples 300] [--only-claims]
 
 For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
 (SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
@@ -92,6 +96,12 @@ def main():
                     help="tiny jobs run end to end on 2 workers (0: skip)")
     ap.add_argument("--skip-classic", action="store_true",
                     help="only the worker-protocol measurements")
+    ap.add_argument("--only-claims", action="store_true",
+                    help="only the claim latency at scale")
+    ap.add_argument("--claim-finished", type=int, default=100_000,
+                    help="finished jobs in the table for the claim latency (0: skip)")
+    ap.add_argument("--claim-queued", type=int, default=10_000)
+    ap.add_argument("--claim-samples", type=int, default=300)
     ap.add_argument("--backends", nargs="+", default=["sqlite", "postgresql"],
                     choices=["sqlite", "postgresql"])
     args = ap.parse_args()
@@ -107,6 +117,10 @@ def main():
 
 
 def bench(tmp, database_url, backend, args):
+    if args.claim_finished:
+        claim_scale(Path(tmp) / "claims", database_url, backend, args)
+    if args.only_claims:
+        return
     env = {} if args.worker_nice is None else {"WETDEM_WORKER_NICE": str(args.worker_nice)}
     if not args.skip_classic:
         svc = Service(Path(tmp) / "classic", env=env, database_url=database_url)
@@ -123,6 +137,79 @@ def bench(tmp, database_url, backend, args):
             worker_protocol(Path(tmp) / "protocol", url, backend, args)
     else:
         worker_protocol(Path(tmp) / "protocol", None, backend, args)
+
+
+def fill_queue(url, finished, queued):
+    """`finished` succeeded and `queued` queued jobs (priorities 0–4), inserted by one
+    statement each (ids f…, q…), as a long-lived service's table holds them."""
+    import engine
+    from sqlalchemy import text
+
+    from service import queue
+    from service.db import Database
+
+    db = Database(url)
+    pg = db.url.startswith("postgresql")
+    with db.write() as conn:
+        queue.store_experiments(conn, [("bench", "{}")])
+        for prefix, n, state in (("f", finished, "succeeded"), ("q", queued, "queued")):
+            series = ("SELECT n FROM generate_series(1, :n) AS g(n)" if pg else
+                      "WITH RECURSIVE g(n) AS (SELECT 1 UNION ALL SELECT n + 1 FROM g "
+                      "WHERE n < :n) SELECT n FROM g")
+            params = "CAST('{}' AS JSON)" if pg else "'{}'"
+            conn.execute(text(
+                "INSERT INTO jobs (id, spec_hash, engine_version, state, priority, attempts, "
+                "max_attempts, progress, params, seq, created_at, finished_at, force, "
+                "events_dropped, suspect) "
+                f"SELECT '{prefix}' || s.n, 'bench', :v, :st, s.n % 5, 0, 3, 0.0, {params}, "
+                f"s.n, s.n, NULL, :f, 0, :f FROM ({series}) s"),
+                {"n": n, "v": engine.ENGINE_IDENTITY, "st": state, "f": False})
+    with db.write() as conn:
+        conn.exec_driver_sql("ANALYZE" if not pg else "ANALYZE jobs")
+    db.dispose()
+
+
+def claim_scale(data, database_url, backend, args):
+    """POST /v1/worker/claim latency with --claim-finished finished and --claim-queued
+    queued jobs (target ≤ 10 ms p50), and an idle claim (an engine no job needs)."""
+    import engine
+
+    data.mkdir()
+    if database_url:
+        from conftest import postgres_database
+
+        ctx = postgres_database()
+        database_url = ctx.__enter__()
+    svc = Service(data, env={"WETDEM_LEASE_SECONDS": "600"},
+                  database_url=database_url).start()
+    try:
+        url = database_url or f"sqlite:///{(data / 'wetdem.db').resolve()}"
+        t0 = time.perf_counter()
+        fill_queue(url, args.claim_finished, args.claim_queued)
+        fill = time.perf_counter() - t0
+        busy, idle = [], []
+        with httpx.Client(base_url=svc.url, timeout=60) as c:
+            for k in range(args.claim_samples):
+                t = time.perf_counter()
+                r = c.post("/v1/worker/claim", json={"worker": f"b{k}",
+                                                     "engine": engine.ENGINE_IDENTITY})
+                busy.append(time.perf_counter() - t)
+                assert r.json()["job"] is not None, r.text
+            for k in range(min(50, args.claim_samples)):
+                t = time.perf_counter()
+                r = c.post("/v1/worker/claim", json={"worker": "idle", "engine": "none"})
+                idle.append(time.perf_counter() - t)
+                assert r.json()["job"] is None
+        print(f"[{backend}] claim with {args.claim_finished:,} finished + "
+              f"{args.claim_queued:,} queued jobs (filled in {fill:.1f} s): "
+              f"p50 {1e3 * statistics.median(busy):.1f} ms, p99 "
+              f"{1e3 * percentile(busy, 99):.1f} ms over {len(busy)} claims "
+              f"(target p50 ≤ 10 ms); an idle claim (no job for its engine): "
+              f"p50 {1e3 * statistics.median(idle):.1f} ms")
+    finally:
+        svc.stop()
+        if database_url:
+            ctx.__exit__(None, None, None)
 
 
 def worker_protocol(data, database_url, backend, args):

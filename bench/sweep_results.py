@@ -75,6 +75,7 @@ def populate(url, n_jobs):
     succeeded jobs, inserted through queue.enqueue; returns (sweep id, mean summary KB)."""
     from service import queue
     from service.db import Database
+    from service.sweeps.result_rows import result_rows
 
     rng = np.random.default_rng(1)
     mus = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1]
@@ -104,6 +105,9 @@ def populate(url, n_jobs):
         conn.execute(text("UPDATE jobs SET state = 'succeeded', progress = 1.0, "
                           "summary_json = :s, result_checksum = :c, finished_at = 0 "
                           "WHERE id = :id"), updates)
+        # as a finish writes them: the rows of the results table the tidy routes read
+        for u in updates:
+            queue.store_results(conn, u["id"], result_rows(u["s"]))
     db.dispose()
     return sid, float(np.mean(sizes)) / 1e3
 

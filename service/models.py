@@ -3,9 +3,11 @@ compare the same way in SQLite and PostgreSQL."""
 
 from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer,
                         String, Text, UniqueConstraint, text)
+from sqlalchemy import Column as sa_Column
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 from .contract.states import FINISHED, JobState  # noqa: F401  (the job states, re-exported)
+from .contract.tidy_columns import METRICS
 
 
 class Base(DeclarativeBase):
@@ -254,3 +256,25 @@ class LoginFailure(Base):
     address: Mapped[str] = mapped_column(String(100), primary_key=True)
     window_start: Mapped[float] = mapped_column(Float, index=True)
     failures: Mapped[int] = mapped_column(Integer)
+
+
+class JobResult(Base):
+    """The results table: one typed row per (job, wetting entry of its summary), the
+    tidy columns (service/contract/tidy_columns.py), written when the job's summary is
+    stored (finish, a reused or attached result; migration 0012 backfills) and read by
+    the tidy routes instead of the summaries. int_mask: bit i set when metric i is an
+    integer in the summary, bit len(METRICS) for sigma_v_mpa (so the tidy rows read
+    back exactly as written)."""
+
+    __tablename__ = "job_results"
+    job_id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    k: Mapped[int] = mapped_column(Integer, primary_key=True)   # the entry's index
+    sigma_v_mpa: Mapped[float | None] = mapped_column(Float, nullable=True)
+    int_mask: Mapped[int] = mapped_column(Integer, default=0)
+    converged: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
+    kind: Mapped[str | None] = mapped_column(Text, nullable=True)
+    n_warnings: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+
+for _m in METRICS:   # one float column per metric, in the tidy order
+    JobResult.__table__.append_column(sa_Column(_m, Float, nullable=True))

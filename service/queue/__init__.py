@@ -27,6 +27,7 @@ The statements by role (this package re-exports every public name, so callers us
     events.py     workers' notes in a job's events, bounded and counted
     verify.py     verification of stored stages by another worker; suspect jobs
     sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
+    results_table.py  the results table (one typed row per job and wetting stress)
     reading.py    jobs, events, specs and sweeps as the API and the pages read them
 """
 
@@ -38,6 +39,7 @@ from .lifecycle import (cancel, cancel_sweep, child_ended, delete_sweep, enqueue
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
                       sweep_counts, sweep_result_rows, sweep_results_mark, sweep_summaries)
 from .events import events_dropped, record_worker_events
+from .results_table import copy_results, drop_results, store_results, sweep_table_rows
 from .spec_store import pack_body, spec_of, store_experiments
 from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import (holds_stage_lease, job_force, job_plan_source, lease_stages,
@@ -56,4 +58,5 @@ __all__ = [
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",
     "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "waiting_by_engine",
+    "copy_results", "drop_results", "store_results", "sweep_table_rows",
 ]

@@ -7,6 +7,7 @@ import json
 from sqlalchemy import text
 
 from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now, new_id
+from .results_table import copy_results, drop_results, store_results
 from .reuse import inflight_jobs, reusable_results
 from .spec_store import store_experiments
 
@@ -60,6 +61,8 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
         ":result_checksum, :summary_json, :reused_from, :force)"), rows)
     conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
                       "VALUES (:j, :at, :actor, :event, :detail)"), events)
+    copy_results(conn, [(r["id"], r["reused_from"]) for r in rows
+                        if r["state"] == SUCCEEDED and r["reused_from"]])
     return rows
 
 
@@ -90,7 +93,9 @@ def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, mes
     return r is not None
 
 
-def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now=None):
+def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now=None,
+           results=None):
+    """results: the job's rows of the results table (service/sweeps/result_rows.py)."""
     now = db_now(conn) if now is None else now
     r = conn.execute(text(
         "UPDATE jobs SET state = 'succeeded', progress = 1.0, phase = 'done', "
@@ -101,6 +106,8 @@ def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now
          "id": job_id, "tok": token}).fetchone()
     if r is not None:
         _event(conn, job_id, worker, "succeeded", {"checksum": checksum}, at=now)
+        if results is not None:
+            store_results(conn, job_id, results)
     return r is not None
 
 
@@ -208,6 +215,7 @@ def retry(conn, job_id, actor, engine=ENGINE_VERSION, served=()):
                                 "f": False}).fetchone() is None:
         return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
                                    {"id": job_id}).scalar()
+    drop_results(conn, job_id=job_id)     # its result, if it had one, is cleared
     detail = None
     if pin != row.engine_version:
         detail = {"repinned": {"from": row.engine_version, "to": pin},
@@ -245,6 +253,7 @@ def delete_sweep(conn, sweep_id):
         "AND result_path IS NOT NULL"), {"s": sweep_id}).all()
     conn.execute(text("DELETE FROM job_events WHERE job_id IN "
                       "(SELECT id FROM jobs WHERE sweep_id = :s)"), {"s": sweep_id})
+    drop_results(conn, sweep_id=sweep_id)
     conn.execute(text("DELETE FROM jobs WHERE sweep_id = :s"), {"s": sweep_id})
     conn.execute(text("DELETE FROM sweeps WHERE id = :s"), {"s": sweep_id})
     still = conn.execute(text(

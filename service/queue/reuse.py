@@ -7,6 +7,7 @@ detached and runs on its own (`settle_attached`)."""
 from sqlalchemy import text
 
 from .common import ENGINE_VERSION, SUCCEEDED, _event, _in_chunks, db_now
+from .results_table import copy_results
 from .stages import _LEASE_VALID
 
 
@@ -67,6 +68,7 @@ def settle_attached(conn, actor="service", now=None, ended=None):
                  "s": r.summary_json, "id": r.id}).fetchone()
             if ok is not None:
                 _event(conn, r.id, actor, "reused", {"from": r.reused_from}, at=now)
+                copy_results(conn, [(r.id, r.reused_from)])
                 done.append(r.id)
         else:
             ok = conn.execute(text(

@@ -114,9 +114,9 @@ def router(app, settings):
                       aggregate: str | None = None):
         with db_of(app).read() as conn:
             s = get_sweep_or_404(conn, sweep_id)
-            jobs = queue.list_jobs(conn, sweep=sweep_id, limit=10**9)
+            found = queue.sweep_table_rows(conn, sweep_id)    # the results table
         varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
-        rows = table.sweep_rows(jobs, varied)
+        rows = table.table_sweep_rows(found, varied)
         if aggregate:
             if aggregate not in varied:
                 raise unprocessable([(["query", "aggregate"],

@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue
 from ..queue.wakeups import ClaimWakeups
+from ..sweeps.result_rows import result_rows
 from ..contract import summary_check
 from ..http import idempotency
 from ..http.provenance import check_checkpoint
@@ -320,7 +321,7 @@ def router(app, settings):
 
             def tx(conn):
                 ok = queue.finish(conn, job_id, lease, worker, rel.as_posix(), sha256,
-                                  json.dumps(summary))
+                                  json.dumps(summary), results=result_rows(summary))
                 if ok:
                     os.replace(tmp, dest)  # only the lease holder gets here
                     checkpoint_file(job_id).unlink(missing_ok=True)

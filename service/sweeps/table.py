@@ -3,6 +3,7 @@ every wetting stress; and the aggregate over replicate seeds (mean, std, n, 95 %
 
 import csv
 import io
+import json
 import math
 from collections import OrderedDict
 
@@ -41,6 +42,38 @@ def job_row(job, summary, varied):
 def sweep_rows(jobs, varied):
     """One row per job, in the sweep's own order (seq)."""
     return [job_row(j, j["summary_json"], varied) for j in sorted(jobs, key=lambda j: j["seq"])]
+
+
+def table_sweep_rows(table, varied):
+    """sweep_rows from the results table (queue.sweep_table_rows, with the jobs' error),
+    not the summaries: the same rows."""
+    from ..contract.tidy_columns import METRICS
+
+    out = OrderedDict()
+    for r in table:
+        row = out.get(r.id)
+        if row is None:
+            params = json.loads(r.params) if isinstance(r.params, str) else r.params
+            params = params if isinstance(params, dict) else {}
+            row = out[r.id] = OrderedDict(job_id=r.id, state=r.state, error=r.error)
+            for p in varied:
+                row[p] = params.get(p)
+        if r.k is None or r.sigma_v_mpa is None:
+            continue
+        m, mask = r._mapping, r.int_mask or 0
+
+        def value(k):
+            i = METRICS.index(k)
+            return None if m[k] is None else int(m[k]) if mask >> i & 1 else m[k]
+
+        sigma = int(r.sigma_v_mpa) if mask >> len(METRICS) & 1 else r.sigma_v_mpa
+        tag = f"{sigma:g}MPa"
+        for k in KEYS:
+            row[f"{k}@{tag}"] = value(k)
+        row[f"fractal_B@{tag}"] = None if r.kind == "lubrication" else value("fractal_B")
+        for k in ("a_kn", "b_kn", "c_kn"):
+            row[f"{k}@{tag}"] = value(k)
+    return list(out.values())
 
 
 def aggregate(rows, over, varied):

@@ -14,12 +14,8 @@ from engine.analysis.replicates import aggregate as fold
 
 from ..contract.summary_check import stored
 
-METRICS = ("delta_e", "e_before", "e_after", "vertical_strain", "k0_before", "k0_after",
-           "k0_eq10_after", "sigma_h_before_mpa", "sigma_h_after_mpa", "n_particles_before",
-           "n_particles_after", "n_breakage_events", "fractal_B", "fractal_r2", "a_kn",
-           "b_kn", "c_kn")
-BREAKAGE_ONLY = ("n_breakage_events", "fractal_B", "fractal_r2")
-FLAGS = ("converged", "n_warnings")
+from ..contract.tidy_columns import BREAKAGE_ONLY, FLAGS, METRICS  # noqa: F401
+
 COLUMNS = ("job_id", "state", "sigma_v_mpa") + METRICS + FLAGS  # + varied, after state
 NUMERIC = METRICS + ("n_warnings",)
 REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when varied
@@ -35,13 +31,46 @@ _LUBRICATION_NULL = tuple(METRICS.index(m) + 1 for m in BREAKAGE_ONLY)
 
 
 def read(conn, sweep_id, varied, compression=False):
-    """(lean job rows, tidy rows) of a sweep."""
+    """(lean job rows, tidy rows) of a sweep: from the results table; with compression
+    (the overlay figure's curves), from the summaries."""
     from .. import queue
 
+    if not compression:
+        return from_table(queue.sweep_table_rows(conn, sweep_id), varied)
     lean = queue.sweep_result_rows(conn, sweep_id, PATHS, compression=compression)
     if lean is None:   # a summary the database cannot parse: pick the values here
         lean = lean_rows(queue.sweep_summaries(conn, sweep_id), compression)
     return lean, rows(lean, varied)
+
+
+def from_table(table, varied):
+    """(lean job rows, tidy rows) of results-table rows (queue.sweep_table_rows), the
+    same as rows() gives from the summaries: `vals` of a lean row is True for a stored
+    wetting entry."""
+    names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
+    empty = [None] * (len(PATHS) - 1)
+    texts = {r.id: r.params for r in table if isinstance(r.params, str)}
+    params = {r.id: r.params or {} for r in table if not isinstance(r.params, str)}
+    params.update(zip(texts, _all_json(texts.values())))
+    lean, out, done = [], [], set()
+    ints = list(enumerate(METRICS))    # bit i of int_mask: metric i; the next: sigma
+    for k, r in enumerate(table):
+        lean.append(SimpleNamespace(id=r.id, state=r.state, vals=r.k is not None))
+        pv = params[r.id] if isinstance(params[r.id], dict) else {}
+        head = [r.id, r.state, *(pv.get(p) for p in varied)]
+        if r.k is not None and r.sigma_v_mpa is not None:
+            mask = r.int_mask or 0
+            m = r._mapping
+            lub = r.kind == "lubrication"
+            vals = [None if m[c] is None or lub and c in BREAKAGE_ONLY else
+                    int(m[c]) if mask >> i & 1 else m[c] for i, c in ints]
+            conv = None if r.converged is None else bool(r.converged)
+            sigma = int(r.sigma_v_mpa) if mask >> len(METRICS) & 1 else r.sigma_v_mpa
+            out.append(dict(zip(names, [*head, sigma, *vals, conv, r.n_warnings])))
+            done.add(r.id)
+        elif r.id not in done and (k + 1 == len(table) or table[k + 1].id != r.id):
+            out.append(dict(zip(names, [*head, *empty, None])))
+    return lean, out
 
 
 def _pick(entry, path):
