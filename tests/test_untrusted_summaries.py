@@ -15,9 +15,11 @@ import sqlalchemy as sa
 import engine
 from engine.io import h5gate
 from engine.viz import plots
+from service import queue
 from service.reads import BytesLRU
 from service.settings import Settings
 from service.contract.summary_check import stored
+from service.sweeps.result_rows import result_rows
 from service_harness import tiny_spec
 from untrusted_helpers import claimed_job, client, finish, start_service, stored_files, tampered
 
@@ -130,6 +132,8 @@ def test_no_route_answers_500_for_any_stored_summary(svc, honest):
             conn.execute(sa.text("UPDATE jobs SET summary_json = :s, finished_at = "
                                  "finished_at + :d WHERE id = :id"),
                          {"s": text, "d": 0.001 * (k + 1), "id": a})
+            # and its rows of the results table, as a finish or migration 0012 writes them
+            queue.store_results(conn, a, result_rows(text))
         names = svc.get(f"/v1/sweeps/{sid}/plots")
         assert names.status_code == 200, (text[:60], names.text[:300])
         figures = [f"/v1/sweeps/{sid}/plots/{n}.png" for n in names.json()["plots"]]
