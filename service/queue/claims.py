@@ -26,12 +26,16 @@ _EXPIRED = ("SELECT id, priority, created_at, seq FROM jobs WHERE state = 'runni
 
 
 def _candidates(conn, engine, now, take_expired, lock):
+    """The queued and the expired candidate (each by its index), most urgent first; in
+    one statement."""
     lock = " FOR UPDATE SKIP LOCKED" if lock and conn.dialect.name == "postgresql" else ""
-    args = {"v": engine, "now": now}
-    rows = [conn.execute(text(_QUEUED + _ORDER + lock), args).fetchone()]
-    if take_expired:
-        rows.append(conn.execute(text(_EXPIRED + _ORDER + lock), args).fetchone())
-    rows = [r for r in rows if r is not None]
+    parts = [_QUEUED + _ORDER + lock] + ([_EXPIRED + _ORDER + lock] if take_expired else [])
+    if conn.dialect.name == "postgresql":
+        sql = ("WITH " + ", ".join(f"c{i} AS ({p})" for i, p in enumerate(parts)) + " "
+               + " UNION ALL ".join(f"SELECT * FROM c{i}" for i in range(len(parts))))
+    else:
+        sql = " UNION ALL ".join(f"SELECT * FROM ({p})" for p in parts)
+    rows = conn.execute(text(sql), {"v": engine, "now": now}).fetchall()
     return sorted(rows, key=lambda r: (-r.priority, r.created_at, r.seq, r.id))
 
 
@@ -90,9 +94,11 @@ def waiting_by_engine(conn):
 def claimable(conn, now=None):
     """True if a claim of any engine identity would find a job now (reads only)."""
     now = db_now(conn) if now is None else now
+    # in the claim index's order, so that it is read (not the whole table)
     for sql in ("SELECT 1 FROM jobs WHERE state = 'queued' AND reused_from IS NULL "
                 "AND attempts < max_attempts AND (lease_token IS NULL OR "
-                "lease_expires_at IS NULL OR lease_expires_at < :now) LIMIT 1",
+                "lease_expires_at IS NULL OR lease_expires_at < :now) "
+                "ORDER BY engine_version, priority DESC, created_at, seq, id LIMIT 1",
                 "SELECT 1 FROM jobs WHERE state = 'running' AND lease_expires_at < :now "
                 "AND reused_from IS NULL AND attempts < max_attempts LIMIT 1"):
         if conn.execute(text(sql), {"now": now}).fetchone() is not None:
