@@ -75,6 +75,7 @@ def populate(url, n_jobs):
     succeeded jobs, inserted through queue.enqueue; returns (sweep id, mean summary KB)."""
     from service import queue
     from service.db import Database
+    from service.queue import results_table
     from service.sweeps.result_rows import result_rows
 
     rng = np.random.default_rng(1)
@@ -106,8 +107,12 @@ def populate(url, n_jobs):
                           "summary_json = :s, result_checksum = :c, finished_at = 0 "
                           "WHERE id = :id"), updates)
         # as a finish writes them: the rows of the results table the tidy routes read
-        for u in updates:
-            queue.store_results(conn, u["id"], result_rows(u["s"]))
+        cols = results_table.COLUMNS
+        quoted = ", ".join(f'"{c}"' for c in cols)
+        conn.execute(text(f"INSERT INTO job_results ({quoted}) "
+                          f"VALUES ({', '.join(':' + c for c in cols)})"),
+                     [{**dict.fromkeys(cols), **r, "job_id": u["id"]}
+                      for u in updates for r in result_rows(u["s"])])
     db.dispose()
     return sid, float(np.mean(sizes)) / 1e3
 

@@ -48,27 +48,41 @@ def from_table(table, varied):
     same as rows() gives from the summaries: `vals` of a lean row is True for a stored
     wetting entry."""
     names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
+    nm = len(METRICS)
     empty = [None] * (len(PATHS) - 1)
+    breakage = [METRICS.index(m) for m in BREAKAGE_ONLY]
     texts = {r.id: r.params for r in table if isinstance(r.params, str)}
     params = {r.id: r.params or {} for r in table if not isinstance(r.params, str)}
     params.update(zip(texts, _all_json(texts.values())))
-    lean, out, done = [], [], set()
-    ints = list(enumerate(METRICS))    # bit i of int_mask: metric i; the next: sigma
+    bits = {}    # int_mask → the metrics stored as integers (bit nm: sigma_v_mpa)
+    lean, out, done, head_of = [], [], set(), (None, None)
     for k, r in enumerate(table):
-        lean.append(SimpleNamespace(id=r.id, state=r.state, vals=r.k is not None))
-        pv = params[r.id] if isinstance(params[r.id], dict) else {}
-        head = [r.id, r.state, *(pv.get(p) for p in varied)]
-        if r.k is not None and r.sigma_v_mpa is not None:
-            mask = r.int_mask or 0
-            m = r._mapping
-            lub = r.kind == "lubrication"
-            vals = [None if m[c] is None or lub and c in BREAKAGE_ONLY else
-                    int(m[c]) if mask >> i & 1 else m[c] for i, c in ints]
-            conv = None if r.converged is None else bool(r.converged)
-            sigma = int(r.sigma_v_mpa) if mask >> len(METRICS) & 1 else r.sigma_v_mpa
-            out.append(dict(zip(names, [*head, sigma, *vals, conv, r.n_warnings])))
-            done.add(r.id)
-        elif r.id not in done and (k + 1 == len(table) or table[k + 1].id != r.id):
+        # sweep_table_rows' columns: id, state, params, seq, result_checksum, error,
+        # k, sigma_v_mpa, int_mask, converged, kind, n_warnings, the metrics
+        jid = r[0]
+        lean.append(SimpleNamespace(id=jid, state=r[1], vals=r[6] is not None))
+        if head_of[0] != jid:
+            pv = params[jid] if isinstance(params[jid], dict) else {}
+            head_of = (jid, [jid, r[1], *(pv.get(p) for p in varied)])
+        head = head_of[1]
+        if r[6] is not None and r[7] is not None:
+            vals = list(r[12:12 + nm])
+            mask = r[8] or 0
+            if mask:
+                ints = bits.get(mask)
+                if ints is None:
+                    ints = bits[mask] = [i for i in range(nm) if mask >> i & 1]
+                for i in ints:
+                    if vals[i] is not None:
+                        vals[i] = int(vals[i])
+            if r[10] == "lubrication":
+                for i in breakage:
+                    vals[i] = None
+            sigma = int(r[7]) if mask >> nm & 1 else r[7]
+            conv = None if r[9] is None else bool(r[9])
+            out.append(dict(zip(names, [*head, sigma, *vals, conv, r[11]])))
+            done.add(jid)
+        elif jid not in done and (k + 1 == len(table) or table[k + 1][0] != jid):
             out.append(dict(zip(names, [*head, *empty, None])))
     return lean, out
 
