@@ -9,15 +9,21 @@ checkpoint the child writes is uploaded; the results file goes up with the finis
 claims only jobs of its engine identity (engine.ENGINE_IDENTITY) and logs why it is idle;
 a slot no job needs may recompute a stage another worker stored (worker/verify.py).
 
-Between the child's progress reports it renews the lease; a heartbeat refused (the job
-was cancelled, or the lease lost) ends the child (SIGTERM, then SIGKILL), and once the
-child is gone the supervisor says so (release), which lets a retried job be claimed
-again. SIGTERM to the supervisor ends the children, uploads their last checkpoints and
-releases their jobs, so that another worker resumes them. `burst` drains the queue and
-exits.
+Its loop claims, starts and watches the children; the leases are renewed by a thread of
+their own (worker/heartbeats.py), from the claim until the service has taken the job's
+outcome, and every transfer (checkpoint download and upload, the final call with the
+results file) runs on a transfer thread (worker/transfers.py), so that neither a slow
+upload nor a slow claim delays a heartbeat. A heartbeat refused (the job was cancelled,
+or the lease lost) ends the child (SIGTERM, then SIGKILL), and once the child is gone the
+supervisor says so (release), which lets a retried job be claimed again. How each kind
+of end is told to the service: worker/outcomes.py. SIGTERM to the supervisor ends the children (each writes a checkpoint first,
+worker/child.py), uploads their last checkpoints and releases their jobs, so that
+another worker resumes them. `burst` drains the queue and exits once no queued job and
+no job whose lease is lapsing (a dead worker's, to be requeued) remains.
 
 A service (or database) that does not answer does not end it: every call is retried
-with capped exponential backoff, children keep computing, and a finished child's outcome
+with capped exponential backoff (worker/calls.py; a 429 after its Retry-After),
+children keep computing, and a finished child's outcome
 waits in its slot until the service takes it — or refuses it because the lease was lost
 meanwhile, and then nothing recorded changes.
 """
@@ -27,27 +33,28 @@ import multiprocessing
 import os
 import signal
 import socket
+import threading
 import time
 
 from engine.identity import ENGINE_IDENTITY
 from service.settings import Settings
-from service.client.worker import (Busy, LeaseLost, ServiceDown, UnsafeCheckpoint,
-                                   WorkerClient)
+from service.client.worker import Refused, UnsafeCheckpoint, WorkerClient
 
+from .calls import DOWN, LOST, Caller
 from .child import run_job
+from .heartbeats import Heartbeats
 from .outcomes import Outcomes
 from .slots import Slot, file_signature
 from .stages import HttpStageStore, branch_width
+from .transfers import Transfers
 from .verify import Verifier
 
 log = logging.getLogger("wetdem.worker")
-KILL_GRACE_S = 2.0
-BACKOFF_FIRST_S = 0.25
-BACKOFF_CAP_S = 10.0
+KILL_GRACE_S = 2.0     # a child ended by the supervisor (cancelled, lease lost) ...
+STOP_GRACE_S = 20.0    # ... or stopping with it: time to write its checkpoint
+SHUTDOWN_S = 60.0      # a stopping worker sends what is pending for at most this long
 IDLE_LOG_S = 60.0
 IDLE_POLL_MAX_S = 2.0
-DOWN = object()    # what a call returns when the service did not take it (retried later)
-LOST = object()    # ... when the service said the lease is not the job's any more
 
 
 class Supervisor(Outcomes):
@@ -62,16 +69,17 @@ class Supervisor(Outcomes):
         # without a worker token the service guards its worker routes like the rest (by
         # the API token, if it has one)
         self.client_token = settings.worker_token or settings.api_token
-        # busy_wait_s=0: a 429 is waited out here, between heartbeats, not in the call
+        # the loop's own client (claims, verification); busy_wait_s=0: never blocks on 429
         self.client = WorkerClient(settings.url, self.client_token, self.name, engine,
                                    busy_wait_s=0.0)
         self.lease_seconds = settings.lease_seconds      # until the service says
         self.heartbeat_seconds = settings.heartbeat_seconds
-        self.failures = 0
-        self.retry_at = 0.0
+        self._call = Caller(lambda: self.lease_seconds)  # the loop's backoff
         self.idle_said = (None, 0.0)
         self.idle_poll, self.next_claim = 0.0, 0.0
+        self.lapsing = 0          # the last idle claim's jobs with a lapsing lease
         self.slots: dict[str, Slot] = {}
+        self.lock = threading.Lock()      # over `slots`, read by the heartbeat thread
         self.stopping = False
         self.ctx = multiprocessing.get_context("spawn")
         self.verifier = Verifier(self, DOWN, LOST)
@@ -84,68 +92,50 @@ class Supervisor(Outcomes):
             d.mkdir(parents=True, exist_ok=True)
         log.info("worker %s: %d slots, engine %s, service %s", self.name, self.concurrency,
                  self.engine, self.settings.url)
+        self.heartbeats = Heartbeats(self)
+        self.heartbeats.start()
+        self.transfers = Transfers(self, self.concurrency)
         try:
             while not self.stopping:
                 self._fill_slots()
                 self._tend()
-                # burst: done when nothing runs and a fresh claim finds nothing either
-                if self.burst and not self.slots and not self.verifier.used() and \
-                        self._fill_slots(force=True) == 0:
+                if self.burst and self._drained():
                     break
                 time.sleep(self.poll)
         finally:
             self._shutdown()
 
+    def _drained(self):
+        """Burst: nothing runs here, and a fresh claim finds no job, nor a job whose
+        lease is lapsing (a dead worker's: it is requeued once the lease is out)."""
+        if self.slots or self.verifier.used():
+            return False
+        self.lapsing = None
+        return self._fill_slots(force=True) == 0 and not self.lapsing
+
     def _on_signal(self, signum, _frame):
         self.stopping = True
 
     def _shutdown(self):
-        for slot in self.slots.values():
+        for slot in list(self.slots.values()):
             if slot.final is None and slot.process is not None and slot.process.is_alive():
-                self._end_child(slot, "worker stopping")
-        # send what is pending, for at most a lease: past it, the service requeues the
-        # jobs anyway
-        deadline = time.monotonic() + self.lease_seconds
+                self._end_child(slot, "worker stopping", STOP_GRACE_S)
+        # send what is pending; the heartbeats keep the leases meanwhile
+        deadline = time.monotonic() + max(self.lease_seconds, SHUTDOWN_S)
         while self.slots and time.monotonic() < deadline:
             self._tend()
             time.sleep(0.05 if self.slots else 0)
         for slot in self.slots.values():
-            log.warning("job %s: the service did not take its outcome before the lease "
-                        "ran out; it will requeue the job", slot.job_id)
+            log.warning("job %s: the service did not take its outcome in time; it will "
+                        "requeue the job once its lease runs out", slot.job_id)
+        self.heartbeats.stop()
+        self.transfers.stop()
         self.verifier.stop()
         self.client.close()
 
-    # -- calls to the service, with retries
-    def _call(self, what, fn):
-        """fn() → its answer; DOWN (logged, retried later with backoff) if the service
-        did not answer; LOST if it refused the lease."""
-        if time.monotonic() < self.retry_at:
-            return DOWN
-        try:
-            result = fn()
-        except LeaseLost as exc:
-            log.info("%s: lease lost (%s)", what, exc)
-            result = LOST
-        except Busy as exc:   # not a failure: the service asks to send again later
-            delay = min(exc.retry_after, max(BACKOFF_FIRST_S, self.lease_seconds / 4))
-            self.retry_at = time.monotonic() + delay
-            log.info("%s: the service is busy (%s); again in %.2f s", what, exc, delay)
-            return DOWN
-        except (ServiceDown, OSError) as exc:
-            self.failures += 1
-            # capped at a quarter of the lease: after a restart the service waits one
-            # lease before it takes over expired leases, so a heartbeat gets in first
-            cap = min(BACKOFF_CAP_S, max(BACKOFF_FIRST_S, self.lease_seconds / 4))
-            delay = min(cap, BACKOFF_FIRST_S * 2 ** min(self.failures - 1, 16))
-            self.retry_at = time.monotonic() + delay
-            log.warning("service unavailable during %s (%s); attempt %d, next in %.2f s",
-                        what, str(exc).splitlines()[0][:300] if str(exc) else
-                        type(exc).__name__, self.failures, delay)
-            return DOWN
-        if self.failures:
-            log.warning("service reachable again after %d failed attempts", self.failures)
-            self.failures = 0
-        return result
+    def held_slots(self):
+        with self.lock:
+            return list(self.slots.values())
 
     def _timing(self, answer):
         if isinstance(answer, dict):
@@ -163,13 +153,18 @@ class Supervisor(Outcomes):
             return 0
         while self._used() < self.concurrency and not self.stopping:
             answer = self._call("claim", self.client.claim)
-            if answer is DOWN or answer is LOST:
+            if not isinstance(answer, dict):
                 return None
             self._timing(answer)
             job = answer.get("job")
             if job is None:   # a free slot no job needs: verification work, if any
+                self.lapsing = answer.get("lapsing", 0)
                 claimed += self.verifier.claim(self.concurrency - self._used())
-                self._idle(answer.get("idle") or "no queued job")
+                why = answer.get("idle") or "no queued job"
+                if self.burst and self.lapsing:
+                    why += (f"; waiting for {self.lapsing} job(s) whose lease is lapsing "
+                            f"(a stopped worker's), queued again once it is out")
+                self._idle(why)
                 self.idle_poll = min(IDLE_POLL_MAX_S, max(self.poll, 2 * self.idle_poll))
                 self.next_claim = time.monotonic() + self.idle_poll
                 break
@@ -194,33 +189,17 @@ class Supervisor(Outcomes):
         ckpt = str((self.settings.checkpoints_dir / f"{name}.ckpt").resolve())
         slot = Slot(jid, job["lease_token"], out, ckpt, job["attempts"], job["spec_json"],
                     checkpoint=job.get("checkpoint"),
-                    width=branch_width(job, self.concurrency - self._used() - 1))
+                    width=branch_width(job, self.concurrency - self._used() - 1),
+                    caller=Caller(lambda: self.lease_seconds))
         if not job.get("force"):
             slot.stage_cache = HttpStageStore(self.settings.url, self.client_token, jid,
                                               job["lease_token"])
-        self.slots[jid] = slot
-        self._start(slot)
+        with self.lock:
+            self.slots[jid] = slot
+        self._tend_slot(slot)
 
     def _start(self, slot):
-        """Fetch the service's checkpoint (if any, and not here already), then start the
-        child; called again by _tend while the service cannot be reached."""
-        if slot.checkpoint is not None:
-            got = self._call(f"job {slot.job_id}: checkpoint download",
-                             lambda: self._download_checkpoint(slot))
-            if got is DOWN:
-                return
-            if got is LOST:
-                slot.final = ("drop", lambda: "lease lost before it started")
-                return
-            if isinstance(got, UnsafeCheckpoint):   # set aside: start from the beginning
-                log.warning("job %s: %s", slot.job_id, got)
-                slot.events.append(("checkpoint_unsafe", {"error": str(got)[:2000]}))
-            else:
-                log.info("job %s: resuming from the service's checkpoint (%s bytes, "
-                         "sha256 %s)", slot.job_id, slot.checkpoint["bytes"],
-                         (got or "-")[:16])
-            slot.checkpoint = None
-            slot.sent = file_signature(slot.ckpt_path)
+        """Start the job's child (its checkpoint, if any, is here by now)."""
         try:
             slot.pipe, child_end = self.ctx.Pipe(duplex=False)
             slot.process = self.ctx.Process(
@@ -234,50 +213,98 @@ class Supervisor(Outcomes):
         except OSError as exc:  # no process could be made: give the job back
             log.warning("job %s: cannot start its process: %s", slot.job_id, exc)
             slot.process = None
-            slot.final = ("release", self._give_back(slot, f"cannot start a process: {exc}"))
+            slot.final = self._give_back(slot, f"cannot start a process: {exc}")
             return
-        slot.last_beat = time.monotonic()
         log.info("job %s: started (attempt %d, pid %d, %d slot%s)", slot.job_id,
                  slot.attempts, slot.process.pid, slot.width, "" if slot.width == 1 else "s")
 
-    def _download_checkpoint(self, slot):
+    def _download_checkpoint(self, client, slot):
         try:
-            return self.client.get_checkpoint(
+            return client.get_checkpoint(
                 slot.job_id, slot.token, slot.ckpt_path,
                 max_dataset_bytes=self.settings.max_dataset_bytes,
                 max_total_bytes=self.settings.max_upload_bytes)
         except UnsafeCheckpoint as exc:
             return exc
 
-    # -- tending the children
+    # -- tending the jobs
     def _tend(self):
         self.verifier.tend()
         for slot in list(self.slots.values()):
-            if slot.final is None and slot.process is None:
-                if self.stopping:
-                    slot.final = ("release", self._give_back(slot, "worker stopping"))
-                else:
-                    self._start(slot)
-                    if slot.process is None:
-                        continue
-            if slot.final is None:
-                self._drain(slot)
-                if slot.process.is_alive():
-                    self._watch(slot)
-                    continue
-                slot.process.join()
-                self._drain(slot)
-                slot.final = self._outcome(slot)
-            what, fn = slot.final
-            said = self._call(f"job {slot.job_id}: {what}", fn)
-            if said is DOWN:
-                continue
-            if said is LOST:
-                said = f"{what} refused: the job is not ours any more; nothing changed"
-            log.info("job %s: %s", slot.job_id, said)
-            for path in (slot.out_path, slot.ckpt_path):
-                if os.path.exists(path):
-                    os.remove(path)
+            self._tend_slot(slot)
+
+    def _tend_slot(self, slot):
+        done = self.transfers.done(slot)
+        if done is not None and self._transferred(slot, *done):
+            return                                  # the service took its outcome
+        if slot.final is None and slot.process is None:   # not started yet
+            if self.stopping or slot.lost:
+                slot.final = self._give_back(slot, "worker stopping") if not slot.lost \
+                    else ("drop", lambda client: "lease lost before it started")
+            elif slot.checkpoint is not None:
+                self.transfers.start(slot, "checkpoint download",
+                                     lambda client: self._download_checkpoint(client, slot))
+                return
+            else:
+                self._start(slot)
+        if slot.final is None:
+            self._drain(slot)
+            if slot.process.is_alive():
+                self._watch(slot)
+                return
+            slot.process.join()
+            self._drain(slot)
+            slot.final = self._outcome(slot)
+        self.transfers.start(slot, *slot.final)
+
+    def _transferred(self, slot, what, answer):
+        """A transfer's answer; True once the job is off this worker."""
+        if answer is DOWN:
+            return False
+        if what == "checkpoint download":
+            return self._downloaded(slot, answer)
+        if what == "checkpoint upload":
+            if answer is LOST:
+                slot.lost = True
+            elif isinstance(answer, Refused):   # not sent again; the next one may pass
+                slot.sent = file_signature(slot.ckpt_path)
+            else:
+                slot.sent = answer
+                log.info("job %s: checkpoint uploaded (%d bytes)", slot.job_id, answer[1])
+            return False
+        if isinstance(answer, Refused):
+            slot.final = self._refused(slot, what, answer)
+            if slot.final is not None:
+                return False
+            answer = f"{what} refused by the service: {answer}"
+        elif answer is LOST:
+            answer = f"{what} refused: the job is not ours any more; nothing changed"
+        log.info("job %s: %s", slot.job_id, answer)
+        self._forget(slot)
+        return True
+
+    def _downloaded(self, slot, got):
+        if got is LOST or isinstance(got, Refused):
+            slot.lost = True
+            return False
+        if isinstance(got, UnsafeCheckpoint):   # set aside: start from the beginning
+            log.warning("job %s: %s", slot.job_id, got)
+            slot.events.append(("checkpoint_unsafe", {"error": str(got)[:2000]}))
+        else:
+            log.info("job %s: resuming from the service's checkpoint (%s bytes, sha256 "
+                     "%s)", slot.job_id, slot.checkpoint["bytes"], (got or "-")[:16])
+        slot.checkpoint = None
+        slot.sent = file_signature(slot.ckpt_path)
+        return False
+
+    def _forget(self, slot):
+        slot.held = False
+        with slot.lock:          # no heartbeat of it in flight past this point
+            pass
+        for path in (slot.out_path, slot.ckpt_path):
+            if os.path.exists(path):
+                os.remove(path)
+        with self.lock:
             del self.slots[slot.job_id]
 
     def _drain(self, slot):
@@ -294,53 +321,29 @@ class Supervisor(Outcomes):
             pass
 
     def _watch(self, slot):
-        if time.monotonic() - slot.last_beat >= self.heartbeat_seconds:
-            if self._beat(slot) is LOST:
-                return
-        if file_signature(slot.ckpt_path) not in (None, slot.sent):
-            self._upload_checkpoint(slot)
-
-    def _beat(self, slot):
-        t0 = time.monotonic()
-        pending = list(slot.events)
-        ok = self._call(f"job {slot.job_id}: heartbeat", lambda: self.client.heartbeat(
-            slot.job_id, slot.token, slot.progress, slot.phase, slot.message, pending))
-        if ok is DOWN:
-            return ok
-        slot.last_beat = t0
-        if ok is LOST:
-            log.info("job %s: lease lost, cancelled or failed; ending its child", slot.job_id)
+        if slot.kill_at is not None and time.monotonic() >= slot.kill_at:
+            slot.process.kill()
+            slot.kill_at = None
+        if slot.lost and slot.ending is None:
+            log.info("job %s: lease lost, cancelled or failed; ending its child",
+                     slot.job_id)
             self._end_child(slot, "lease lost")
-            return ok
-        del slot.events[:len(pending)]
-        self._timing(ok)
-        return ok
-
-    def _upload_checkpoint(self, slot):
         sig = file_signature(slot.ckpt_path)
-        if sig is None or sig == slot.sent:
-            return True
-        up = self._call(f"job {slot.job_id}: checkpoint upload",
-                        lambda: self.client.put_checkpoint(slot.job_id, slot.token,
-                                                           slot.ckpt_path))
-        if up is DOWN:
-            return False
-        if up is LOST:
-            if slot.final is None and slot.process is not None:
-                self._end_child(slot, "lease lost")
-            return True
-        slot.sent = sig
-        log.info("job %s: checkpoint uploaded (%d bytes)", slot.job_id, sig[1])
-        return True
+        if slot.ending is None and sig not in (None, slot.sent):
+            self.transfers.start(slot, "checkpoint upload",
+                                 lambda client: self._upload(client, slot, sig))
 
-    def _end_child(self, slot, why):
+    @staticmethod
+    def _upload(client, slot, sig):
+        client.put_checkpoint(slot.job_id, slot.token, slot.ckpt_path)
+        return sig
+
+    def _end_child(self, slot, why, grace=KILL_GRACE_S):
+        """SIGTERM now (the child checkpoints and exits), SIGKILL after `grace`."""
         slot.ending = why
         if slot.process.is_alive():
             slot.process.terminate()
-            slot.process.join(KILL_GRACE_S)
-            if slot.process.is_alive():
-                slot.process.kill()
-                slot.process.join()
+            slot.kill_at = time.monotonic() + grace
 
     def _used(self):   # slots: jobs with their parallel branches, verifications
         return sum(slot.width for slot in self.slots.values()) + self.verifier.used()

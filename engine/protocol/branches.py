@@ -6,7 +6,8 @@ reference chain (starting from the specimen). A chain of stages left to compute 
 as soon as its input state exists, in a process of its own, up to `workers` at once;
 each finished stage's output comes back to this process, which stores it (cache,
 checkpoint) and starts the chains waiting for it. The outputs are merged in plan order,
-so the results are bitwise those of the serial run.
+so the results are bitwise those of the serial run. A stop asked for (stopping.py, a
+SIGTERM) ends the branches, each writing its checkpoint at its next check first.
 """
 
 import ctypes
@@ -16,6 +17,8 @@ import signal
 import time
 import traceback
 from multiprocessing.connection import wait
+
+from .stopping import request_stop, stop_reason
 
 PROGRESS_EVERY_S = 0.25
 KILL_GRACE_S = 2.0
@@ -49,10 +52,13 @@ def _die_with_parent(parent_pid):
 
 def _branch_main(spec_json, seg, parent_out, checkpoints, resume, conn, parent_pid,
                  snapshot_dir=None):
+    # SIGTERM (a wall-time stop to the process group): checkpoint at the next check
+    signal.signal(signal.SIGTERM, lambda *_: request_stop("the branch got SIGTERM"))
     _die_with_parent(parent_pid)
     from ..io.spec import load_spec
     from .compiling import kernels_compiled, warm_up
     from .stage_runner import compute_stage
+    from .stages import Interrupted
 
     last = [0.0]
 
@@ -77,6 +83,8 @@ def _branch_main(spec_json, seg, parent_out, checkpoints, resume, conn, parent_p
                                 snapshot_dir=snapshot_dir)
             conn.send(("stage", k, out))
         conn.send(("end",))
+    except Interrupted as exc:
+        conn.send(("interrupted", str(exc)))
     except BaseException as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
         raise SystemExit(1)
@@ -117,6 +125,16 @@ def _ready_part(run, tracker, pending, seg):
     return seg[:cut]
 
 
+def _stop_if_asked():
+    """A stop asked for (stopping.py): the finished stages are in the checkpoint, each
+    branch's position in its own; stop the run."""
+    why = stop_reason()
+    if why is not None:
+        from .stages import Interrupted
+
+        raise Interrupted(why)
+
+
 def run_parallel(run, tracker, workers):
     """Compute every stage left with up to `workers` branch processes."""
     mp = multiprocessing.get_context("spawn")
@@ -124,6 +142,7 @@ def run_parallel(run, tracker, workers):
     running = {}   # connection -> (process, segment)
     try:
         while pending or running:
+            _stop_if_asked()
             for seg in list(pending):
                 if len(running) >= workers:
                     break
@@ -155,6 +174,7 @@ def run_parallel(run, tracker, workers):
                 except (EOFError, OSError):
                     proc.join()
                     del running[conn]
+                    _stop_if_asked()     # a SIGTERM to the group ended it
                     raise RuntimeError(f"the branch process of {run.stages[seg[0]][2]!r} "
                                        f"died with exit code {proc.exitcode}") from None
                 if msg[0] == "progress":
@@ -164,6 +184,11 @@ def run_parallel(run, tracker, workers):
                 elif msg[0] == "end":
                     proc.join()
                     del running[conn]
+                elif msg[0] == "interrupted":
+                    proc.join()
+                    del running[conn]
+                    request_stop(msg[1])
+                    _stop_if_asked()
                 else:
                     proc.join()
                     del running[conn]

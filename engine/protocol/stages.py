@@ -29,6 +29,7 @@ from ..physics.equilibrium import (NonFiniteState, check_finite, inertial_number
 from ..physics.material import Material, Servo
 from ..physics.specimen import dense_packing, load_csv, spatial_sort
 from ..io.state_io import scene_from_dict, scene_to_dict
+from .stopping import stop_reason
 
 MPA = 1e6
 MM = 1e-3
@@ -44,7 +45,6 @@ MAX_BREAKAGE_ROUNDS = 100_000
 
 class Interrupted(Exception):
     """Raised by a progress callback to stop a run; its checkpoint stays resumable."""
-
 
 # ---------------------------------------------------------------- plan and parameters
 
@@ -184,15 +184,19 @@ class Context:
 
     # -- checkpoints
     def maybe_checkpoint(self, force=False):
-        if self.checkpoint_path is None:
-            return
+        """Save a checkpoint if due, forced, or a stop is asked (stopping.py)."""
+        stop = stop_reason()
         now = time.perf_counter()
-        if force or now - self._last_checkpoint >= self.spec.numerics.checkpoint_every_s:
+        if self.checkpoint_path is not None and (
+                force or stop is not None or
+                now - self._last_checkpoint >= self.spec.numerics.checkpoint_every_s):
             from ..io.state_io import save_atomic
 
             snapshots.flush(self)  # what the checkpoint counts is on disk first
             save_atomic(self.checkpoint_path, self.to_tree())
             self._last_checkpoint = time.perf_counter()
+        if stop is not None:
+            raise Interrupted(stop)
 
     def to_tree(self):
         from ..io.spec import canonical_json

@@ -2,7 +2,8 @@
 
 A worker needs only the service's URL and WETDEM_WORKER_TOKEN. Every call returns the
 decoded answer or raises `LeaseLost` (409, or 404: the job is not this lease's any more;
-stop working on it) or `ServiceDown` (no answer, a 5xx, any other refusal: log it and
+stop working on it), `Refused` (413 or 422: the request itself is refused, sending it
+again cannot help) or `ServiceDown` (no answer, a 5xx, any other refusal: log it and
 try again later). A 429 (too many uploads at once) is waited out as its Retry-After
 says, for up to `busy_wait_s` in all, then raised as `Busy` (a ServiceDown that says
 when to send again). Files are streamed from and to disk with their SHA-256; a
@@ -31,6 +32,15 @@ class LeaseLost(Exception):
 
 class ServiceDown(Exception):
     """No usable answer now; try again later."""
+
+
+class Refused(ServiceDown):
+    """413 or 422: the service refuses the request itself (too large, or its body or
+    file breaks the contract); the same request will be refused again."""
+
+    def __init__(self, message, status):
+        super().__init__(message)
+        self.status = status
 
 
 class Busy(ServiceDown):
@@ -144,6 +154,8 @@ class WorkerClient:
             detail = resp.text[:300]
         if fenced and resp.status_code in (404, 409):
             raise LeaseLost(str(detail))
+        if resp.status_code in (413, 422):
+            raise Refused(f"HTTP {resp.status_code}: {detail}", resp.status_code)
         if resp.status_code == 429:
             raise Busy(f"HTTP 429: {detail}", retry_after(resp))
         raise ServiceDown(f"HTTP {resp.status_code}: {detail}")
@@ -228,9 +240,14 @@ class WorkerClient:
                          "content-type": "application/octet-stream"},
                 body=lambda: _blocks(_rewound(f), head))
 
-    def fail(self, job_id, token, error):
-        return self._json("POST", f"/v1/worker/jobs/{job_id}/fail", token,
-                          json={"worker": self.worker, "error": error[-100_000:]})
+    def fail(self, job_id, token, error, retry=False):
+        """retry: the failure is not the job's (its process was killed): queue it again,
+        the attempt counted, while attempts remain. Answers {"state": "failed" |
+        "queued"}."""
+        body = {"worker": self.worker, "error": error[-100_000:]}
+        if retry:
+            body["retry"] = True
+        return self._json("POST", f"/v1/worker/jobs/{job_id}/fail", token, json=body)
 
     def release(self, job_id, token, reason):
         return self._json("POST", f"/v1/worker/jobs/{job_id}/release", token,

@@ -25,7 +25,8 @@ The statements by role (this package re-exports every public name, so callers us
     spec_store.py how specs are stored and read back (a particles_csv text once)
     events.py     workers' notes in a job's events, bounded and counted
     verify.py     verification of stored stages by another worker; suspect jobs
-    sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
+    sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime,
+                  lapsing)
     reading.py    jobs, events, specs and sweeps as the API and the pages read them
 """
 
@@ -42,14 +43,15 @@ from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import (holds_stage_lease, job_force, job_plan_source, lease_stages,
                      offer_stage, record_stage_use, stage_entry, stage_leases,
                      store_stage_entry)
-from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seconds
+from .sweeper import (fail_overtime, lapsing, overtime_jobs, requeue_expired,
+                      running_seconds)
 
 __all__ = [
     "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
     "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
     "db_now", "delete_sweep", "enqueue", "fail", "fail_overtime", "finish", "get_job",
     "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
-    "job_plan_source", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",
+    "job_plan_source", "lapsing", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",

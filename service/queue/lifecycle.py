@@ -146,10 +146,24 @@ def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now
     return r is not None
 
 
-def fail(conn, job_id, token, worker, error, now=None):
+def fail(conn, job_id, token, worker, error, now=None, retry=False):
     """The engine raised: the job fails with that error (a deterministic failure is not
-    retried; use retry after fixing the cause)."""
+    retried; use retry after fixing the cause). retry: the failure is not the job's (its
+    process was killed by a signal): it is queued again, the attempt counted, with the
+    reason as its message and in a `requeued` event, or fails once its attempts are used
+    up. Returns the job's state now ("failed" or "queued"), None if the lease is lost."""
     now = db_now(conn) if now is None else now
+    if retry:
+        r = conn.execute(text(
+            "UPDATE jobs SET state = 'queued', message = :err, lease_owner = NULL, "
+            "lease_token = NULL, lease_expires_at = NULL "
+            "WHERE id = :id AND lease_token = :tok AND state = 'running' "
+            "AND attempts < max_attempts RETURNING attempts"),
+            {"err": error[:2000], "id": job_id, "tok": token}).fetchone()
+        if r is not None:
+            _event(conn, job_id, worker, "requeued", {"reason": error[-2000:],
+                                                      "attempt": r.attempts}, at=now)
+            return "queued"
     r = conn.execute(text(
         "UPDATE jobs SET state = 'failed', error = :err, finished_at = :now, "
         "lease_token = NULL, lease_expires_at = NULL "
@@ -157,7 +171,7 @@ def fail(conn, job_id, token, worker, error, now=None):
         {"err": error, "now": now, "id": job_id, "tok": token}).fetchone()
     if r is not None:
         _event(conn, job_id, worker, "failed", {"error": error[-2000:]}, at=now)
-    return r is not None
+    return "failed" if r is not None else None
 
 
 def release(conn, job_id, token, worker, reason="worker stopping"):

@@ -35,6 +35,18 @@ def running_seconds(conn, job_id, now=None):
     return total + (0.0 if since is None else max(0.0, now - since))
 
 
+def lapsing(conn, engine, stale_seconds, now=None):
+    """Running jobs of this engine identity whose lease is lapsing — expired, or not
+    renewed for `stale_seconds` (their worker stopped heartbeating) — and that will be
+    queued again once it is out (attempts left): what a burst worker waits for (reads
+    only)."""
+    now = db_now(conn) if now is None else now
+    return conn.execute(text(
+        "SELECT COUNT(*) FROM jobs WHERE state = 'running' AND engine_version = :v "
+        "AND attempts < max_attempts AND (lease_expires_at < :now OR heartbeat_at < :cut)"),
+        {"v": engine, "now": now, "cut": now - stale_seconds}).scalar()
+
+
 def overtime_jobs(conn, wall_seconds, now=None, beat_slack=None):
     """(id, running seconds) of the running jobs past wall_seconds (reads only). With
     beat_slack, an open claim counts only until beat_slack after its last heartbeat (a

@@ -68,6 +68,8 @@ class FailIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     worker: str = Field("worker", min_length=1, max_length=200)
     error: str = Field(..., max_length=100_000)
+    # the failure is not the job's (its process was killed by a signal): queue it again
+    retry: bool = False
 
 
 class ReleaseIn(BaseModel):
@@ -166,7 +168,9 @@ def router(app, settings):
     @r.post("/claim")
     def claim(body: ClaimIn):
         """The most urgent job of the worker's engine identity, with a fresh lease;
-        {"job": null, "idle": why} when there is none."""
+        {"job": null, "idle": why, "lapsing": n} when there is none (n: running jobs of
+        its engine whose lease is lapsing, queued again once it is out — a burst worker
+        waits for them)."""
         take_expired = time.monotonic() >= getattr(app.state, "grace_until", 0.0)
 
         def tx(conn):
@@ -200,7 +204,9 @@ def router(app, settings):
             else:
                 idle = "no queued job"
             app.state.workers.heard(body.worker, body.engine, idle)
-            return {"job": None, "idle": idle, **timing}
+            with db_of(app).read() as conn:
+                lapsing = queue.lapsing(conn, body.engine, 3 * settings.heartbeat_seconds)
+            return {"job": None, "idle": idle, "lapsing": lapsing, **timing}
         app.state.workers.heard(body.worker, body.engine)
         return {"job": job, **timing}
 
@@ -301,16 +307,20 @@ def router(app, settings):
 
     @r.post("/jobs/{job_id}/fail")
     def fail(job_id: str, body: FailIn, lease: str = Header(..., alias=LEASE_HEADER)):
-        """The engine raised: the job fails with that error."""
+        """The engine raised: the job fails with that error. With `"retry": true` (its
+        process was killed by a signal) it is queued again, the attempt counted and the
+        error its message, while attempts remain; the answer says which."""
         def tx(conn):
-            ok = queue.fail(conn, job_id, lease, body.worker, body.error)
+            state = queue.fail(conn, job_id, lease, body.worker, body.error,
+                               retry=body.retry)
             queue.child_ended(conn, job_id, lease, body.worker, "failed")
             queue.settle_attached(conn, actor=body.worker)
-            return ok
+            return state
 
-        if not write(tx):
+        state = write(tx)
+        if not state:
             raise lease_lost(job_id)
-        return {"state": "failed"}
+        return {"state": state}
 
     @r.post("/jobs/{job_id}/release")
     def release(job_id: str, body: ReleaseIn, lease: str = Header(..., alias=LEASE_HEADER)):
