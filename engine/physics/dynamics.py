@@ -1,5 +1,6 @@
 """The scripting API: advance a scene in time and read its contacts, wall loads, energy."""
 
+import contextlib
 import math
 
 import numpy as np
@@ -9,6 +10,7 @@ from .kernels.forces import elastic_energy
 from .kernels.stepper import compute_forces, rebuild, run_steps
 from .material import Material, Servo
 from .scene import ContactState, Scene, validate
+from . import threads as thr
 
 DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), physics.md §3
 MAX_DT_FACTOR = 0.5       # an explicit Δt above 0.5·√(m_min/kn) is unstable
@@ -147,7 +149,7 @@ def _prepare(scene, material):
 
 
 def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
-            rebuild_every=0):
+            rebuild_every=0, *, threads=None):
     """Advance `scene` in place by `steps` steps and return it.
 
     dt [s]: None picks safe_dt(); above 0.5·√(m_min/kn) raises ValueError.
@@ -158,6 +160,7 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     """
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    threads = thr.count(threads)
     if servo is not None and not isinstance(servo, Servo):
         raise TypeError(f"servo must be an engine.Servo, got {type(servo).__name__}")
     if servo is not None and scene.box is None:
@@ -174,21 +177,26 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
         vmax = servo.max_speed if servo.max_speed is not None else \
             1e-3 * float(scene.r.min()) / dt
     done = 0
-    while done < steps:
-        k, code = run_steps(
-            steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r,
-            mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy, scene.torque, st.row_start, st.pair_i,
-            st.pair_j, st.pair_ft, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp, st.wc_p,
-            st.wc_w, st.wall_ft, box, st.box_build, st.x_build, st.y_build, st.wall_fn,
-            st.wall_nc, st.counters, st.energy, material.kn, material.kt,
-            material.friction, material.wall_friction, 0.0, -material.gravity,
-            material.damping, dt, st.skin, servo_on, target, gain, vmax, track_energy,
-            rebuild_every)
-        done += k
-        if code != OK:  # a rebuild ran out of room mid-step: grow, finish that step
-            _rebuild(scene, st)
-            _forces(scene, material, st, dt, clear=False)
-            done += 1
+    with thr.numba_threads(threads) if threads > 1 else contextlib.nullcontext():
+        while done < steps:
+            args = (steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega,
+                    scene.r, mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy,
+                    scene.torque, st.row_start, st.pair_i, st.pair_j, st.pair_ft,
+                    st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp, st.wc_p, st.wc_w,
+                    st.wall_ft, box, st.box_build, st.x_build, st.y_build, st.wall_fn,
+                    st.wall_nc, st.counters, st.energy, material.kn, material.kt,
+                    material.friction, material.wall_friction, 0.0, -material.gravity,
+                    material.damping, dt, st.skin, servo_on, target, gain, vmax,
+                    track_energy, rebuild_every)
+            if threads > 1:
+                k, code = thr.run_steps(threads, st, args)
+            else:
+                k, code = run_steps(*args)
+            done += k
+            if code != OK:  # a rebuild ran out of room mid-step: grow, finish that step
+                _rebuild(scene, st)
+                _forces(scene, material, st, dt, clear=False)
+                done += 1
     scene.t += steps * dt
     scene.steps += steps
     st.dt = dt
