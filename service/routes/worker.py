@@ -75,6 +75,8 @@ class FailIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     worker: str = Field("worker", min_length=1, max_length=200)
     error: str = Field(..., max_length=100_000)
+    # the failure is not the job's (its process was killed by a signal): queue it again
+    retry: bool = False
 
 
 class ReleaseIn(BaseModel):
@@ -215,11 +217,17 @@ def router(app, settings):
                 f"code and constraints.txt; `wetdem retry` re-pins a queued job to "
                 f"the service's engine, {queue.ENGINE_VERSION})")
 
+    def lapsing_of(engine):
+        with db_of(app).read() as conn:
+            return queue.lapsing(conn, engine, 3 * settings.heartbeat_seconds)
+
     @r.post("/claim")
     async def claim(body: ClaimIn, request: Request,
                     key: str | None = Header(None, alias=idempotency.HEADER)):
         """The most urgent job of the worker's engine identity, with a fresh lease;
-        {"job": null, "idle": why} when there is none. With "wait_s", a long-poll: waits
+        {"job": null, "idle": why, "lapsing": n} when there is none (n: running jobs of its
+        engine whose lease is lapsing, queued again once it is out — a burst worker waits
+        for them). With "wait_s", a long-poll: waits
         up to that long (at most WETDEM_MAX_CLAIM_WAIT_S) for a job, holding no thread.
         With an Idempotency-Key, a repeated claim (its answer was lost) gets the same
         job and lease again."""
@@ -235,7 +243,8 @@ def router(app, settings):
         if job is None:
             idle = await run_in_threadpool(idle_reason, body.engine)
             app.state.workers.heard(body.worker, body.engine, idle)
-            return {"job": None, "idle": idle, **timing}
+            lapsing = await run_in_threadpool(lapsing_of, body.engine)
+            return {"job": None, "idle": idle, "lapsing": lapsing, **timing}
         app.state.workers.heard(body.worker, body.engine)
         return {"job": job, **timing}
 
@@ -344,16 +353,20 @@ def router(app, settings):
 
     @r.post("/jobs/{job_id}/fail")
     def fail(job_id: str, body: FailIn, lease: str = Header(..., alias=LEASE_HEADER)):
-        """The engine raised: the job fails with that error."""
+        """The engine raised: the job fails with that error. With `"retry": true` (its
+        process was killed by a signal) it is queued again, the attempt counted and the
+        error its message, while attempts remain; the answer says which."""
         def tx(conn):
-            ok = queue.fail(conn, job_id, lease, body.worker, body.error)
+            state = queue.fail(conn, job_id, lease, body.worker, body.error,
+                               retry=body.retry)
             queue.child_ended(conn, job_id, lease, body.worker, "failed")
             queue.settle_attached(conn, actor=body.worker, ended=job_id)
-            return ok
+            return state
 
-        if not write(tx):
+        state = write(tx)
+        if not state:
             raise lease_lost(job_id)
-        return {"state": "failed"}
+        return {"state": state}
 
     @r.post("/jobs/{job_id}/release")
     def release(job_id: str, body: ReleaseIn, lease: str = Header(..., alias=LEASE_HEADER)):
