@@ -89,3 +89,10 @@ def module_database_url(request):
     else:
         with postgres_database() as url:
             yield url
+
+
+def pytest_report_header(config):
+    from service_harness import TIMEOUT_SCALE
+
+    return (f"deadlines x{TIMEOUT_SCALE:.1f} (WETDEM_TEST_TIMEOUT_SCALE, else 2 x the load "
+            f"per core)")

@@ -1,5 +1,11 @@
 """Real components for the integration tests: a uvicorn server on 127.0.0.1 with a
-temporary data directory, and real worker processes, each a subprocess."""
+temporary data directory, and real worker processes, each a subprocess.
+
+Deadlines scale with the machine: every start-up and wait deadline of the suite is
+`scaled(seconds)`, seconds as on a quiet core times TIMEOUT_SCALE — the environment's
+WETDEM_TEST_TIMEOUT_SCALE if set, else 2 × the load per core (the 1-minute load average
+over the cores; at least 1), so a suite run under `nice` on a busy machine waits longer
+instead of failing."""
 
 import os
 import signal
@@ -12,6 +18,37 @@ from pathlib import Path
 import httpx
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _timeout_scale():
+    given = os.environ.get("WETDEM_TEST_TIMEOUT_SCALE")
+    if given:
+        return max(float(given), 0.1)
+    try:
+        load = os.getloadavg()[0] / (os.cpu_count() or 1)
+    except OSError:
+        load = 1.0
+    return 2.0 * max(load, 1.0)
+
+
+TIMEOUT_SCALE = _timeout_scale()
+
+
+def scaled(seconds):
+    """A deadline in seconds (as on a quiet core) for this machine."""
+    return seconds * TIMEOUT_SCALE
+
+
+def wait_for(cond, timeout, what, poll=0.05):
+    """Wait until cond() is truthy (returned), at most scaled(timeout) s, else fail with
+    `what`."""
+    deadline = time.monotonic() + scaled(timeout)
+    while True:
+        got = cond()
+        if got:
+            return got
+        assert time.monotonic() < deadline, what
+        time.sleep(poll)
 
 
 def free_port():
@@ -57,7 +94,7 @@ class Service:
             self.env["WETDEM_DATABASE_URL"] = database_url
         self.server = None
         self.workers = []
-        self.client = httpx.Client(base_url=self.url, timeout=30.0)
+        self.client = httpx.Client(base_url=self.url, timeout=scaled(30.0))
 
     def start(self):
         self.log = open(self.data_dir / f"server-{time.time():.0f}.log", "ab")
@@ -68,8 +105,8 @@ class Service:
              "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning",
              "--no-proxy-headers"],
             cwd=ROOT, env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
-        deadline = time.time() + 30
-        while time.time() < deadline:
+        deadline = time.monotonic() + scaled(30)
+        while time.monotonic() < deadline:
             try:
                 if self.client.get("/healthz").status_code == 200:
                     return self
@@ -137,22 +174,24 @@ class Service:
         return self.client.get(path, **kw)
 
     def wait_job(self, job_id, timeout=120, states=("succeeded", "failed", "cancelled")):
-        deadline = time.time() + timeout
-        while time.time() < deadline:
+        timeout = scaled(timeout)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
             job = self.get(f"/v1/jobs/{job_id}").json()
             if job["state"] in states:
                 return job
             time.sleep(0.2)
-        raise TimeoutError(f"job {job_id} still {job['state']} after {timeout} s")
+        raise TimeoutError(f"job {job_id} still {job['state']} after {timeout:.0f} s")
 
     def wait_sweep(self, sweep_id, timeout=300):
-        deadline = time.time() + timeout
-        while time.time() < deadline:
+        timeout = scaled(timeout)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
             s = self.get(f"/v1/sweeps/{sweep_id}").json()
             if s["state"] in ("succeeded", "failed", "cancelled"):
                 return s
             time.sleep(0.3)
-        raise TimeoutError(f"sweep {sweep_id} still {s['state']} after {timeout} s")
+        raise TimeoutError(f"sweep {sweep_id} still {s['state']} after {timeout:.0f} s")
 
 
 def children_of(pid):

@@ -13,6 +13,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from service_harness import scaled
+
 ROOT = Path(__file__).resolve().parent.parent
 
 TINY = {"specimen": {"radii_mm": [3, 2], "fractions": [1, 1], "count": 30, "width_mm": 30,
@@ -86,7 +88,7 @@ def service(tmp_path_factory, module_database_url):
             [sys.executable, "-m", "service.cli", "worker", "--concurrency", "1"],
             cwd=ROOT, env=worker_env, stdout=open(logs / "worker.log", "wb"),
             stderr=subprocess.STDOUT))
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + scaled(30)
         while True:
             try:
                 if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
@@ -104,11 +106,19 @@ def service(tmp_path_factory, module_database_url):
 
 
 def wetdem(service, *args, url=True, timeout=60):
+    """The CLI as a process; `timeout` and a `wait --timeout S` scaled to this machine."""
+    args = list(args)
+    waits = 0.0
+    if args[0] == "wait" and "--timeout" in args:
+        k = args.index("--timeout") + 1
+        if float(args[k]) >= 1:        # sub-second ones test the timeout itself
+            args[k] = f"{scaled(float(args[k])):.0f}"
+        waits = float(args[k])
     cmd = [sys.executable, "-m", "service.cli", *args]
     if url:
         cmd += ["--url", service["url"]]
     return subprocess.run(cmd, cwd=ROOT, env=service["env"], capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=scaled(timeout) + waits)
 
 
 @pytest.fixture(scope="module")
@@ -260,7 +270,7 @@ def test_a_wrong_url_is_a_readable_error(service):
     assert "Traceback" not in p.stderr
     env = dict(service["env"], WETDEM_URL=f"http://127.0.0.1:{port}")
     p = subprocess.run([sys.executable, "-m", "service.cli", "show", "j1"], cwd=ROOT,
-                       env=env, capture_output=True, text=True, timeout=30)
+                       env=env, capture_output=True, text=True, timeout=scaled(30))
     assert p.returncode == 3 and str(port) in p.stderr
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import engine
 from engine.protocol.stages import Interrupted
-from service_harness import medium_spec, tiny_spec
+from service_harness import medium_spec, tiny_spec, wait_for
 
 
 def interrupted_checkpoint(spec, path, tmp_path):
@@ -146,13 +146,6 @@ def service(tmp_path):
     svc = new_service(tmp_path / "data").start()
     yield svc
     svc.stop()
-
-
-def wait_for(cond, timeout, what):
-    deadline = time.time() + timeout
-    while not cond():
-        assert time.time() < deadline, what
-        time.sleep(0.05)
 
 
 def events_of(service, jid):
@@ -334,5 +327,8 @@ def test_job_processes_run_niced(service):
     def nice(pid):
         return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
 
-    wait_for(lambda: nice(child) == nice(worker.pid) + 10, 10, "the child is not niced")
+    # ten steps nicer than its worker, capped at 19 (a suite run under `nice` has the
+    # worker at its own niceness already)
+    wait_for(lambda: nice(child) == min(nice(worker.pid) + 10, 19), 10,
+             "the child is not niced")
     service.post(f"/v1/jobs/{jid}/cancel")

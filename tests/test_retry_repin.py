@@ -4,19 +4,11 @@ service, real worker, real CLI, on SQLite and PostgreSQL."""
 
 import subprocess
 import sys
-import time
 
 import engine
-from service_harness import ROOT, Service, tiny_spec
+from service_harness import ROOT, Service, tiny_spec, wait_for
 
 OLD = "0.0.1+0123456789abcdef"
-
-
-def wait_for(cond, timeout, what):
-    deadline = time.time() + timeout
-    while not cond():
-        assert time.time() < deadline, what
-        time.sleep(0.1)
 
 
 def test_retry_repins_a_queued_job_no_worker_can_run(tmp_path, database_url):

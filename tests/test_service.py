@@ -14,7 +14,7 @@ import pytest
 from scipy.stats import t as t_dist
 
 import engine
-from service_harness import Service, children_of, medium_spec, tiny_spec
+from service_harness import Service, children_of, medium_spec, scaled, tiny_spec, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -149,7 +149,7 @@ def test_killed_worker_job_is_requeued_resumed_and_equals_an_uninterrupted_run(s
     jid = service.post("/v1/jobs", {"spec": spec}).json()["id"]
     victim = service.start_worker(concurrency=1)
     ckpt = service.data_dir / "checkpoints" / f"{jid}.ckpt"
-    deadline = time.time() + 120
+    deadline = time.time() + scaled(120)
     while not (ckpt.exists() and service.get(f"/v1/jobs/{jid}").json()["progress"] > 0.3):
         assert time.time() < deadline, "the job never got going"
         time.sleep(0.1)
@@ -157,8 +157,8 @@ def test_killed_worker_job_is_requeued_resumed_and_equals_an_uninterrupted_run(s
     assert children
     victim.send_signal(signal.SIGKILL)  # no release, no goodbye
     victim.wait()
-    time.sleep(1.0)
-    assert not any(alive(p) for p in children)  # the child died with its supervisor
+    # the child dies with its supervisor (PR_SET_PDEATHSIG)
+    wait_for(lambda: not any(alive(p) for p in children), 10, "a child outlived its worker")
     service.start_worker(concurrency=1)
     job = service.wait_job(jid, timeout=240)
     assert job["state"] == "succeeded" and job["attempts"] == 2
@@ -174,7 +174,7 @@ def test_killed_worker_job_is_requeued_resumed_and_equals_an_uninterrupted_run(s
 def test_cancelling_a_running_job_ends_its_child_within_5_s(service):
     jid = service.post("/v1/jobs", {"spec": medium_spec(seed=8)}).json()["id"]
     worker = service.start_worker(concurrency=1)
-    deadline = time.time() + 60
+    deadline = time.time() + scaled(60)
     while not job_children(worker.pid) or \
             service.get(f"/v1/jobs/{jid}").json()["state"] != "running":
         assert time.time() < deadline
@@ -277,7 +277,7 @@ def test_restarting_the_service_mid_sweep_loses_nothing(service):
             "grid": {"specimen.seed": list(range(300, 308))}}
     sweep = service.post("/v1/sweeps", body).json()
     service.start_worker(concurrency=2)
-    deadline = time.time() + 60
+    deadline = time.time() + scaled(60)
     while service.get(f"/v1/sweeps/{sweep['id']}").json()["counts"]["succeeded"] < 2:
         assert time.time() < deadline
         time.sleep(0.2)

@@ -35,20 +35,10 @@ from engine.protocol.stage_cache import MAGIC, encode
 from engine.protocol.stage_keys import stage_keys
 from engine.io.state_io import save_atomic
 from service.client.worker import WorkerClient
-from service_harness import ROOT, Service, tiny_spec
+from service_harness import ROOT, Service, tiny_spec, wait_for
 
 TOKEN = "worker-secret-" + "z" * 20
 FORGER_ADDR = "127.0.0.2"
-
-
-def wait_for(cond, timeout, what):
-    deadline = time.time() + timeout
-    while True:
-        got = cond()
-        if got:
-            return got
-        assert time.time() < deadline, what
-        time.sleep(0.1)
 
 
 def without_timing(summary):

@@ -21,18 +21,11 @@ from engine.io.state_io import save_atomic
 from service.http.security import InsecureBind, check_tokens
 from service.settings import Settings
 from service.client.worker import LeaseLost, WorkerClient
-from service_harness import ROOT, Service, medium_spec, tiny_spec
+from service_harness import ROOT, Service, medium_spec, tiny_spec, wait_for
 from test_service import job_children
 
 WORKER_TOKEN = "worker-secret-" + "x" * 20
 API_TOKEN = "api-secret-" + "y" * 20
-
-
-def wait_for(cond, timeout, what):
-    deadline = time.time() + timeout
-    while not cond():
-        assert time.time() < deadline, what
-        time.sleep(0.05)
 
 
 def without_timing(summary):
