@@ -7,6 +7,7 @@ The pages read through these, as the routes do, never the queue directly.
 
 import json
 import threading
+import time
 from collections import OrderedDict
 from contextlib import contextmanager
 
@@ -14,7 +15,7 @@ from fastapi import HTTPException
 
 from . import queue
 from .contract import summary_check
-from .contract.schemas import iso, sweep_state
+from .contract.schemas import iso, sweep_eta, sweep_state
 
 MISSING = object()
 
@@ -52,10 +53,18 @@ def sweeps_out(conn, limit=200):
     return [sweep_out(conn, s) for s in queue.list_sweeps(conn, limit)]
 
 
-def sweep_out(conn, s):
+def sweep_out(conn, s, now=None):
     counts, progress = queue.sweep_counts(conn, s.id)
-    return {"id": s.id, "name": s.name, "n_jobs": s.n_jobs, "state": sweep_state(counts),
-            "counts": counts, "progress": progress / s.n_jobs if s.n_jobs else 1.0,
+    eta = None
+    if counts.get("running", 0):
+        running, durations = queue.sweep_timing(conn, s.id)
+        eta = sweep_eta(counts, running, durations, time.time() if now is None else now)
+    share = progress / s.n_jobs if s.n_jobs else 1.0
+    if counts.get("queued", 0) + counts.get("running", 0):
+        share = min(share, 0.999)   # 100 % only at the end
+    return {"id": s.id, "name": s.name, "n_jobs": s.n_jobs,
+            "state": sweep_state(counts, bool(s.cancelled)), "counts": counts,
+            "progress": share, "eta_seconds": eta,
             "varied": s.varied if isinstance(s.varied, list) else json.loads(s.varied),
             "cancelled": bool(s.cancelled), "created_at": iso(s.created_at)}
 

@@ -3,7 +3,7 @@
 import sys
 
 from service.cli.schedules import next_fire
-from service.cli.tables import describe, sweep_pct, sweep_progress
+from service.cli.tables import describe, pct, sweep_pct, sweep_progress
 
 
 def _sweep(progress, **counts):
@@ -11,17 +11,18 @@ def _sweep(progress, **counts):
     return {"n_jobs": sum(counts.values()), "progress": progress, "counts": {**base, **counts}}
 
 
-def test_sweep_progress_counts_cancelled_jobs_as_not_done():
-    # the service counts each finished job as 1, cancelled ones too
-    assert sweep_progress(_sweep(1.0, succeeded=2, failed=1, cancelled=1)) == 0.75
-    assert sweep_pct(_sweep(1.0, succeeded=2, cancelled=3)) == \
+def test_sweep_progress_is_the_services_and_never_reads_100_before_the_end():
+    # the service counts a job that ran to an end as 1, a cancelled one as 0
+    assert sweep_progress(_sweep(0.75, succeeded=2, failed=1, cancelled=1)) == 0.75
+    assert sweep_pct(_sweep(0.4, succeeded=2, cancelled=3)) == \
         "40% (2 of 5 jobs finished, 3 cancelled)"
     assert sweep_pct(_sweep(1.0, succeeded=4)) == "100%"
-    cancelled = {**_sweep(1.0, succeeded=2, cancelled=3), "id": "s1", "state": "cancelled"}
+    cancelled = {**_sweep(0.4, succeeded=2, cancelled=3), "id": "s1", "state": "cancelled"}
     assert describe("sweep", cancelled) == "sweep s1 cancelled: 2/5 done (3 cancelled)"
-    # still running: 1 done + 0.5 of a running one + 1 cancelled, of 4
-    assert sweep_progress(_sweep(2.5 / 4, succeeded=1, running=1, queued=1, cancelled=1)) \
-        == 1.5 / 4
+    running = {**_sweep(0.996, succeeded=3, running=1), "eta_seconds": 41.6}
+    assert sweep_pct(running) == "99%, about 42 s left"
+    assert pct(0.996) == "99%" and pct(0.994) == "99%" and pct(1.0) == "100%"
+    assert pct(0.5) == "50%"
 
 
 def test_a_paused_schedule_has_no_next_time_and_times_are_in_its_zone():

@@ -156,10 +156,13 @@ def wait(
         try:
             with Watch() as watch:
                 while True:
+                    ended = sweep_done(obj) if k == "sweep" else obj["state"] in FINISHED
                     watch.update(phase_key(k, obj), describe(k, obj),
                                  sweep_progress(obj) if k == "sweep" else obj["progress"],
-                                 obj.get("eta_seconds"))
-                    if sweep_done(obj) if k == "sweep" else obj["state"] in FINISHED:
+                                 obj.get("eta_seconds"),
+                                 obj["state"] if ended and obj["state"] != "succeeded"
+                                 else None)
+                    if ended:
                         break
                     if deadline is not None and time.monotonic() >= deadline:
                         err(f"timed out after {timeout:g} s: {describe(k, obj)}")
@@ -185,7 +188,12 @@ def wait(
         if k == "job" and obj.get("error"):
             err(f"error: {obj['error'].strip().splitlines()[0]}  "
                 f"(`wetdem show {id_}` for more)")
-        elif k == "sweep":
+        elif k == "sweep" and obj["counts"].get("failed", 0):
             err(f"{describe(k, obj)}; `wetdem ls --sweep {id_} --state failed` "
                 f"lists the failed jobs")
+        elif k == "sweep":
+            c = obj["counts"]
+            ran = c.get("succeeded", 0) + c.get("failed", 0)
+            err(f"{describe(k, obj)}; {ran} of {obj['n_jobs']} jobs ran to an end before "
+                f"it was cancelled")
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)

@@ -1,5 +1,6 @@
-"""Progress on stderr: a line per update of a local run, and the live bar (or a line
-per change when stderr is not a terminal) of `wetdem wait`."""
+"""Progress on stderr: lines of a local run, and the live bar (or, when stderr is not a
+terminal, a line per change) of `wetdem wait`; off a terminal a line at least every
+LINE_EVERY_S seconds either way, so a log shows the run is alive."""
 
 import sys
 import time
@@ -8,13 +9,25 @@ import typer
 
 from .common import err
 
+LINE_EVERY_S = 30.0
+TERMINAL_EVERY_S = 2.0
 
-def progress_printer():
-    """A progress callback that writes one line per update to stderr."""
+
+def progress_printer(every=None):
+    """A progress callback writing a line to stderr on each new phase and otherwise
+    every `every` seconds (2 on a terminal, else LINE_EVERY_S)."""
     t0 = time.perf_counter()
+    if every is None:
+        every = TERMINAL_EVERY_S if sys.stderr.isatty() else LINE_EVERY_S
+    last = {"t": None, "phase": None}
 
     def progress(fraction, phase, message):
-        typer.echo(f"[{time.perf_counter() - t0:7.1f} s {100 * fraction:5.1f} %] {phase}: "
+        now = time.perf_counter()
+        if phase == last["phase"] and last["t"] is not None and now - last["t"] < every \
+                and phase != "done":
+            return
+        last.update(t=now, phase=phase)
+        typer.echo(f"[{now - t0:7.1f} s {100 * fraction:5.1f} %] {phase}: "
                    f"{message}", err=True)
 
     return progress
@@ -23,10 +36,12 @@ def progress_printer():
 class Watch:
     """A live progress bar on a terminal stderr (rich), else a line per change."""
 
-    def __init__(self):
+    def __init__(self, every=LINE_EVERY_S):
         self.live = sys.stderr.isatty()
         self.t0 = time.monotonic()
         self.last = None
+        self.every = every
+        self.last_t = None
 
     def __enter__(self):
         if self.live:
@@ -43,15 +58,21 @@ class Watch:
             self.task = self.bar.add_task("", total=1.0, eta="")
         return self
 
-    def update(self, key, text, fraction, eta=None):
+    def update(self, key, text, fraction, eta=None, ended=None):
+        """ended: the state of a job or sweep that ended otherwise than succeeded,
+        shown instead of its percentage."""
         if self.live:
-            self.bar.update(self.task, description=text, completed=fraction,
-                            eta="" if eta is None else f"eta {eta:.0f} s")
+            self.bar.update(self.task, description=text if ended is None else
+                            f"{text} [{ended}]", completed=fraction,
+                            eta="" if eta is None else f"about {eta:.0f} s left")
             return
-        key = (key, int(10 * fraction))  # a line per change, and per 10 %
-        if key != self.last:
-            self.last = key
-            err(f"[{time.monotonic() - self.t0:7.1f} s {100 * fraction:5.1f} %] {text}")
+        now = time.monotonic()
+        key = (key, int(10 * fraction), ended)  # a line per change, and per 10 %
+        if key != self.last or self.last_t is None or now - self.last_t >= self.every:
+            self.last, self.last_t = key, now
+            where = f"{100 * fraction:5.1f} %" if ended is None else ended
+            tail = "" if eta is None or ended else f" · about {eta:.0f} s left"
+            err(f"[{now - self.t0:7.1f} s {where}] {text}{tail}")
 
     def __exit__(self, *exc):
         if self.live:

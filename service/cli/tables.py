@@ -161,7 +161,14 @@ def when_in(iso, timezone):
 
 
 def pct(fraction):
-    return f"{100 * (fraction or 0):.0f}%"
+    """A percentage that reads 100% only when it is (99.6 % shows 99%)."""
+    v = 100 * (fraction or 0)
+    return f"{v:.0f}%" if v >= 100 or v < 99.5 else "99%"
+
+
+SUMMARY_COLUMNS = ("sigma_v_mpa", "kind", "e_before", "e_after", "delta_e", "k0_before",
+                   "k0_after", "n_particles_before", "n_particles_after", "fractal_B",
+                   "k0_eq10_after")
 
 
 def print_summary(summary):
@@ -292,6 +299,8 @@ def show_sweep(sweep, jobs):
 def sweep_pct(s):
     """The sweep's progress; with cancelled jobs, of what ran."""
     text = pct(sweep_progress(s))
+    if s.get("eta_seconds") is not None and not sweep_done(s):
+        text += f", about {s['eta_seconds']:.0f} s left"
     c = s["counts"]
     if c.get("cancelled", 0):
         ran = c.get("succeeded", 0) + c.get("failed", 0)
@@ -300,15 +309,9 @@ def sweep_pct(s):
 
 
 def sweep_progress(s):
-    """The fraction of a sweep's work done, cancelled jobs not counted as done (the
-    service counts every finished job, cancelled ones too, as 1)."""
-    n = s["n_jobs"] or 0
-    counts = s["counts"]
-    if not n:
-        return 1.0
-    if sweep_done(s):
-        return (counts.get("succeeded", 0) + counts.get("failed", 0)) / n
-    return min(max(s["progress"] - counts.get("cancelled", 0) / n, 0.0), 1.0)
+    """The fraction of a sweep's work done, as the service counts it: a job that ran to
+    an end counts 1, a cancelled one 0."""
+    return min(max(float(s["progress"] or 0.0), 0.0), 1.0)
 
 
 def sweep_done(s):

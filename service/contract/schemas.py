@@ -96,7 +96,12 @@ class SweepOut(BaseModel):
     n_jobs: int
     state: str
     counts: dict[str, int]
-    progress: float
+    progress: float = Field(description="the share of the sweep's work done: a job that "
+                            "ran to an end (succeeded or failed) counts 1, a cancelled "
+                            "one 0, a running one its progress")
+    eta_seconds: float | None = Field(None, description="the running jobs' own ETAs and "
+                                      "the queued jobs at the duration of those finished, "
+                                      "over the jobs running at once; none when nothing runs")
     varied: list[str]
     cancelled: bool
     created_at: str | None
@@ -106,17 +111,33 @@ class SweepCreated(SweepOut):
     job_ids: list[str]
 
 
+def engine_eta(message, heartbeat_at, now):
+    """(the message without its ETA, the engine's ETA as of `now`): the engine ends its
+    message with its estimate (engine/protocol/progress.py), made when the worker last
+    reported; the time since comes off it."""
+    from engine.protocol.progress import split_eta
+
+    text, eta = split_eta(message)
+    if eta is None:
+        return message, None
+    return text, max(eta - max(now - (heartbeat_at or now), 0.0), 0.0)
+
+
 def job_out(row, now):
-    eta = None
-    if row["state"] == JobState.running.value and row.get("started_at") and \
-            row["progress"] and row["progress"] > 0.01:
-        elapsed = now - row["started_at"]
-        eta = max(elapsed / row["progress"] * (1.0 - row["progress"]), 0.0)
+    """A job in its public form. Its one ETA is the engine's, in `eta_seconds` and at
+    the end of `message` alike; none unless it runs."""
+    message, eta = row["message"], None
+    if row["state"] == JobState.running.value:
+        text, eta = engine_eta(message, row.get("heartbeat_at"), now)
+        if eta is not None:
+            from engine.protocol.progress import ETA_FORMAT
+
+            message = text + ETA_FORMAT.format(eta)
     return dict(
         id=row["id"], state=row["state"], sweep_id=row["sweep_id"],
         spec_hash=row["spec_hash"], engine_version=row["engine_version"],
         priority=row["priority"], progress=row["progress"], phase=row["phase"],
-        message=row["message"], eta_seconds=eta, attempts=row["attempts"],
+        message=message, eta_seconds=eta, attempts=row["attempts"],
         max_attempts=row["max_attempts"], error=row["error"], params=row["params"] or {},
         seq=row["seq"],
         reused_from=row["reused_from"], result_checksum=row["result_checksum"],
@@ -126,13 +147,39 @@ def job_out(row, now):
         finished_at=iso(row["finished_at"]), heartbeat_at=iso(row["heartbeat_at"]))
 
 
-def sweep_state(counts):
-    """queued (nothing started), running, or when all jobs are finished: failed if any
-    failed, else cancelled if any was cancelled, else succeeded."""
+def sweep_state(counts, cancelled=False):
+    """queued (nothing started), running, or when all jobs are finished: cancelled if
+    the sweep was cancelled, else failed if any failed, else cancelled if any was
+    cancelled, else succeeded."""
     if counts.get("queued", 0) + counts.get("running", 0):
         started = sum(counts.values()) - counts.get("queued", 0)
         return "running" if started else "queued"
+    if cancelled:
+        return "cancelled"
     for state in ("failed", "cancelled"):
         if counts.get(state, 0):
             return state
     return "succeeded"
+
+
+def sweep_eta(counts, running, durations, now):
+    """A sweep's ETA [s]: its running jobs' ETAs (the engine's) and its queued jobs at
+    the mean duration of its jobs that finished (else of the running ones, elapsed plus
+    ETA), shared among the jobs running at once; None when nothing runs or nothing is
+    known yet."""
+    etas, spans = [], []
+    for message, heartbeat_at, started_at in running:
+        _, eta = engine_eta(message, heartbeat_at, now)
+        if eta is None:
+            return None
+        etas.append(eta)
+        if started_at:
+            spans.append(max(now - started_at, 0.0) + eta)
+    if not etas:
+        return None
+    queued = counts.get("queued", 0)
+    per_job = (sum(durations) / len(durations) if durations else
+               sum(spans) / len(spans) if spans else None)
+    if queued and per_job is None:
+        return None
+    return max(max(etas), (sum(etas) + queued * (per_job or 0.0)) / len(etas))

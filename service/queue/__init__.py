@@ -35,7 +35,8 @@ from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, del
                         enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
                         retry, waiting_by_engine)
 from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
-                      sweep_counts, sweep_result_rows, sweep_results_mark, sweep_summaries)
+                      sweep_counts, sweep_result_rows, sweep_results_mark, sweep_summaries,
+                      sweep_timing)
 from .events import events_dropped, record_worker_events
 from .spec_store import pack_body, spec_of, store_experiments
 from .reuse import inflight_jobs, reusable_results, settle_attached
@@ -53,5 +54,6 @@ __all__ = [
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",
-    "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "waiting_by_engine",
+    "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "sweep_timing",
+    "waiting_by_engine",
 ]

@@ -51,14 +51,32 @@ def list_sweeps(conn, limit=200):
 
 
 def sweep_counts(conn, sweep_id):
+    """(jobs by state, the work done in jobs): a job that ran to an end (succeeded or
+    failed) counts 1, a cancelled one 0, a queued or running one its progress."""
     rows = conn.execute(text("SELECT state, COUNT(*) AS n, SUM(progress) AS p FROM jobs "
                              "WHERE sweep_id = :s GROUP BY state"), {"s": sweep_id})
     counts = {s.value: 0 for s in JobState}
     progress = 0.0
     for r in rows:
         counts[r.state] = r.n
+        if r.state == JobState.cancelled.value:
+            continue
         progress += float(r.p or 0.0) if r.state not in FINISHED else float(r.n)
     return counts, progress
+
+
+def sweep_timing(conn, sweep_id):
+    """What a sweep's ETA is made of: (its running jobs' (message, heartbeat_at,
+    started_at), the wall seconds of its jobs that succeeded by computing)."""
+    running = conn.execute(text(
+        "SELECT message, heartbeat_at, started_at FROM jobs WHERE sweep_id = :s AND "
+        "state = 'running'"), {"s": sweep_id}).fetchall()
+    took = conn.execute(text(
+        "SELECT finished_at - started_at AS d FROM jobs WHERE sweep_id = :s AND "
+        "state = 'succeeded' AND reused_from IS NULL AND started_at IS NOT NULL AND "
+        "finished_at IS NOT NULL"), {"s": sweep_id}).fetchall()
+    return ([(r.message, r.heartbeat_at, r.started_at) for r in running],
+            [float(r.d) for r in took if r.d is not None and r.d > 0])
 
 
 

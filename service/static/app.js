@@ -214,6 +214,8 @@
         if (status) {
           setProgress(status, s.progress, s.state);
           setText(field(status, "counts"), countsText(s.counts, s.n_jobs));
+          var eta = duration(s.eta_seconds);
+          setText(field(status, "eta"), eta ? "about " + eta + " left" : "");
         }
         jobs.forEach(function (j) {
           var tr = document.querySelector('tr[data-job="' + CSS.escape(j.id) + '"]');
@@ -241,7 +243,8 @@
       if (status) {
         setProgress(status, j.progress, j.state);
         setText(field(status, "phase"), j.phase || "");
-        setText(field(status, "message"), j.message && j.message !== j.phase ? j.message : "");
+        var msg = (j.message || "").replace(/ \u00b7 about \d+ s left$/, "");
+        setText(field(status, "message"), msg && msg !== j.phase ? msg : "");
         if (j.started_at) setText(field(status, "started"), isoText(j.started_at));
         var eta = duration(j.eta_seconds);
         setText(field(status, "eta"), eta ? "about " + eta + " left" : "");

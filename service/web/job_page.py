@@ -12,6 +12,8 @@ from fastapi.responses import HTMLResponse
 
 from .. import reads
 from .movies_page import movies_section
+from engine.protocol.progress import split_eta
+
 from ..contract.schemas import job_out
 from ..contract.summary_check import stored
 from .layout import (_mpa, _version, badge, bar, duration, esc, fmt, not_found, page,
@@ -86,7 +88,8 @@ def router(app, settings) -> APIRouter:
                         '</a>); its results are in doubt. Retry reruns it.</p>'
                         if job.get("suspect") else "")
         eta = duration(out["eta_seconds"])
-        message = job["message"] if job["message"] != job["phase"] else ""
+        message = out["message"] if out["message"] != job["phase"] else ""
+        message = split_eta(message)[0] or ""   # its ETA is shown once, beside it
         body = f"""
 <div class="title"><h1>Job {esc(job_id)}</h1>{badge(job['state'])}{suspect}</div>
 <section class="panel" id="status">

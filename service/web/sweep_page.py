@@ -10,8 +10,8 @@ from fastapi.responses import HTMLResponse
 from .. import reads
 from ..sweeps import table, tidy
 from ..contract.summary_check import wetting_of
-from .layout import (TERMINAL, _mpa, badge, bar, counts_text, esc, fmt, not_found, page,
-                     when)
+from .layout import (TERMINAL, _mpa, badge, bar, counts_text, duration, esc, fmt,
+                     not_found, page, when)
 
 EAGER_FIGURES = 12      # a sweep page loads this many figures at once, the rest lazily
 MAX_SWEEP_FIGURES = 500
@@ -109,7 +109,9 @@ def router(app, settings) -> APIRouter:
 <div class="title"><h1>{esc(sw['name'])}</h1>{badge(sw['state'])}</div>
 <section class="panel" id="status">
 {bar(sw['progress'], sw['state'])}
-<p class="counts" data-f="counts">{esc(counts_text(sw['counts'], sw['n_jobs']))}</p>
+<p class="counts"><span data-f="counts">{esc(counts_text(sw['counts'], sw['n_jobs']))}</span>
+<span class="eta" data-f="eta">{esc('about ' + duration(sw['eta_seconds']) + ' left'
+                                    if sw.get('eta_seconds') is not None else '')}</span></p>
 <dl class="facts">
 <dt>ID</dt><dd><code>{esc(sw['id'])}</code></dd>
 <dt>Created</dt><dd>{when(sw['created_at'])}</dd>
