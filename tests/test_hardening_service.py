@@ -68,7 +68,8 @@ def test_a_billion_ramp_levels_in_a_sweep_get_422_naming_the_field_and_limit(ser
                                     "grid": {"specimen.seed": [1, 2]}})
     assert r.status_code == 422, r.text
     locs = [d["loc"] for d in r.json()["detail"]]
-    assert locs == [["body", "jobs", k, "protocol", "ramp_increment_mpa"] for k in (0, 1)]
+    # once, on the sweep's base (where the field is set), not once per expanded job
+    assert locs == [["body", "base", "protocol", "ramp_increment_mpa"]]
     assert "limit of 2000 (WETDEM_MAX_RAMP_LEVELS)" in r.json()["detail"][0]["msg"]
     assert stored(service) == before
 
@@ -94,8 +95,8 @@ def test_the_budget_follows_the_settings(tmp_path):
             1, wet_at_mpa=[0.1, 0.2])})
         assert r.status_code == 422, r.text
         msgs = {tuple(d["loc"]): d["msg"] for d in r.json()["detail"]}
-        assert "limit of 1 " in msgs[("body", "jobs", 0, "protocol", "ramp_increment_mpa")]
-        assert "2 wetting stresses" in msgs[("body", "jobs", 0, "protocol", "wet_at_mpa")]
+        assert "limit of 1 " in msgs[("body", "base", "protocol", "ramp_increment_mpa")]
+        assert "2 wetting stresses" in msgs[("body", "base", "protocol", "wet_at_mpa")]
         assert len(svc.get("/v1/sweeps").json()) == 1
     finally:
         svc.stop()

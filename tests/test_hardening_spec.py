@@ -210,7 +210,9 @@ def test_a_sweep_checks_every_job_against_the_budget():
     with pytest.raises(SweepError) as exc:
         expand(base, grid={"protocol.ramp_increment_mpa": [0.05, 1e-9]})
     [(loc, msg)] = exc.value.errors
-    assert loc == ["body", "jobs", 1, "protocol", "ramp_increment_mpa"] and "2000" in msg
+    # on the grid's value that breaks it (index 1), not on an expanded job
+    assert loc == ["body", "grid", "protocol.ramp_increment_mpa", 1] and "2000" in msg
+    assert msg.endswith("(for protocol.ramp_increment_mpa = 1e-09)")
     with pytest.raises(SweepError):
         expand(base, budget=Budget(max_ramp_levels=0.5))
     assert len(expand(base, budget=Budget(max_ramp_levels=1))) == 1

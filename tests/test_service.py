@@ -238,7 +238,7 @@ def test_bad_sweeps_get_422_and_nothing_is_stored(service):
     base = tiny_spec(1)
     cases = [
         ({"name": "a", "base": base, "grid": {"material.friction": [0.3, -1.0]}},
-         ["body", "jobs", 1, "material", "friction"]),
+         ["body", "grid", "material.friction", 1]),
         ({"name": "b", "base": base, "grid": {"specimen.seed": list(range(41))}},
          ["body"]),  # over the size limit of 40
         ({"name": "c", "base": base, "grid": {"specimen.seed": [1, 2]},
@@ -247,7 +247,7 @@ def test_bad_sweeps_get_422_and_nothing_is_stored(service):
                                              "material.friction": [0.3]}},
          ["body", "zip"]),
         ({"name": "e", "base": base, "overrides": [{"specimen": {"count": "many"}}]},
-         ["body", "jobs", 0, "specimen", "count"]),
+         ["body", "overrides", 0, "specimen", "count"]),
     ]
     for body, loc in cases:
         r = service.post("/v1/sweeps", body)

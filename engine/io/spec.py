@@ -18,6 +18,7 @@ from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from ..physics import particles_csv as pcsv
+from . import spec_hints
 from . import spec_limits as limits
 
 from .output_spec import Output
@@ -271,7 +272,8 @@ def _as_mapping(source):
 
 def load_spec(source):
     """An Experiment from a dict, JSON/TOML text or a .json/.toml path; raises SpecError
-    naming every bad field by its dotted path."""
+    naming every bad field by its dotted path (an unknown one with the field it may
+    mean, a likely unit mistake first: engine/io/spec_hints.py)."""
     data = _as_mapping(source)
     try:
         return Experiment.model_validate(data)
@@ -280,9 +282,9 @@ def load_spec(source):
         for e in exc.errors():
             msg = e["msg"].removeprefix("Value error, ")
             if e["type"] == "extra_forbidden":
-                msg = "unknown field"
+                msg = "unknown field" + spec_hints.did_you_mean(Experiment, e["loc"])
             errors.append((_path(e["loc"]), msg))
-        raise SpecError(errors) from None
+        raise SpecError(spec_hints.explain(data, errors)) from None
 
 
 def canonical_json(experiment):

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import os
 
+from ..io import spec_hints
 from ..io.spec import SpecError
 
 __all__ = ["Budget", "check", "enforce", "ramp_levels_requested"]
@@ -86,4 +87,4 @@ def enforce(experiment, budget=None):
     """Raise SpecError naming every exceeded limit; budget None = Budget.from_env()."""
     problems = check(experiment, Budget.from_env() if budget is None else budget)
     if problems:
-        raise SpecError(problems)
+        raise SpecError(spec_hints.explain(experiment.model_dump(), problems))

@@ -12,8 +12,9 @@ lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
 `run watch`):
   0 ok, 1 the job/sweep failed or was cancelled (or the service refused: 409),
   2 bad input (a bad file or option, or the service answered 422), 3 cannot reach the
-  service, 4 not found, 5 the service failed (5xx or an unexpected answer),
-  124 `wait --timeout` ran out, 130 interrupted.
+  service, 4 not found, 5 the service failed (5xx or an unexpected answer), 6 the
+  service wants a token (401/403: set WETDEM_API_TOKEN), 124 `wait --timeout` ran out,
+  130 interrupted.
 """
 
 from typing import Annotated
@@ -28,7 +29,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=N
                   help="wetdem: 2D DEM of wetting-induced collapse in an oedometer.",
                   epilog="Exit status: 0 ok, 1 job/sweep failed or cancelled (or refused), "
                          "2 bad input, 3 cannot reach the service, 4 not found, "
-                         "5 service error, 124 wait timed out.")
+                         "5 service error, 6 needs a token (401/403: set "
+                         "WETDEM_API_TOKEN), 124 wait timed out, 130 interrupted.")
 
 
 def _print_version(value: bool):

@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 
 from .common import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_TIMEOUT,
-                     JsonOption, UrlOption, connect, err, kind, load_file, print_json)
+                     JsonOption, UrlOption, check_locally, connect, err, kind, load_file,
+                     print_json)
 from .progress import Watch
 from .tables import (describe, pct, phase_key, show_job, show_sweep, sweep_done, sweep_ok,
                      sweep_progress, table, when)
@@ -30,8 +31,12 @@ def submit(
     url: UrlOption = None,
     as_json: JsonOption = False,
 ):
-    """Submit an experiment (a job) or a sweep to the service; print the new ID."""
+    """Submit an experiment (a job) or a sweep to the service; print the new ID.
+
+    The spec or sweep is validated here first (every expanded job, against the work
+    budget of the WETDEM_* settings): a bad one is reported and nothing is sent."""
     data = load_file(file)
+    check_locally(data)
     with connect(url) as c:
         if "base" in data:
             body = dict(data)

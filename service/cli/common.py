@@ -13,6 +13,7 @@ import typer
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_UNREACHABLE, EXIT_NOT_FOUND, EXIT_SERVICE = 3, 4, 5
+EXIT_AUTH = 6    # 401/403: the service wants another token (WETDEM_API_TOKEN)
 EXIT_TIMEOUT, EXIT_INTERRUPTED = 124, 130
 
 UrlOption = Annotated[str | None, typer.Option(
@@ -70,10 +71,18 @@ def report(exc):
     """Print an APIError; return its exit status."""
     status = exc.status
     if status == 422:
-        err("error: the service rejected the request:")
-        for loc, msg in exc.errors:
-            err(f"  {loc}: {msg}" if loc else f"  {msg}")
+        show_errors("error: the service rejected the request:", exc.errors)
         return EXIT_BAD_INPUT
+    if status in (401, 403):
+        detail = "; ".join(m for _, m in exc.errors)
+        given = bool(os.environ.get("WETDEM_API_TOKEN"))
+        if status == 401 and not given:
+            hint = "set WETDEM_API_TOKEN to the service's API token"
+        else:
+            hint = ("WETDEM_API_TOKEN is set but not accepted: set it to the service's API "
+                    "token (not the worker token)")
+        err(f"error: the service answered {status} ({detail}): {hint}")
+        return EXIT_AUTH
     detail = "; ".join(m for _, m in exc.errors)
     err(f"error: {detail}" if status < 400 or status in (404, 409, 410) else
         f"error: the service answered {status}: {detail}")
@@ -81,9 +90,46 @@ def report(exc):
         return EXIT_NOT_FOUND
     if status == 409:
         return EXIT_FAILED
-    if status in (400, 401, 403, 413):
+    if status in (400, 413):
         return EXIT_BAD_INPUT
     return EXIT_SERVICE
+
+
+def show_errors(title, errors):
+    """A title and a line per (field, message)."""
+    err(title)
+    for loc, msg in errors:
+        err(f"  {loc}: {msg}" if loc else f"  {msg}")
+
+
+def check_locally(data):
+    """Validate a job spec or a sweep (a table with `base`) as the service would, before
+    anything is sent: a bad one is reported, with the same paths, and exit 2. What only
+    the service can judge (its own WETDEM_* limits, if they differ) it still checks."""
+    from engine.io.spec import SpecError, load_spec
+    from engine.protocol import budget
+
+    from ..client import loc_text
+
+    if "base" in data:
+        from ..sweeps.expansion import SweepError, expand
+
+        axes = [data.get(k) for k in ("grid", "zip")]
+        if not all(a is None or isinstance(a, dict) for a in axes) or not (
+                data.get("overrides") is None or isinstance(data.get("overrides"), list)):
+            return   # a malformed body: the service's schema says what is wrong
+        try:
+            expand(data["base"], axes[0], axes[1], data.get("overrides"))
+        except SweepError as exc:
+            show_errors("error: the sweep is not valid (nothing was sent):",
+                        [(loc_text(loc), m) for loc, m in exc.errors])
+            raise typer.Exit(EXIT_BAD_INPUT)
+        return
+    try:
+        budget.enforce(load_spec(data))
+    except SpecError as exc:
+        show_errors("error: the spec is not valid (nothing was sent):", exc.errors)
+        raise typer.Exit(EXIT_BAD_INPUT)
 
 
 def looks_like_id(text):

@@ -52,12 +52,20 @@ class APIError(ClientError):
             out = []
             for e in self.detail:
                 if isinstance(e, dict):
-                    out.append((".".join(str(p) for p in e.get("loc", [])),
-                                str(e.get("msg", e))))
+                    out.append((loc_text(e.get("loc", [])), str(e.get("msg", e))))
                 else:
                     out.append(("", str(e)))
             return out
         return [("", str(self.detail))]
+
+
+def loc_text(loc):
+    """A 422 loc as the user wrote the field: dotted, the request body's "body" left off,
+    a part holding a dot quoted (a sweep's axis: grid."specimen.seed")."""
+    parts = list(loc)
+    if parts and parts[0] == "body" and len(parts) > 1:
+        parts = parts[1:]
+    return ".".join(f'"{p}"' if isinstance(p, str) and "." in p else str(p) for p in parts)
 
 
 def kind_of(id_):

@@ -16,13 +16,12 @@ import json
 
 from sqlalchemy import text
 
+from ..contract.spec_bytes import MIN_TEXT_BYTES, REF_BYTES, stored_bytes  # noqa: F401
 from .common import _in_chunks, db_now
 
 _KEY = '"particles_csv":'
 _FIELD = _KEY + '"'                  # a CSV inline in canonical JSON (no spaces)
 _REF = _KEY + '{"sha256":"'          # a reference in a stored spec
-REF_BYTES = len('{"sha256":""}') + 64
-MIN_TEXT_BYTES = 1024                # shorter CSVs stay inline
 # In JSON text a quote inside a string is escaped, so `"particles_csv":"` and the
 # reference can only be the key itself, never part of a value: replacing one by the
 # other is exact both ways.
@@ -52,20 +51,6 @@ def pack(spec_json, seen=None):
         if seen is not None:
             seen.append((escaped, digest, csv))
     return f'{spec_json[:i]}{_REF}{digest}"}}{spec_json[end:]}', {digest: csv}
-
-
-def stored_bytes(spec_json, csv, seen):
-    """The bytes a canonical spec JSON adds when stored: its JSON with `csv` (its
-    particles_csv, or None) by reference, plus the text itself unless it is in `seen`
-    (text → its JSON-escaped length; updated here)."""
-    if csv is None or len(csv) < MIN_TEXT_BYTES:
-        return len(spec_json)
-    escaped = seen.get(csv)
-    extra = 0
-    if escaped is None:
-        escaped = seen[csv] = len(json.dumps(csv))
-        extra = len(csv.encode())
-    return len(spec_json) - escaped + REF_BYTES + extra
 
 
 def _store_texts(conn, texts, now):

@@ -2,7 +2,10 @@
 
 jobs = every combination override × grid point × zip tuple; each spec = base
 deep-merged with the override, then the grid point's values, then the zip tuple's, set
-at their dotted paths (design.md "Sweeps").
+at their dotted paths. An error is reported once, on the sweep's own path that set the
+field: ["body", "grid", "specimen.seed"] (every value of the axis) or with the index of
+the values it is about (["body", "grid", "material.friction", 1]), ["body", "overrides",
+k, ...] or ["body", "base", ...] — never once per expanded job.
 """
 
 import copy
@@ -15,7 +18,7 @@ from engine.protocol import budget as work_budget
 from engine.physics import particles_csv
 from engine.io.spec import SpecError, canonical_json, load_spec
 
-from ..queue.spec_store import MIN_TEXT_BYTES, stored_bytes
+from ..contract.spec_bytes import MIN_TEXT_BYTES, stored_bytes
 
 
 class SweepError(ValueError):
@@ -135,9 +138,10 @@ def _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget, max_sp
                     exp = load_spec(spec)
                     work_budget.enforce(exp, budget)
                 except SpecError as exc:
+                    where = {p: point[i] for i, p in enumerate(grid_paths)}
+                    where.update({p: zip_[p][zi] for p in zip_paths})
                     for path, msg in exc.errors:
-                        errors.append((["body", "jobs", k] + (path.split(".") if path else []),
-                                       msg))
+                        _note(errors, _sweep_loc(path, where, over, oi), msg)
                 else:
                     js = canonical_json(exp)
                     h = hashlib.sha256(js.encode()).hexdigest()   # engine.io.spec.spec_hash
@@ -150,15 +154,64 @@ def _expand(base, grid, zip_, overrides, max_jobs, max_particles, budget, max_sp
                             spec_bytes, k + 1, total, max_spec_bytes))])
                 k += 1
                 if len(errors) > 50:
-                    raise SweepError(errors)
+                    raise SweepError(_located(errors, grid, zip_))
     if errors:
-        raise SweepError(errors)
+        raise SweepError(_located(errors, grid, zip_))
+    return out
+
+
+def _sweep_loc(path, where, over, oi):
+    """(the sweep's loc of a job's error at dotted `path`, the axis value or None): the
+    axis that set the field (or a table above it), else the override, else the base."""
+    for axis_path, value in where.items():
+        if path == axis_path or path.startswith(axis_path + ".") or \
+                axis_path.startswith(path + "."):
+            return ("axis", axis_path), value
+    parts = path.split(".") if path else []
+    node = over
+    for p in parts:
+        if not isinstance(node, dict) or p not in node:
+            break
+        node = node[p]
+    else:
+        if parts:
+            return ("body", "overrides", oi, *parts), None
+    return ("body", "base", *parts), None
+
+
+def _note(errors, loc_value, msg):
+    """Collect an error once per (loc, message), with the axis values it came with."""
+    loc, value = loc_value
+    for e in errors:
+        if e[0] == loc and e[1] == msg:
+            if value is not None and not any(v == value for v in e[2]):
+                e[2].append(value)
+            return
+    errors.append((loc, msg, [] if value is None else [value]))
+
+
+def _located(errors, grid, zip_):
+    """The collected errors as (loc, message) pairs: an axis error on the axis itself
+    when every value of it fails so, else on each value's index."""
+    out = []
+    for loc, msg, values in errors:
+        if loc[0] != "axis":
+            out.append((list(loc), msg))
+            continue
+        path = loc[1]
+        name, axis = ("grid", grid) if path in grid else ("zip", zip_)
+        hit = [i for i, v in enumerate(axis[path]) if any(v == x for x in values)]
+        if len(hit) == len(axis[path]):
+            out.append((["body", name, path], msg))
+        else:
+            out += [(["body", name, path, i], f"{msg} (for {path} = {axis[path][i]!r})")
+                    for i in hit]
     return out
 
 
 def _param(path, value, digests):
     """A varied value as the job's params keep it: a particles_csv text (as long as a
-    stored one, spec_store.MIN_TEXT_BYTES) by its SHA-256, "sha256:<hex>", not once more
+    stored one, spec_bytes.MIN_TEXT_BYTES) by its SHA-256, "sha256:<hex>", not once more
     per job."""
     if not (path.endswith("particles_csv") and isinstance(value, str)
             and len(value) >= MIN_TEXT_BYTES):
