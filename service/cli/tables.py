@@ -68,19 +68,29 @@ def keep_delta_e(columns):
     return [c for c in columns if c.startswith(("delta_e", "Δe"))]
 
 
-def table(columns, rows, title=None, keep=None, prefer=()):
+def table(columns, rows, title=None, keep=None, prefer=(), ids=()):
     """A table on a terminal that never cuts a cell: all columns if they fit, else the
-    columns that fit (Δe always among them) and a line naming those left out, else one
-    record per row. Tab-separated lines (header first, every column) when piped."""
+    columns that fit (the identifying `ids` — the varied parameters, σv — and Δe always
+    among them) and a line naming those left out, else one record per row; short
+    headers with units (service/cli/headers.py). Tab-separated lines (header first,
+    every column, the real names) when piped."""
     cells = [[cell(v).replace("\t", " ").replace("\n", " ") for v in r] for r in rows]
     if not sys.stdout.isatty():
         typer.echo("\t".join(columns))
         for r in cells:
             typer.echo("\t".join(r))
         return
-    keep = keep_delta_e(columns) if keep is None else keep
+    from .headers import display
+
+    keep = set(keep_delta_e(columns) if keep is None else keep) | set(ids)
+    heads = display(columns)
+    by_head = dict(zip(heads, columns))
     limit = width()
-    how, shown, left = layout(columns, cells, limit, keep, prefer)
+    how, shown, left = layout(heads, cells, limit,
+                              [h for h, c in zip(heads, columns) if c in keep],
+                              [h for h, c in zip(heads, columns) if c in prefer])
+    left = [by_head.get(h, h) for h in left]
+    columns = heads
     if title:
         typer.echo(title)
     if how == "records":
@@ -172,23 +182,21 @@ SUMMARY_COLUMNS = ("sigma_v_mpa", "kind", "e_before", "e_after", "delta_e", "k0_
 
 
 def print_summary(summary):
-    """A run's summary: one line of totals, then a row per wetting stress."""
-    typer.echo(f"spec {summary['spec_hash'][:12]}  steps {summary['timing']['steps']}  "
-               f"wall {summary['timing']['wall_seconds']:.1f} s")
-    header = (f"{'sigma_v':>8} {'kind':>11} {'e_before':>9} {'e_after':>9} {'delta_e':>9} "
-              f"{'K0_before':>9} {'K0_after':>9} {'n_before':>8} {'n_after':>8} "
-              f"{'B':>6} {'K0_eq10':>8}")
-    typer.echo(header)
+    """A run's summary: a row per wetting stress, on the sweep tables' formatter (4
+    significant digits, σv and Δe always shown, no line past the terminal), under a
+    line of totals on a terminal."""
+    rows = []
     for w in summary["wetting"]:
-        b = (w.get("fractal_after") or {}).get("B")
-        k10 = w["k0_eq10_after"]
-        typer.echo(f"{w['sigma_v_mpa']:>8.3f} {w['kind']:>11} {w['e_before']:>9.4f} "
-                   f"{w['e_after']:>9.4f} {w['delta_e']:>9.4f} {w['k0_before']:>9.3f} "
-                   f"{w['k0_after']:>9.3f} {w['n_particles_before']:>8} "
-                   f"{w['n_particles_after']:>8} "
-                   f"{'-' if b is None else format(b, '.3f'):>6} "
-                   f"{'-' if k10 is None else format(k10, '.3f'):>8}")
-    for warning in summary["warnings"]:
+        b = None if w.get("kind") == "lubrication" else (w.get("fractal_after") or {}).get("B")
+        rows.append([w.get("sigma_v_mpa"), w.get("kind"), w.get("e_before"), w.get("e_after"),
+                     w.get("delta_e"), w.get("k0_before"), w.get("k0_after"),
+                     w.get("n_particles_before"), w.get("n_particles_after"), b,
+                     w.get("k0_eq10_after")])
+    timing = summary.get("timing") or {}
+    title = (f"spec {str(summary.get('spec_hash', ''))[:12]}  steps {timing.get('steps')}  "
+             f"wall {timing.get('wall_seconds', 0.0):.1f} s")
+    table(list(SUMMARY_COLUMNS), rows, title=title, ids=["sigma_v_mpa"])
+    for warning in summary.get("warnings") or []:
         typer.echo(f"warning: {warning}", err=True)
 
 
@@ -213,13 +221,19 @@ def sweep_table(summary):
 
         table(plain + [f"{k} (± 95% CI)" for k in heads],
               [[r.get(k) for k in plain] + [mean_ci(r, k) for k in heads] for r in rows],
-              prefer=plain, title=f"sweep {summary['sweep_id']}: mean ± 95 % CI half-width over the "
+              keep=[f"{k} (± 95% CI)" for k in heads if k.startswith("delta_e")],
+              ids=_varied(plain), prefer=plain, title=f"sweep {summary['sweep_id']}: mean ± 95 % CI half-width over the "
                     f"folded replicates")
         return
     heads = [k for k in cols if "@" in k and k.split("@")[0] in HEADLINE]
     table(plain + heads, [[r.get(k) for k in plain + heads] for r in rows],
-          prefer=[k for k in plain if k not in ("state", "error")],
+          ids=_varied(plain), prefer=[k for k in plain if k not in ("state", "error")],
           title=f"sweep {summary['sweep_id']}")
+
+
+def _varied(columns):
+    """The identifying columns of a sweep table: its varied parameters."""
+    return [c for c in columns if "." in c or c == "override"]
 
 
 def tidy_table(rows, sweep_id, aggregate=None):
@@ -228,7 +242,7 @@ def tidy_table(rows, sweep_id, aggregate=None):
     cols = list(dict.fromkeys(k for r in rows for k in r))
     if not aggregate:
         ids = cols[2:cols.index("sigma_v_mpa") + 1] if "sigma_v_mpa" in cols else []
-        table(cols, [[r.get(k) for k in cols] for r in rows], prefer=ids,
+        table(cols, [[r.get(k) for k in cols] for r in rows], ids=ids,
               title=f"sweep {sweep_id}: one row per job and wetting stress")
         return
     metrics = [k.removesuffix("_mean") for k in cols if k.endswith("_mean")]
@@ -244,6 +258,8 @@ def tidy_table(rows, sweep_id, aggregate=None):
 
     table(plain + [f"{m} (± 95% CI)" for m in metrics],
           [[r.get(k) for k in plain] + [mean_ci(r, m) for m in metrics] for r in rows],
+          keep=[f"{m} (± 95% CI)" for m in metrics if m.startswith("delta_e")],
+          ids=_varied(plain) + [k for k in plain if k == "sigma_v_mpa"],
           prefer=[k for k in plain if k not in (aggregate, "converged")],
           title=f"sweep {sweep_id}: mean ± 95 % CI half-width over {aggregate}")
 
