@@ -2,10 +2,10 @@
 
 Work is particle-steps (steps × disks). The fraction reported is done / (done + left),
 `left` the estimate of the work still to come, so it tracks the work, never the stages
-counted: it reaches 1.0 only when the run ends (before, at most 0.999, reached only when
-less than 0.1 % is estimated to be left). When the estimate grows (a breakage round
-finds more to break than expected) the fraction goes back by as much; differences under
-2 points are held, so the bar does not jitter.
+counted; it never decreases (when the estimate grows — a breakage round finds more to
+break than expected — it holds until the work catches up) and reaches 1.0 only when the
+run ends (before, at most 0.999, reached only when less than 0.1 % is estimated to be
+left). It is honest as far as the estimate is, hence the care below.
 
 Estimates, best first: a stage running now from its own settles (steps per settle, the
 particle count); a stage to come from the finished stages of its kind in this run (their
@@ -42,7 +42,6 @@ MAX_DECAY = 0.7
 NEW_PER_BREAK = 7              # one disk becomes 8
 MAX_BREAKS_ESTIMATE = 50.0
 RATE_WINDOW_S = 60.0
-HOLD = 0.02
 ETA_FORMAT = " · about {:.0f} s left"
 _ETA_RE = re.compile(r" · about (\d+) s left$")
 
@@ -268,9 +267,7 @@ class Tracker:
         rest = self.remaining()
         total = self._work + rest
         raw = self._work / total if total > 0 else 0.0
-        if raw > self.fraction or self.fraction - raw > HOLD:
-            self.fraction = raw
-        self.fraction = min(self.fraction, 0.999)
+        self.fraction = min(max(self.fraction, raw), 0.999)
 
     def update_from_stage(self, index, steps, n, phase, message, force):
         """The StageContext callback: message None means the stage has finished."""
