@@ -67,10 +67,13 @@ def test_a_billion_ramp_levels_in_a_sweep_get_422_naming_the_field_and_limit(ser
     r = service.post("/v1/sweeps", {"name": "huge", "base": base,
                                     "grid": {"specimen.seed": [1, 2]}})
     assert r.status_code == 422, r.text
-    locs = [d["loc"] for d in r.json()["detail"]]
-    # once, on the sweep's base (where the field is set), not once per expanded job
-    assert locs == [["body", "base", "protocol", "ramp_increment_mpa"]]
-    assert "limit of 2000 (WETDEM_MAX_RAMP_LEVELS)" in r.json()["detail"][0]["msg"]
+    detail = r.json()["detail"]
+    # once, on the sweep's base (where the field is set), not once per expanded job;
+    # 1000 "MPa" named first as the likely kPa it is
+    assert [d["loc"] for d in detail] == [["body", "base", "protocol", "wet_at_mpa"],
+                                          ["body", "base", "protocol", "ramp_increment_mpa"]]
+    assert detail[0]["msg"].startswith("1000 looks like kPa")
+    assert "limit of 2000 (WETDEM_MAX_RAMP_LEVELS)" in detail[1]["msg"]
     assert stored(service) == before
 
 
@@ -80,7 +83,9 @@ def test_a_billion_ramp_levels_in_a_job_get_422_naming_the_field_and_limit(servi
     r = service.post("/v1/jobs", {"spec": spec})
     assert stored(service) == before
     assert r.status_code == 422, r.text
-    [d] = r.json()["detail"]
+    hint, d = r.json()["detail"]
+    assert hint["loc"] == ["body", "spec", "protocol", "wet_at_mpa"]
+    assert hint["msg"] == "1000 looks like kPa; wet_at_mpa is in MPa (1000 kPa = 1 MPa)"
     assert d["loc"] == ["body", "spec", "protocol", "ramp_increment_mpa"]
     assert "limit of 2000 (WETDEM_MAX_RAMP_LEVELS)" in d["msg"]
 

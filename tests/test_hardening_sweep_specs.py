@@ -85,12 +85,14 @@ def test_a_sweep_parses_each_distinct_csv_once(monkeypatch):
     # a varied CSV is in the jobs' params by its SHA-256, not once more per job
     assert {p["specimen.particles_csv"] for p, *_ in jobs} == {
         "sha256:" + hashlib.sha256(t.encode()).hexdigest() for t in (a, b)}
-    # and a bad CSV is reported for every job that has it, still parsed once
+    # and a bad CSV of the base is reported once, on the base, still parsed once
     calls.clear()
     with pytest.raises(SweepError) as exc:
         expand(csv_base("x_mm,y_mm,r_mm\n1,1,-1\n"), {"material.friction": FRICTIONS})
-    assert len(calls) == 1 and len(exc.value.errors) == 20
-    assert all("r_mm must be positive" in m for _, m in exc.value.errors)
+    assert len(calls) == 1
+    [(loc, msg)] = exc.value.errors
+    assert loc == ["body", "base", "specimen", "particles_csv"]
+    assert "r_mm must be positive" in msg
 
 
 # ---------------------------------------------------------------- through the service

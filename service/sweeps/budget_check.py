@@ -3,6 +3,7 @@ settings, errors in FastAPI's 422 `detail` shape."""
 
 from fastapi import HTTPException
 
+from engine.io.spec_hints import explain
 from engine.protocol.budget import Budget, check
 
 
@@ -15,9 +16,11 @@ def budget_of(settings) -> Budget:
 
 
 def spec_budget_errors(experiment, settings, prefix=("body", "spec")) -> list[dict]:
-    """[{loc, msg, type}] for every limit the experiment exceeds; [] if none."""
+    """[{loc, msg, type}] for every limit the experiment exceeds, a likely unit mistake
+    first (engine/io/spec_hints.py); [] if none."""
+    problems = explain(experiment.model_dump(), check(experiment, budget_of(settings)))
     return [{"loc": [*prefix, *path.split(".")], "msg": msg, "type": "value_error"}
-            for path, msg in check(experiment, budget_of(settings))]
+            for path, msg in problems]
 
 
 def enforce_budget(experiment, settings, prefix=("body", "spec")):
