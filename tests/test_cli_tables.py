@@ -38,3 +38,36 @@ def test_on_a_terminal_a_schedule_time_names_its_zone(monkeypatch):
     monkeypatch.setattr(sys.stdout, "isatty", lambda: True)
     s = {"enabled": True, "timezone": "Europe/Paris", "next_fire_at": "2026-12-16T02:00:00+00:00"}
     assert next_fire(s) == "2026-12-16 03:00:00 Europe/Paris"
+
+
+def test_off_a_terminal_wait_prints_a_line_at_least_every_30_s(monkeypatch, capsys):
+    from service.cli import progress
+
+    clock = [1000.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
+    with progress.Watch() as watch:
+        assert not watch.live
+        for _ in range(3):                     # the same state: one line …
+            watch.update("k", "job j1 running · wet 0.4 MPa", 0.42, eta=120.4)
+            clock[0] += 10.0
+        watch.update("k", "job j1 running · wet 0.4 MPa", 0.42, eta=90.0)   # … 30 s on
+        clock[0] += 1.0
+        watch.update("k", "job j1 failed", 0.42, ended="failed")
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["[    0.0 s  42.0 %] job j1 running · wet 0.4 MPa · about 120 s left",
+                     "[   30.0 s  42.0 %] job j1 running · wet 0.4 MPa · about 90 s left",
+                     "[   31.0 s failed] job j1 failed"]
+
+
+def test_a_local_run_prints_each_phase_and_otherwise_every_interval(monkeypatch, capsys):
+    from service.cli import progress
+
+    clock = [0.0]
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: clock[0])
+    cb = progress.progress_printer(every=30.0)
+    for t, phase in [(0, "specimen"), (5, "specimen"), (29, "specimen"), (31, "specimen"),
+                     (32, "compress 0.1 MPa"), (33, "done")]:
+        clock[0] = float(t)
+        cb(t / 40, phase, "m")
+    phases = [line.split("] ")[1] for line in capsys.readouterr().err.splitlines()]
+    assert phases == ["specimen: m", "specimen: m", "compress 0.1 MPa: m", "done: m"]
