@@ -91,6 +91,7 @@ class Tracker:
         self._last_emit = 0.0
         self._work = 0.0
         self._samples = []        # (time, work done) for the rate
+        self._memos = {}
 
     # -- estimates
     def _breaks(self, st):
@@ -98,24 +99,37 @@ class Tracker:
             return self.wet_breaks
         return self.breakable and st.kind in ("compress", "reference")
 
+    def _memo(self, key, make):
+        """One value per estimate (remaining() clears them): the plan may have 2,000
+        ramp levels, so no per-stage scan of all the stages."""
+        if key not in self._memos:
+            self._memos[key] = make()
+        return self._memos[key]
+
     def _finished(self, kind):
-        return [s for s in self.stages.values() if s.finished and s.kind == kind]
+        return self._memo(("finished", kind), lambda: [
+            s for s in self.stages.values() if s.finished and s.kind == kind])
 
     def _level_steps(self):
-        done = self._finished("compress")
-        return sum(s.steps for s in done) / len(done) if done else self.level
+        def make():
+            done = self._finished("compress")
+            return sum(s.steps for s in done) / len(done) if done else self.level
+        return self._memo("level", make)
 
     def _n_now(self):
         """The particle count a dry stage to come starts from: the latest dry one's."""
-        ns = [s.n for s in self.stages.values()
-              if s.kind in ("generate", "compress") and s.n]
-        return float(ns[-1]) if ns else self.n_est
+        def make():
+            ns = [s.n for s in self.stages.values()
+                  if s.kind in ("generate", "compress") and s.n]
+            return float(ns[-1]) if ns else self.n_est
+        return self._memo("n_now", make)
 
     def _post_break_settle(self, st):
         mine = st.settles[1:][-2:]          # the settles shorten as the breakage ends
         if mine:
             return sum(mine) / len(mine)
-        other = [x for s in self.stages.values() if s.kind == st.kind for x in s.settles[1:]]
+        other = self._memo(("post", st.kind), lambda: [
+            x for s in self.stages.values() if s.kind == st.kind for x in s.settles[1:]])
         if other:
             return sum(other) / len(other)
         return min(POST_BREAK_SETTLE_LEVELS * self._level_steps(), self.max_settle)
@@ -217,11 +231,16 @@ class Tracker:
         return work + self._post_break_settle(st) * self._future_rounds(n, g, q, breaks)
 
     def remaining(self):
+        self._memos = {}
         rest = 0.0
         for st in self.stages.values():
             if st.finished:
                 continue
-            rest += self._running_work(st) if st.n is not None else self._prior_work(st)
+            if st.n is not None:
+                rest += self._running_work(st)
+            else:   # the same for every stage of a kind to come (a wetting's: its stress)
+                rest += self._memo(("prior", st.kind, st.sigma if st.kind == "wet" else None),
+                                   lambda: self._prior_work(st))
         return rest
 
     def rate(self):
@@ -260,7 +279,6 @@ class Tracker:
         st.n = n
         if st.kind == "generate":
             self.n_est = float(n)
-        self._refraction()
         self.emit(phase or self.labels[index], message, force)
 
     def _refraction(self):
@@ -268,6 +286,7 @@ class Tracker:
         total = self._work + rest
         raw = self._work / total if total > 0 else 0.0
         self.fraction = min(max(self.fraction, raw), 0.999)
+        return rest
 
     def update_from_stage(self, index, steps, n, phase, message, force):
         """The StageContext callback: message None means the stage has finished."""
@@ -287,14 +306,14 @@ class Tracker:
         self.update(index, steps, n, force=False)
         st.settles.append(st.steps - st.break_at)
         st.finished = True
-        self._refraction()
 
     def emit(self, phase, message, force=False):
         now = time.perf_counter()
         if self.callback is None or (not force and now - self._last_emit < self.min_interval):
             return
         self._last_emit = now
-        eta = self.eta_seconds()
+        rest, rate = self._refraction(), self.rate()
+        eta = None if rate is None else rest / rate
         if eta is not None and message:
             message = message + ETA_FORMAT.format(eta)
         self.callback(self.fraction, phase, message)
