@@ -1,4 +1,4 @@
-"""The FastAPI service: jobs, sweeps and their results (design.md "The service").
+"""The FastAPI service: jobs, sweeps and their results (docs/service.md).
 
 `create_app(settings)` builds the app and does no work at import: middleware (body
 limits, Host/token/Origin guard, JSON checks: service/http/middleware.py), error handlers
@@ -165,4 +165,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     web.install(app, settings)
     app.include_router(login.router(app, settings))   # /login, /logout
+    from .contract import openapi
+
+    openapi.install(app)   # the statuses and media types FastAPI cannot infer
     return app

@@ -1,4 +1,4 @@
-"""Experiment specs: what to simulate, as a validated pydantic model (design.md "Specs").
+"""Experiment specs: what to simulate, as a validated pydantic model (docs/spec.md).
 
 Field names carry their units; the sweep service addresses fields by dotted path, so the
 names are a contract. Unknown fields, NaN/inf, values of the wrong type ("20" or true for
@@ -157,7 +157,7 @@ class Wetting(_Strict):
 
 
 class Equilibrium(_Strict):
-    """A "stable step" (physics.md §3a)."""
+    """A "stable step" (docs/model.md §7)."""
 
     tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-3
     check_interval_steps: Annotated[int, Field(ge=1, le=1_000_000)] = 100
@@ -188,6 +188,9 @@ class Numerics(_Strict):
     dt_safety: Annotated[float, Field(ge=1e-3, le=0.5)] = 0.2
     mass_floor_radius_mm: Annotated[float, Field(ge=0, le=1000)] = 0.5
     checkpoint_every_s: Annotated[float, Field(ge=0.1, le=86400)] = 30.0
+    # numba threads of one specimen; the numbers do not depend on it, so it is left out
+    # of the canonical JSON (the hash) and the stage keys
+    threads: Annotated[int, Field(ge=1, le=256)] = 1
 
 
 class Experiment(_Strict):
@@ -289,12 +292,14 @@ def load_spec(source):
 
 def canonical_json(experiment):
     """Sorted keys, defaults filled in, no whitespace: the spec's identity. `output` is
-    left out when it records nothing, so such specs keep their hash."""
+    left out when it records nothing, so such specs keep their hash; `numerics.threads`
+    always (it changes no number)."""
     data = experiment.model_dump(mode="json")
     if not experiment.output.records():
         data.pop("output", None)
     if data["specimen"].get("compaction_friction") is None:
         data["specimen"].pop("compaction_friction", None)
+    data["numerics"].pop("threads", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 

@@ -14,23 +14,21 @@ lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
   2 bad input (a bad file or option, or the service answered 422), 3 cannot reach the
   service, 4 not found, 5 the service failed (5xx or an unexpected answer), 6 the
   service wants a token (401/403: set WETDEM_API_TOKEN), 124 `wait --timeout` ran out,
-  130 interrupted.
+  130 interrupted (service/cli/exits.py lists them once).
 """
 
 from typing import Annotated
 
 import typer
 
-from . import client_cmds, control_cmds, local, results_cmds, schedules, server, slurm, viz
+from . import (client_cmds, control_cmds, exits, local, results_cmds, schedules, server,
+               slurm, viz)
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="wetdem: 2D DEM of wetting-induced collapse in an oedometer.",
-                  epilog="Exit status: 0 ok, 1 job/sweep failed or cancelled (or refused), "
-                         "2 bad input, 3 cannot reach the service, 4 not found, "
-                         "5 service error, 6 needs a token (401/403: set "
-                         "WETDEM_API_TOKEN), 124 wait timed out, 130 interrupted.")
+                  epilog=exits.epilog())
 
 
 def _print_version(value: bool):
@@ -64,4 +62,14 @@ app.add_typer(slurm.app, name="slurm")
 
 
 def main():
-    app()
+    try:
+        app()
+    except ModuleNotFoundError as exc:     # an extra this installation lacks
+        from .common import EXIT_BAD_INPUT, err
+        from .extras import explain
+
+        message = explain(exc)
+        if message is None:
+            raise
+        err(message)
+        raise SystemExit(EXIT_BAD_INPUT) from None
