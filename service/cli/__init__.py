@@ -13,8 +13,9 @@ lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
 `run watch`):
   0 ok, 1 the job/sweep failed or was cancelled (or the service refused: 409),
   2 bad input (a bad file or option, or the service answered 422), 3 cannot reach the
-  service, 4 not found, 5 the service failed (5xx or an unexpected answer),
-  124 `wait --timeout` ran out, 130 interrupted.
+  service, 4 not found, 5 the service failed (5xx or an unexpected answer), 6 the
+  service wants a token (401/403: set WETDEM_API_TOKEN), 124 `wait --timeout` ran out,
+  130 interrupted (service/cli/exits.py lists them once).
 """
 
 from typing import Annotated

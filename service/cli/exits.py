@@ -2,8 +2,8 @@
 list, and docs/service.md's "Exit status" table is checked against it
 (tests/test_exit_statuses.py)."""
 
-from .common import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_NOT_FOUND, EXIT_OK,
-                     EXIT_SERVICE, EXIT_TIMEOUT, EXIT_UNREACHABLE)
+from .common import (EXIT_AUTH, EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED,
+                     EXIT_NOT_FOUND, EXIT_OK, EXIT_SERVICE, EXIT_TIMEOUT, EXIT_UNREACHABLE)
 
 # (status, a few words for --help, what it means in full for the docs' table)
 STATUSES = [
@@ -20,6 +20,9 @@ STATUSES = [
      "are not on PATH"),
     (EXIT_NOT_FOUND, "not found", "no such job, sweep, schedule or Slurm task"),
     (EXIT_SERVICE, "service error", "the service failed (a 5xx or an unexpected answer)"),
+    (EXIT_AUTH, "needs a token (401/403: set WETDEM_API_TOKEN)",
+     "the service wants a token (401) or refused the one given (403): set "
+     "`WETDEM_API_TOKEN` to its API token (not the worker token)"),
     (EXIT_TIMEOUT, "wait timed out",
      "`wait --timeout`, or the `--timeout` of `export` or `movie` of a job, ran out"),
     (EXIT_INTERRUPTED, "interrupted", "interrupted (Ctrl-C) while waiting"),

@@ -41,7 +41,7 @@ from .lifecycle import (cancel, cancel_sweep, child_ended, delete_sweep, enqueue
                         finish, heartbeat, holds_lease, record_event, release, retry)
 from .reading import (SWEEP_COLUMNS, demand, engines_heard, get_job, get_sweep, job_events,
                       list_jobs, list_sweeps, sweep_counts, sweep_result_rows,
-                      sweep_results_mark, sweep_summaries)
+                      sweep_results_mark, sweep_summaries, sweep_timing)
 from .events import events_dropped, record_worker_events
 from .results_table import copy_results, drop_results, store_results, sweep_table_rows
 from .spec_store import pack_body, spec_of, store_experiments
@@ -63,6 +63,7 @@ __all__ = [
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",
-    "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "waiting_by_engine",
+    "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "sweep_timing",
+    "waiting_by_engine",
     "copy_results", "drop_results", "store_results", "sweep_table_rows",
 ]
