@@ -30,17 +30,33 @@ def analyze_state(state):
     np.add.at(fw, w["wall"].astype(np.int64), w["fn"])
     sv, sh, k0 = wall_stresses(fw, width, height)
     frac = fractal_fit(state["r"])
+    # K0 of the specimen's own average stress: horizontal over vertical (Love–Weber)
+    k0_lw = float(lw[0, 0] / lw[1, 1]) if lw[1, 1] > 0 else float("nan")
     return {
         "fabric": fab, "gsd": gsd(state["r"]), "fractal": frac,
         "a": fits["a"], "b": fits["b"], "c": fits["c"], "c_abs": fits["c_abs"],
         "k0_eq10": k0_eq10(fits["a"], fits["b"], fits["c"]),
         "k0_eq10_abs": k0_eq10_abs(fits["a"], fits["b"], fits["c_abs"]),
-        "k0_walls": k0, "sigma_v": sv, "sigma_h": sh, "love_weber": lw,
+        "k0_walls": k0, "k0_lw": k0_lw, "sigma_v": sv, "sigma_h": sh, "love_weber": lw,
         "e": void_ratio(state["r"], width, height),
         "mean_fn": float(np.mean(c["fn"])) if len(c["fn"]) else float("nan"),
         "mean_abs_ft": float(np.mean(np.abs(c["ft"]))) if len(c["ft"]) else float("nan"),
         "height": height, "solid_area": float(np.sum(np.pi * state["r"] ** 2)),
     }
+
+
+def drop_unbroken_fractals(analyses):
+    """No fractal fit for a state whose grains never broke (as many disks as the
+    initial state): its A, B and r² become NaN (null in the results), its points stay.
+    Changes `analyses` in place; returns it."""
+    if "initial" not in analyses:
+        return analyses
+    n_initial = int(np.sum(analyses["initial"]["gsd"]["count"]))
+    for an in analyses.values():
+        if int(np.sum(an["gsd"]["count"])) == n_initial:
+            an["fractal"] = dict(an["fractal"], A=float("nan"), B=float("nan"),
+                                 r2=float("nan"))
+    return analyses
 
 
 def _kn(x):
@@ -89,6 +105,7 @@ def build_summary(spec_hash, records, analyses, timing, reference_curve):
             "e_before": b["e"], "e_after": a["e"], "delta_e": a["e"] - b["e"],
             "sigma_h_before_mpa": b["sigma_h_mpa"], "sigma_h_after_mpa": a["sigma_h_mpa"],
             "k0_before": b["k0"], "k0_after": a["k0"],
+            "k0_lw_before": before["k0_lw"], "k0_lw_after": after["k0_lw"],
             "n_particles_before": b["n_particles"], "n_particles_after": a["n_particles"],
             "n_breakage_events": wet["n_breakage_events"],
             "mean_fn_before_kn": _kn(before["mean_fn"]),
@@ -114,6 +131,10 @@ def build_summary(spec_hash, records, analyses, timing, reference_curve):
             "breakage_rounds": wet["breakage_rounds"], "converged": wet["converged"],
             "steps": wet["steps"],
         })
+        if "relaxed" in wet:  # protocol.equilibrium.relax_steps past equilibrium
+            r = wet["relaxed"]
+            summary["wetting"][-1].update(relax_steps=r["steps"], e_relaxed=r["e"],
+                                          k0_relaxed=r["k0"])
     return _plain(summary)
 
 

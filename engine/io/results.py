@@ -19,8 +19,9 @@ Layout (names are a contract; README "Results file"):
     /analysis/<label>          fabric/{theta_deg, count, density, mean_fn, mean_ft},
                                gsd/{diameter_mm, count, percent_finer_by_mass,
                                percent_finer_by_number}, fractal/points; attrs: a, b, c [N],
-                               k0_eq10, k0_walls, sigma_v, sigma_h [Pa], love_weber (2×2),
-                               e, mean_fn, mean_abs_ft [N], fractal A, B, r2, cutoff_mm
+                               k0_eq10, k0_walls, k0_lw (Love–Weber), sigma_v, sigma_h
+                               [Pa], love_weber (2×2), e, mean_fn, mean_abs_ft [N],
+                               fractal A, B, r2 (NaN where no grain broke), cutoff_mm
 
 Labels: `initial`, and `<σ>MPa_before` / `<σ>MPa_after` for each wetting stress, e.g.
 `0.400MPa_before`.
@@ -35,7 +36,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..analysis.summary import _plain, analyze_state, build_summary
+from ..analysis.summary import (_plain, analyze_state, build_summary,
+                                drop_unbroken_fractals)
 
 CURVE_COLUMNS = ("target_mpa", "sigma_v_mpa", "sigma_h_mpa", "k0", "e", "coordination",
                  "n_particles", "steps", "breakage_events")
@@ -115,8 +117,8 @@ def write(path, spec_json, summary, prov, records, states, analyses, extend=None
                               .reshape(-1, 2))
             for k in ("A", "B", "r2", "cutoff_mm"):
                 fg.attrs[k] = an["fractal"][k]
-            for k in ("a", "b", "c", "k0_eq10", "k0_walls", "sigma_v", "sigma_h", "e",
-                      "mean_fn", "mean_abs_ft"):
+            for k in ("a", "b", "c", "k0_eq10", "k0_walls", "k0_lw", "sigma_v", "sigma_h",
+                      "e", "mean_fn", "mean_abs_ft"):
                 g.attrs[k] = an[k]
             g.attrs["love_weber"] = np.asarray(an["love_weber"])
         if extend is not None:

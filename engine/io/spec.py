@@ -22,7 +22,8 @@ from . import spec_limits as limits
 
 from .output_spec import Output
 
-__all__ = ["Experiment", "SpecError", "canonical_json", "load_spec", "spec_hash"]
+__all__ = ["Experiment", "SpecError", "canonical_json", "load_spec", "prune_defaults",
+           "spec_hash"]
 
 NonNegative = Annotated[float, Field(ge=0)]
 
@@ -132,6 +133,9 @@ class Material(_Strict):
     damping_per_s: Annotated[float, Field(ge=0, le=1e6)] = 5.0
     friction: Annotated[float, Field(ge=0, le=100)] = 1.482
     wall_friction: Annotated[float, Field(ge=0, le=100)] = 0.0
+    # bottom and top walls (None: wall_friction); rolling resistance μr (0: none)
+    platen_friction: Annotated[float, Field(ge=0, le=100)] | None = None
+    rolling_friction: Annotated[float, Field(ge=0, le=100)] = 0.0
     breakage: Breakage | None = None
 
 
@@ -164,6 +168,8 @@ class Equilibrium(_Strict):
     stress_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.01
     trim_fraction: Annotated[float, Field(ge=0, lt=0.5)] = 0.01
     max_steps: Annotated[int, Field(ge=1, le=10**10)] = 5_000_000
+    # extra steps after a wetting stage's equilibrium; e and K0 are reported after them
+    relax_steps: Annotated[int, Field(ge=0, le=10**8)] = 0
 
 
 class Protocol(_Strict):
@@ -187,6 +193,10 @@ class Numerics(_Strict):
     dt_safety: Annotated[float, Field(ge=1e-3, le=0.5)] = 0.2
     mass_floor_radius_mm: Annotated[float, Field(ge=0, le=1000)] = 0.5
     checkpoint_every_s: Annotated[float, Field(ge=0.1, le=86400)] = 30.0
+    # the stress servo of the top platen in the protocol's stages (not the preparation):
+    # fraction of the force error corrected per step, speed cap in smallest radii per step
+    servo_gain: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    servo_speed_cap: Annotated[float, Field(gt=0, le=0.1)] = 1e-3
 
 
 class Experiment(_Strict):
@@ -285,14 +295,41 @@ def load_spec(source):
         raise SpecError(errors) from None
 
 
+# fields left out of the canonical JSON at these values (added after specs were
+# hashed), so that every spec that does not use them keeps its hash and stage keys
+OPTIONAL_DEFAULTS = {
+    ("specimen", "compaction_friction"): None,
+    ("material", "platen_friction"): None,
+    ("material", "rolling_friction"): 0.0,
+    ("numerics", "servo_gain"): 0.5,
+    ("numerics", "servo_speed_cap"): 1e-3,
+    ("protocol", "equilibrium", "relax_steps"): 0,
+}
+
+
+def prune_defaults(data, prefix=()):
+    """Drop from `data` (a JSON dump of the spec, or of its part at `prefix`) the
+    OPTIONAL_DEFAULTS fields at their default values. Changes `data`; returns it."""
+    for path, default in OPTIONAL_DEFAULTS.items():
+        if path[:len(prefix)] != prefix:
+            continue
+        *parents, name = path[len(prefix):]
+        node = data
+        for key in parents:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict) and name in node and node[name] == default:
+            del node[name]
+    return data
+
+
 def canonical_json(experiment):
     """Sorted keys, defaults filled in, no whitespace: the spec's identity. `output` is
-    left out when it records nothing, so such specs keep their hash."""
+    left out when it records nothing, and OPTIONAL_DEFAULTS at their defaults, so such
+    specs keep their hash."""
     data = experiment.model_dump(mode="json")
     if not experiment.output.records():
         data.pop("output", None)
-    if data["specimen"].get("compaction_friction") is None:
-        data["specimen"].pop("compaction_friction", None)
+    prune_defaults(data)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 

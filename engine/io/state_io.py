@@ -17,6 +17,9 @@ _SCENE_ARRAYS = ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque")
 _CONTACT_ARRAYS = ("row_start", "pair_i", "pair_j", "pair_ft", "wc_p", "wc_w", "wall_ft",
                    "x_build", "y_build", "r_build", "box_build", "wall_fn", "wall_nc",
                    "counters", "energy")
+# rolling moments: stored only when some is non-zero, so states without rolling
+# resistance are written byte for byte as before
+_ROLLING_ARRAYS = ("pair_mr", "wall_mr")
 
 
 def scene_to_dict(scene):
@@ -26,6 +29,8 @@ def scene_to_dict(scene):
     st = scene._contacts
     if st is not None:
         d["contacts"] = {name: getattr(st, name).copy() for name in _CONTACT_ARRAYS}
+        if st.pair_mr.any() or st.wall_mr.any():
+            d["contacts"].update({name: getattr(st, name).copy() for name in _ROLLING_ARRAYS})
         d["contacts"]["meta"] = {"n": st.n, "skin": st.skin, "built": st.built, "dt": st.dt}
     return d
 
@@ -45,6 +50,11 @@ def scene_from_dict(d):
         st = ContactState(cm["n"], cm["skin"])
         for name in _CONTACT_ARRAYS:
             setattr(st, name, np.array(c[name], copy=True))
+        st.pair_mr = np.zeros(st.pair_j.shape[0])
+        st.wall_mr = np.zeros_like(st.wall_ft)
+        for name in _ROLLING_ARRAYS:
+            if name in c:
+                setattr(st, name, np.array(c[name], copy=True))
         st._alloc_tmp(st.pair_j.shape[0])
         st.built = cm["built"]
         st.dt = cm["dt"]

@@ -82,8 +82,9 @@ def _rebuild(scene, st):
     box = scene.box_array()
     while True:
         code = rebuild(scene.x, scene.y, scene.r, st.skin, box, st.row_start, st.pair_i,
-                       st.pair_j, st.pair_ft, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp,
-                       st.wc_p, st.wc_w, st.x_build, st.y_build, st.box_build, st.counters)
+                       st.pair_j, st.pair_ft, st.pair_mr, st.row_tmp, st.pi_tmp, st.pj_tmp,
+                       st.ft_tmp, st.mr_tmp, st.wc_p, st.wc_w, st.x_build, st.y_build,
+                       st.box_build, st.counters, True)
         if code == OK:
             break
         if st.counters[0] > st.pair_j.shape[0]:
@@ -96,10 +97,11 @@ def _rebuild(scene, st):
 
 def _forces(scene, material, st, dt_slip, clear=True):
     compute_forces(scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r, st.row_start,
-                   st.pair_j, st.pair_ft, st.wc_p, st.wc_w, st.wall_ft, scene.box_array(),
-                   material.kn, material.kt, material.friction, material.wall_friction,
-                   dt_slip, scene.fx, scene.fy, scene.torque, st.wall_fn, st.wall_nc,
-                   st.counters, st.energy, clear)
+                   st.pair_j, st.pair_ft, st.pair_mr, st.wc_p, st.wc_w, st.wall_ft,
+                   st.wall_mr, scene.box_array(), material.kn, material.kt,
+                   material.friction, material.wall_friction, material.platen,
+                   material.rolling_friction, dt_slip, scene.fx, scene.fy, scene.torque,
+                   st.wall_fn, st.wall_nc, st.counters, st.energy, clear)
 
 
 # what the forces stored in a scene were computed from (and the forces themselves)
@@ -163,6 +165,9 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     if servo is not None and scene.box is None:
         raise ValueError("a servo needs a box: the top wall is the platen")
     st = _prepare(scene, material)
+    if material.rolling_friction == 0.0 and (st.pair_mr.any() or st.wall_mr.any()):
+        st.pair_mr[:] = 0.0  # no rolling spring: no moments kept (rebuilds skip them)
+        st.wall_mr[:] = 0.0
     dt = _resolve_dt(scene, material, dt)
     mass, inertia = masses(scene.r, material)
     box = scene.box_array()
@@ -172,16 +177,18 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     vmax = 0.0
     if servo_on:
         vmax = servo.max_speed if servo.max_speed is not None else \
-            1e-3 * float(scene.r.min()) / dt
+            servo.speed_cap * float(scene.r.min()) / dt
     done = 0
     while done < steps:
         k, code = run_steps(
             steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r,
-            mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy, scene.torque, st.row_start, st.pair_i,
-            st.pair_j, st.pair_ft, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp, st.wc_p,
-            st.wc_w, st.wall_ft, box, st.box_build, st.x_build, st.y_build, st.wall_fn,
+            mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy, scene.torque,
+            st.row_start, st.pair_i, st.pair_j, st.pair_ft, st.pair_mr, st.row_tmp,
+            st.pi_tmp, st.pj_tmp, st.ft_tmp, st.mr_tmp, st.wc_p, st.wc_w, st.wall_ft,
+            st.wall_mr, box, st.box_build, st.x_build, st.y_build, st.wall_fn,
             st.wall_nc, st.counters, st.energy, material.kn, material.kt,
-            material.friction, material.wall_friction, 0.0, -material.gravity,
+            material.friction, material.wall_friction, material.platen,
+            material.rolling_friction, 0.0, -material.gravity,
             material.damping, dt, st.skin, servo_on, target, gain, vmax, track_energy,
             rebuild_every)
         done += k
@@ -255,8 +262,9 @@ def energy(scene, material):
     w = a * scene.omega + h / c * scene.torque / inertia
     box = scene.box_array()
     elastic = elastic_energy(scene.x, scene.y, scene.r, st.pair_i, st.pair_j, st.pair_ft,
-                             st.counters[0], st.wc_p, st.wc_w, st.counters[1], st.wall_ft,
-                             box, material.kn, material.kt)
+                             st.pair_mr, st.counters[0], st.wc_p, st.wc_w, st.counters[1],
+                             st.wall_ft, st.wall_mr, box, material.kn, material.kt,
+                             material.rolling_friction > 0.0)
     return {
         "kinetic": float(0.5 * np.sum(m * (vx * vx + vy * vy))),
         "rotational": float(0.5 * np.sum(inertia * w * w)),

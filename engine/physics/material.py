@@ -1,7 +1,7 @@
 """Parameters built once: the contact material and the servo platen (SI units)."""
 
 import math
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass
 
 
 def _check(name, value, low=None, positive=False):
@@ -26,7 +26,14 @@ class Material:
     wall_friction disk–wall friction coefficient [-] (walls use kn, kt too)
     gravity       gravitational acceleration along −y [m/s²] (physics.md §3: off)
     mass_floor_radius  disks smaller than this get the mass and inertia of a disk of
-                  this radius [m] (physics.md §3); 0 disables the floor
+                  this radius [m]; 0 disables the floor
+
+    Keyword-only:
+    platen_friction   friction of the bottom and top walls [-]; None = wall_friction
+                  (then wall_friction applies to all four walls)
+    rolling_friction  rolling resistance μr [-]: a rolling moment from a spring of
+                  stiffness kt·R*² on the relative rotation, capped at μr·R*·Fn (R* the
+                  contact's effective radius, the disk's own at a wall); 0 = none
     """
 
     kn: float
@@ -37,6 +44,14 @@ class Material:
     wall_friction: float = 0.0
     gravity: float = 0.0
     mass_floor_radius: float = 0.0
+    _: KW_ONLY
+    platen_friction: float | None = None
+    rolling_friction: float = 0.0
+
+    @property
+    def platen(self):
+        """The friction coefficient of the bottom and top walls."""
+        return self.wall_friction if self.platen_friction is None else self.platen_friction
 
     def __post_init__(self):
         _check("kn", self.kn, positive=True)
@@ -47,6 +62,9 @@ class Material:
         _check("wall_friction", self.wall_friction, low=0.0)
         _check("gravity", self.gravity)
         _check("mass_floor_radius", self.mass_floor_radius, low=0.0)
+        if self.platen_friction is not None:
+            _check("platen_friction", self.platen_friction, low=0.0)
+        _check("rolling_friction", self.rolling_friction, low=0.0)
 
 
 @dataclass(frozen=True)
@@ -55,12 +73,15 @@ class Servo:
 
     gain       fraction of the force error corrected per step through the stiffness of
                the platen's contacts (physics.md §2, PFC's relaxation factor; < 1)
-    max_speed  cap on the platen speed [m/s]; None = 1e-3 · smallest radius per step
+    max_speed  cap on the platen speed [m/s]; None = speed_cap · smallest radius per step
+    speed_cap  (keyword-only) that cap in smallest radii per step [-]
     """
 
     sigma_v: float
     gain: float = 0.5
     max_speed: float | None = None
+    _: KW_ONLY
+    speed_cap: float = 1e-3
 
     def __post_init__(self):
         _check("sigma_v", self.sigma_v, low=0.0)
@@ -69,3 +90,4 @@ class Servo:
             raise ValueError(f"gain must be < 1 for a stable servo, got {self.gain!r}")
         if self.max_speed is not None:
             _check("max_speed", self.max_speed, positive=True)
+        _check("speed_cap", self.speed_cap, positive=True)

@@ -125,6 +125,9 @@ def validate(scene):
 class ContactState:
     """Verlet list with shear history, wall candidates and their history, wall loads.
 
+    pair_mr, wall_mr hold the rolling moments [N·m] (stay zero without rolling
+    resistance).
+
     Fixed-capacity buffers; kernels report overflow and Python grows them.
     """
 
@@ -137,11 +140,13 @@ class ContactState:
         self.pair_i = np.zeros(cap, np.uint32)
         self.pair_j = np.zeros(cap, np.uint32)
         self.pair_ft = np.zeros(cap)
+        self.pair_mr = np.zeros(cap)
         self._alloc_tmp(cap)
         wcap = n + 16
         self.wc_p = np.zeros(wcap, np.uint32)
         self.wc_w = np.zeros(wcap, np.uint32)
         self.wall_ft = np.zeros((n, 4))
+        self.wall_mr = np.zeros((n, 4))
         self.x_build = np.zeros(n)
         self.y_build = np.zeros(n)
         self.r_build = np.zeros(n)
@@ -159,13 +164,15 @@ class ContactState:
         self.pi_tmp = np.zeros(cap, np.uint32)
         self.pj_tmp = np.zeros(cap, np.uint32)
         self.ft_tmp = np.zeros(cap)
+        self.mr_tmp = np.zeros(cap)
 
     def grow_pairs(self, needed):
         cap = int(needed * 1.5) + 64
-        for name in ("pair_i", "pair_j", "pair_ft"):
+        for name in ("pair_i", "pair_j", "pair_ft", "pair_mr"):
             old = getattr(self, name)
             new = np.zeros(cap, old.dtype)
-            new[: old.shape[0]] = old
+            k = min(old.shape[0], cap)
+            new[:k] = old[:k]
             setattr(self, name, new)
         self._alloc_tmp(cap)
 
@@ -187,11 +194,14 @@ class ContactState:
         npairs = int(self.counters[0])
         a = new_of_old[self.pair_i[:npairs].astype(np.int64)]
         b = new_of_old[self.pair_j[:npairs].astype(np.int64)]
-        keep = (a >= 0) & (b >= 0) & (self.pair_ft[:npairs] != 0.0)
+        mr = self.pair_mr[:npairs]
+        keep = (a >= 0) & (b >= 0) & ((self.pair_ft[:npairs] != 0.0) | (mr != 0.0))
         # a pair swapped i↔j flips n and t: the force on the new j is minus the force on
         # the old j, and t flipped too, so ft (along t, force on j) keeps its sign
         lo, hi = np.minimum(a, b)[keep], np.maximum(a, b)[keep]
         ft = self.pair_ft[:npairs][keep]
+        # the rolling moment on j: a swap makes it the moment on the old i, −mr
+        mr = np.where(a < b, mr, -mr)[keep]
         srt = np.lexsort((hi, lo))
         out = ContactState(n_new, self.skin)
         m = lo.shape[0]
@@ -201,10 +211,12 @@ class ContactState:
         out.pair_i[:m] = lo[srt]
         out.pair_j[:m] = hi[srt]
         out.pair_ft[:m] = ft[srt]
+        out.pair_mr[:m] = mr[srt]
         out.counters[0] = m
         out.counters[2] = self.counters[2]
         alive = new_of_old >= 0
         out.wall_ft[new_of_old[alive]] = self.wall_ft[alive]
+        out.wall_mr[new_of_old[alive]] = self.wall_mr[alive]
         out.energy[:] = self.energy
         out.dt = self.dt
         return out

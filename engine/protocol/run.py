@@ -69,7 +69,8 @@ def run(experiment, out_path, progress=None, checkpoint=None, on_event=None,
         run_serial(plan_run, tracker)
     records, states = plan_run.merged()
     recorded = types.SimpleNamespace(records=records, snapshot_dir=plan_run.snapshot_dir)
-    analyses = {label: results.analyze_state(st) for label, st in states.items()}
+    analyses = results.drop_unbroken_fractals(
+        {label: results.analyze_state(st) for label, st in states.items()})
     timing = {"wall_seconds": plan_run.elapsed(), "steps": int(records["steps"]),
               "steps_computed": int(plan_run.steps_computed()),
               "reused_stages": list(plan_run.reused)}

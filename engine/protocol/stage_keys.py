@@ -18,6 +18,7 @@ recording only reads the state, so the stages after a recording one keep their k
 import hashlib
 import json
 
+from ..io.spec import prune_defaults
 from .stages import (GENERATION_STRESS_FRACTION, PREPARATION_STRESS,
                      PREPARATION_TOLERANCE, plan, ramp_levels)
 
@@ -43,8 +44,13 @@ def parents(stages):
     return out
 
 
-def _dump(model):
-    return model.model_dump(mode="json")
+def _dump(model, prefix=None):
+    """The model's JSON dump; with `prefix` (its place in the spec) the optional fields
+    at their defaults left out, as in the canonical JSON, so older keys hold."""
+    data = model.model_dump(mode="json")
+    if prefix is not None:
+        prune_defaults(data, prefix)
+    return data
 
 
 def _output_part(spec, kind):
@@ -67,7 +73,7 @@ def stage_fields(spec, stage):
     kind, sigma, label = stage
     m, eq, num = spec.material, spec.protocol.equilibrium, spec.numerics
     if kind == "generate":
-        dry = {k: v for k, v in _dump(m).items() if k != "breakage"}
+        dry = {k: v for k, v in _dump(m, ("material",)).items() if k != "breakage"}
         fields = {"specimen": _dump(spec.specimen), "material": dry,
                   "numerics.mass_floor_radius_mm": num.mass_floor_radius_mm,
                   "protocol.equilibrium.max_steps": eq.max_steps,
@@ -78,10 +84,16 @@ def stage_fields(spec, stage):
     elif kind == "reference_start":
         fields = {}
     else:
-        fields = {"sigma_v_pa": sigma, "label": label, "material": _dump(m),
-                  "protocol.equilibrium": _dump(eq),
+        equilibrium = _dump(eq, ("protocol", "equilibrium"))
+        if kind != "wet":
+            equilibrium.pop("relax_steps", None)  # only the wetting stages relax
+        fields = {"sigma_v_pa": sigma, "label": label, "material": _dump(m, ("material",)),
+                  "protocol.equilibrium": equilibrium,
                   "numerics.dt_safety": num.dt_safety,
                   "numerics.mass_floor_radius_mm": num.mass_floor_radius_mm}
+        servo = _dump(num, ("numerics",))
+        fields.update({f"numerics.{k}": servo[k] for k in ("servo_gain", "servo_speed_cap")
+                       if k in servo})
         if kind in ("wet", "reference"):
             fields["protocol.wetting"] = _dump(spec.protocol.wetting)
     return fields

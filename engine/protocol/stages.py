@@ -13,7 +13,6 @@ stage index and the stage's own small state (equilibrium checks held, steps take
 breakage round), saved with the scene in the checkpoint.
 """
 
-import dataclasses
 import math
 import time
 
@@ -26,12 +25,10 @@ from ..physics.dynamics import (advance, contacts, critical_dt, energy, wall_con
                                 wall_forces)
 from ..physics.equilibrium import (NonFiniteState, check_finite, inertial_number,
                                    unbalanced_force_ratio)
-from ..physics.material import Material, Servo
+from .parameters import MM, MPA, criterion, dry_material, servo, wet_material
 from ..physics.specimen import dense_packing, load_csv, spatial_sort
 from ..io.state_io import scene_from_dict, scene_to_dict
 
-MPA = 1e6
-MM = 1e-3
 # The specimen is prepared with fixed settings, so that the ramp increment and the
 # equilibrium tolerance can be varied on the same specimen (docs/model.md §8): compacted
 # to 0.025 MPa (half the first level if that is lower), settled with the protocol's
@@ -69,35 +66,6 @@ def plan(spec):
         stages += [("reference_start", None, "reference specimen")]
         stages += [("reference", s, f"reference {s / MPA:.3g} MPa") for s in ramp_levels(spec)]
     return stages
-
-
-def dry_material(spec):
-    m = spec.material
-    return Material(kn=m.kn_n_per_m, kt=m.kt_n_per_m, friction=m.friction,
-                    density=m.density_kg_m3, damping=m.damping_per_s,
-                    wall_friction=m.wall_friction,
-                    mass_floor_radius=spec.numerics.mass_floor_radius_mm * MM)
-
-
-def wet_material(spec):
-    w = spec.protocol.wetting
-    mat = dry_material(spec)
-    if w.kind == "lubrication":
-        return dataclasses.replace(mat, friction=w.friction)
-    return mat
-
-
-def criterion(spec, wet):
-    """The breakage criterion in SI, with the wetted strength if `wet`; None if the
-    grains are unbreakable."""
-    b = spec.material.breakage
-    if b is None:
-        return None
-    tr = b.ref_strength_mpa
-    if wet and spec.protocol.wetting.kind == "breakage":
-        tr = spec.protocol.wetting.ref_strength_mpa
-    return brk.Criterion(a=b.a, b=b.b, ref_radius=b.ref_radius_mm * MM, strength=tr * MPA,
-                         min_radius=b.min_radius_mm * MM)
 
 
 def make_specimen(spec, material, on_steps=None):
@@ -237,12 +205,12 @@ def settle(ctx, sub, material, target, curve=None):
     """Advance until stable at the servo target (physics.md §3a), resumably: the checks
     held and steps taken live in sub["settle"]. Returns True if it converged."""
     eq = ctx.spec.protocol.equilibrium
-    servo = Servo(target)
+    platen = servo(ctx.spec, target)
     st = sub.setdefault("settle", {"held": 0, "taken": 0})
     while st["taken"] < eq.max_steps:
         k = min(eq.check_interval_steps, eq.max_steps - st["taken"])
         dt = ctx.dt(material)
-        advance(ctx.scene, material, k, dt=dt, servo=servo)
+        advance(ctx.scene, material, k, dt=dt, servo=platen)
         check_finite(ctx.scene)
         st["taken"] += k
         ctx.records["steps"] += k
@@ -350,19 +318,45 @@ def stage_wet(ctx, sub, sigma):
         sub["curve"] = []
         sub["before"] = observe(ctx.scene, dry)
     material = ctx.material()
-    # A lubrication switch needs no explicit step: advance() refreshes the forces from
-    # the stored history with the new μ first, which caps every stored shear force:
-    # Ft ← sgn(Ft)·min(|Ft|, μ_new·Fn) (physics.md §0).
-    converged, events = settle_and_break(ctx, sub, material, ctx.criterion(), sigma,
-                                         curve=sub["curve"])
-    ctx.states[f"{label}_after"] = state_record(ctx.scene, material)
-    ctx.records["wetting"].append({
+    relax = ctx.spec.protocol.equilibrium.relax_steps
+    if "relax" not in sub:
+        # A lubrication switch needs no explicit step: advance() refreshes the forces
+        # from the stored history with the new μ first, which caps every stored shear
+        # force: Ft ← sgn(Ft)·min(|Ft|, μ_new·Fn) (physics.md §0).
+        converged, events = settle_and_break(ctx, sub, material, ctx.criterion(), sigma,
+                                             curve=sub["curve"])
+        ctx.states[f"{label}_after"] = state_record(ctx.scene, material)
+        after = observe(ctx.scene, material)
+        steps = int(ctx.scene.steps - ctx.snapshots[label]["meta"]["steps"])
+        if relax:
+            sub["relax"] = {"taken": 0, "after": after, "steps": steps}
+    if relax:  # the relaxation check: the same servo, no breakage check, then observe
+        converged, events = sub.get("converged", True), sub["events"]
+        after, steps = sub["relax"]["after"], sub["relax"]["steps"]
+        relax_steps(ctx, sub["relax"], material, sigma, relax)
+    record = {
         "sigma_v_mpa": sigma / MPA, "kind": ctx.spec.protocol.wetting.kind,
-        "before": sub["before"], "after": observe(ctx.scene, material),
+        "before": sub["before"], "after": after,
         "n_breakage_events": int(events), "breakage_rounds": int(sub.get("round", 0)),
-        "converged": bool(converged), "curve": sub["curve"],
-        "steps": int(ctx.scene.steps - ctx.snapshots[label]["meta"]["steps"]),
-    })
+        "converged": bool(converged), "curve": sub["curve"], "steps": steps,
+    }
+    if relax:
+        record["relaxed"] = dict(observe(ctx.scene, material), steps=int(relax))
+    ctx.records["wetting"].append(record)
+
+
+def relax_steps(ctx, st, material, target, total):
+    """Advance `total` steps past equilibrium at the servo target, resumably (st["taken"])."""
+    platen = servo(ctx.spec, target)
+    chunk = ctx.spec.protocol.equilibrium.check_interval_steps
+    while st["taken"] < total:
+        k = min(chunk, total - st["taken"])
+        advance(ctx.scene, material, k, dt=ctx.dt(material), servo=platen)
+        check_finite(ctx.scene)
+        st["taken"] += k
+        ctx.records["steps"] += k
+        ctx.report(f"relaxing: {st['taken']} of {total} steps past equilibrium")
+        ctx.maybe_checkpoint()
 
 
 def stage_reference_start(ctx, sub):

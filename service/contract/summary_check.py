@@ -74,6 +74,8 @@ class Wetting(_Open):
     sigma_h_after_mpa: Num = None
     k0_before: Num = None
     k0_after: Num = None
+    k0_lw_before: Num = None
+    k0_lw_after: Num = None
     n_particles_before: Int = None
     n_particles_after: Int = None
     n_breakage_events: Int = None
@@ -95,6 +97,9 @@ class Wetting(_Open):
     breakage_rounds: Int = None
     converged: Bool = None
     steps: Int = None
+    relax_steps: Int = None
+    e_relaxed: Num = None
+    k0_relaxed: Num = None
 
 
 class StageMeasures(_Open):

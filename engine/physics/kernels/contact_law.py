@@ -23,3 +23,21 @@ def linear_contact(overlap, slip, ft_old, kn, kt, mu):
         dissipated = cap * (-cap - ft) / kt
         ft = -cap
     return fn, ft, dissipated
+
+
+@jit
+def rolling_moment(m_old, dtheta, kr, cap):
+    """Elastic–plastic rolling spring: m = m_old − kr·dtheta capped to |m| ≤ cap.
+
+    m_old [N·m] stored moment on the second body, dtheta [rad] rotation increment of the
+    second body relative to the first, kr [N·m/rad] = kt·R*², cap [N·m] = μr·R*·Fn.
+    Returns (m, dissipated [J])."""
+    m = m_old - kr * dtheta
+    dissipated = 0.0
+    if m > cap:
+        dissipated = cap * (m - cap) / kr
+        m = cap
+    elif m < -cap:
+        dissipated = cap * (-cap - m) / kr
+        m = -cap
+    return m, dissipated

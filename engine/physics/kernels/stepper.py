@@ -33,10 +33,11 @@ def servo_velocity(force, n_contacts, target_force, kn, dt, gain, vmax):
     return v
 
 @jit
-def rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
-            row_tmp, pi_tmp, pj_tmp, ft_tmp, wc_p, wc_w, x_build, y_build, box_build,
-            counters):
-    """New Verlet list and wall candidates; shear history carried over. Returns a code."""
+def rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft, pair_mr,
+            row_tmp, pi_tmp, pj_tmp, ft_tmp, mr_tmp, wc_p, wc_w, x_build, y_build, box_build,
+            counters, rolling):
+    """New Verlet list and wall candidates; shear history (and the rolling moments if
+    `rolling`) carried over. Returns a code."""
     n = x.shape[0]
     n_new, code = build_verlet(x, y, r, skin, row_tmp, pi_tmp, pj_tmp)
     if code != OK:
@@ -47,6 +48,10 @@ def rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
         counters[N_WALL] = n_wc
         return code
     carry_history(row_start, pair_j, pair_ft, row_tmp, pj_tmp, ft_tmp)
+    if rolling:
+        carry_history(row_start, pair_j, pair_mr, row_tmp, pj_tmp, mr_tmp)
+        for k in range(n_new):
+            pair_mr[k] = mr_tmp[k]
     for i in range(n + 1):
         row_start[i] = row_tmp[i]
     for k in range(n_new):
@@ -64,25 +69,26 @@ def rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
     return OK
 
 @jit
-def compute_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wall_ft,
-                   box, kn, kt, mu, mu_wall, dt_slip, fx, fy, tq, wall_fn, wall_nc,
-                   counters, energy, clear):
+def compute_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
+                   wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, mu_roll, dt_slip,
+                   fx, fy, tq, wall_fn, wall_nc, counters, energy, clear):
     """Add disk–disk and disk–wall forces (into cleared arrays if `clear`). dt_slip = 0
     refreshes forces from the stored history without a shear increment."""
     if clear:
         clear_forces(fx, fy, tq)
-    d1 = disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft,
-                          kn, kt, mu, dt_slip, fx, fy, tq)
-    d2 = disk_wall_forces(x, y, vx, vy, w, r, wc_p, wc_w, counters[N_WALL], wall_ft, box,
-                          kn, kt, mu_wall, dt_slip, fx, fy, tq, wall_fn, wall_nc)
+    d1 = disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr,
+                          kn, kt, mu, mu_roll, dt_slip, fx, fy, tq)
+    d2 = disk_wall_forces(x, y, vx, vy, w, r, wc_p, wc_w, counters[N_WALL], wall_ft,
+                          wall_mr, box, kn, kt, mu_wall, mu_platen, mu_roll, dt_slip,
+                          fx, fy, tq, wall_fn, wall_nc)
     energy[E_FRICTION] += d1 + d2
 
 @jit
 def run_steps(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv_inertia, fx, fy, tq,
-              row_start, pair_i, pair_j, pair_ft, row_tmp, pi_tmp, pj_tmp, ft_tmp,
-              wc_p, wc_w, wall_ft, box, box_build, x_build, y_build, wall_fn, wall_nc,
-              counters, energy,
-              kn, kt, mu, mu_wall, gx, gy, damping, dt, skin,
+              row_start, pair_i, pair_j, pair_ft, pair_mr, row_tmp, pi_tmp, pj_tmp, ft_tmp,
+              mr_tmp, wc_p, wc_w, wall_ft, wall_mr, box, box_build, x_build, y_build,
+              wall_fn, wall_nc, counters, energy,
+              kn, kt, mu, mu_wall, mu_platen, mu_roll, gx, gy, damping, dt, skin,
               servo_on, target_force, gain, vmax, track_energy, rebuild_every):
     """Take up to n_steps steps. Returns (steps completed, code).
 
@@ -103,12 +109,12 @@ def run_steps(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv_inertia,
         wall_moved = abs(box[3] - box_build[3])
         if (2.0 * maxd > skin or maxd + wall_moved > skin
                 or (rebuild_every > 0 and (s + 1) % rebuild_every == 0)):
-            code = rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
-                           row_tmp, pi_tmp, pj_tmp, ft_tmp, wc_p, wc_w, x_build, y_build,
-                           box_build, counters)
+            code = rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft, pair_mr,
+                           row_tmp, pi_tmp, pj_tmp, ft_tmp, mr_tmp, wc_p, wc_w, x_build,
+                           y_build, box_build, counters, mu_roll > 0.0)
             if code != OK:
                 return s, code
-        compute_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wall_ft,
-                       box, kn, kt, mu, mu_wall, dt, fx, fy, tq, wall_fn, wall_nc,
-                       counters, energy, False)  # integrate() cleared the arrays
+        compute_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
+                       wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, mu_roll, dt,
+                       fx, fy, tq, wall_fn, wall_nc, counters, energy, False)  # integrate() cleared the arrays
     return n_steps, OK
