@@ -3,15 +3,18 @@
 Every cell is mean ± 95 % CI half-width over the seeds (Student's t, n − 1 degrees of
 freedom, scipy.stats.t). Trends across stresses are judged on per-seed paired
 differences; like is compared with like (the paper's state f is the state after wetting
-at 1.2 MPa, compared with wetdem's state after wetting at 1.2 MPa).
+at 1.2 MPa, compared with wetdem's state after wetting at 1.2 MPa). A single number of
+the paper (one specimen) is judged by the 95 % prediction interval of one new wetdem
+specimen, Holm-adjusted across those claims (bench/stats.py single_value_family).
 """
 
 import math
 
 import numpy as np
 
+import stats
 from replicates import (PAPER, STRESSES, ci, column, direction_verdict, fmt_ci, group_jobs,
-                        paired, value_verdict)
+                        paired)
 
 HEADER = ("mean ± 95 % CI half-width over n seeds (Student's t, n − 1 dof, "
           "scipy.stats.t)")
@@ -44,7 +47,7 @@ def lubrication_table(g):
     p = PAPER["lub_f"]
     rows.append(["paper, state f (1.2)", "1", "—", "—", f"≈ {p['k0_after']}", "—",
                  f"{p['a_kn']}", f"{p['b_kn']}", f"{p['b_over_a']}", "—",
-                 f"{p['c_kn']} (from its |Ft| rose)", "—", f"{p['k0_eq10']}", "—", "—"])
+                 f"{p['c_kn']} (its rose, read by wetdem as |Ft|)", "—", f"{p['k0_eq10']}", "—", "—"])
     return _table(head, rows)
 
 
@@ -102,8 +105,9 @@ def _v(claims, claim, verdict):
 
 
 def verdicts(lub, brk):
-    """(claim, verdict, evidence) for each claim of the paper."""
-    out = []
+    """(claim, verdict, evidence) for each claim of the paper; the single numbers
+    (one specimen) by the prediction interval, Holm-adjusted across them."""
+    out, single = [], []
     if lub is not None:
         for s in STRESSES:
             _v(out, f"lubrication compacts at {s} MPa (Δe < 0)",
@@ -129,25 +133,25 @@ def verdicts(lub, brk):
         _v(out, "lubrication: mean Fn changes only slightly (within ±10 %, 1.2 MPa)",
            _within(column(lub, 1.2, "fn_ratio"), 1.0, 0.10, "mean Fn after/before"))
         p = PAPER["lub_f"]
-        _v(out, "state f: a = 4.5 kN", value_verdict(column(lub, 1.2, "a_after"),
-                                                     p["a_kn"], "a after"))
-        _v(out, "state f: b = 9.0 kN", value_verdict(column(lub, 1.2, "b_after"),
-                                                     p["b_kn"], "b after"))
-        _v(out, "state f: b/a = 2.0", value_verdict(column(lub, 1.2, "b_over_a_after"),
-                                                    p["b_over_a"], "b/a after"))
-        _v(out, "state f: c = 0.96 kN (|Ft|-based)",
-           value_verdict(column(lub, 1.2, "c_abs_after"), p["c_kn"], "c from |Ft| after"))
-        _v(out, "state f: K0 (walls) ≈ 0.60",
-           value_verdict(column(lub, 1.2, "k0_after"), p["k0_after"], "K0 after"))
-        _v(out, "state f: K0 by eq. 10 ≈ 0.67 (|Ft|-based c)",
-           value_verdict(column(lub, 1.2, "k0_eq10_abs_after"), p["k0_eq10"],
-                         "K0 eq. 10 with |Ft| c"))
+        single += [
+            ("state f: a = 4.5 kN", column(lub, 1.2, "a_after"), p["a_kn"], "a after"),
+            ("state f: b = 9.0 kN", column(lub, 1.2, "b_after"), p["b_kn"], "b after"),
+            ("state f: b/a = 2.0", column(lub, 1.2, "b_over_a_after"), p["b_over_a"],
+             "b/a after"),
+            ("state f: c = 0.96 kN (its rose read as |Ft|)", column(lub, 1.2, "c_abs_after"),
+             p["c_kn"], "c from |Ft| after"),
+            ("state f: K0 (walls) ≈ 0.60", column(lub, 1.2, "k0_after"), p["k0_after"],
+             "K0 after"),
+            ("state f: K0 by eq. 10 ≈ 0.67 (|Ft|-based c)",
+             column(lub, 1.2, "k0_eq10_abs_after"), p["k0_eq10"], "K0 eq. 10 with |Ft| c")]
+        out += [None] * 6
     if brk is not None:
         loading = [brk["seeds"][k][1.2]["loading_breakage_events"] for k in brk["seeds"]
                    if 1.2 in brk["seeds"][k]]
         _v(out, "no breakage while loading at Tr = 10 MPa", _zero(loading, "events"))
-        _v(out, "no breakage at 0.4 MPa (the threshold)",
-           _zero(column(brk, 0.4, "n_breakage_events"), "events at 0.4 MPa"))
+        single.append(("no breakage at 0.4 MPa (the threshold)",
+                       column(brk, 0.4, "n_breakage_events"), 0.0, "events at 0.4 MPa"))
+        out.append(None)
         for s in STRESSES:
             _v(out, f"breakage compacts at {s} MPa (Δe < 0)",
                direction_verdict(column(brk, s, "delta_e"), -1, "Δe"))
@@ -165,9 +169,10 @@ def verdicts(lub, brk):
            direction_verdict(paired(brk, 0.8, 1.2, "n_particles_after"), +1,
                              "n(1.2) − n(0.8)"))
         for s in (0.8, 1.2):
-            _v(out, f"≈ {PAPER['brk_n_after'][s]} particles after breakage at {s} MPa",
-               value_verdict(column(brk, s, "n_particles_after"), PAPER["brk_n_after"][s],
-                             "particles after", rel=0.1))
+            single.append((f"≈ {PAPER['brk_n_after'][s]} particles after breakage at {s} MPa",
+                           column(brk, s, "n_particles_after"), PAPER["brk_n_after"][s],
+                           "particles after"))
+            out.append(None)
         for s in (0.8, 1.2):
             _v(out, f"breakage lowers the mean Fn at {s} MPa",
                direction_verdict(column(brk, s, "dfn_kn"), -1, "mean Fn after − before"))
@@ -185,7 +190,18 @@ def verdicts(lub, brk):
             _v(out, f"breakage compacts more than lubrication at {s} MPa",
                _two_sample(column(brk, s, "delta_e"), column(lub, s, "delta_e"),
                            "Δe(breakage) − Δe(lubrication)"))
-    return out
+    rows = iter(zip(single, stats.single_value_family([(v, p) for _, v, p, _ in single])))
+    return [item if item is not None else _one_specimen(*next(rows)) for item in out]
+
+
+def _one_specimen(claim_item, row):
+    claim, _, paper, what = claim_item
+    if row["n"] < 2:
+        return claim, stats.INCONCLUSIVE, f"{what}: too few seeds"
+    return claim, row["verdict"], (
+        f"{what} = {row['mean']:.4g}, 95 % prediction interval [{row['low']:.4g}, "
+        f"{row['high']:.4g}] (n = {row['n']}) against the paper's {paper:g}; "
+        f"p = {row['p']:.2g}, Holm {row['p_holm']:.2g}")
 
 
 def _nonzero(values, what):

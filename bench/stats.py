@@ -2,6 +2,8 @@
 
     prediction_interval(values)          where ONE new specimen falls: mean ± t·s·√(1+1/n)
     single_value_verdict(values, paper)  consistent with one specimen / outside the spread
+    single_value_p(values, paper)        its two-sided p-value (t with n − 1 dof)
+    single_value_family(items)           several of those, Holm-adjusted across them
     direction_verdict(values, sign)      reproduced / not reproduced / inconclusive at n = k
     equivalence(diffs, margin)           paired equivalence against a declared margin (TOST)
     holm(p), benjamini_hochberg(p)       adjusted p-values across a table
@@ -70,6 +72,40 @@ def single_value_verdict(values, paper, what="value"):
     v = CONSISTENT if lo <= paper <= hi else OUTSIDE
     return v, (f"{what} = {m:.4g}, 95 % prediction interval [{lo:.4g}, {hi:.4g}] "
                f"(n = {n}) against the paper's {paper:g}")
+
+
+def single_value_p(values, paper):
+    """(t, p): t = (paper − mean)/(s·√(1 + 1/n)), p its two-sided p-value with n − 1
+    degrees of freedom — p < 0.05 exactly when the paper's value is outside the 95 %
+    prediction interval. NaN with fewer than two seeds or no spread."""
+    from scipy import stats
+
+    x = _finite(values)
+    n = x.size
+    if n < 2:
+        return float("nan"), float("nan")
+    if x.std(ddof=1) == 0:  # every seed alike: consistent only if equal to the paper's
+        return (0.0, 1.0) if paper == x[0] else (math.copysign(math.inf, paper - x[0]), 0.0)
+    t = (paper - x.mean()) / (x.std(ddof=1) * math.sqrt(1 + 1 / n))
+    return float(t), float(2.0 * stats.t.sf(abs(t), n - 1))
+
+
+def single_value_family(items, alpha=0.05):
+    """Several single paper values at once: items = [(values, paper), ...]. Returns one
+    dict per item — mean, low, high (95 % prediction interval), n, t, p, p_holm (Holm
+    across the items) and verdict: OUTSIDE where p_holm < alpha, CONSISTENT where not,
+    INCONCLUSIVE with fewer than two seeds."""
+    rows = []
+    for values, paper in items:
+        lo, hi, m, n = prediction_interval(values)
+        t, p = single_value_p(values, paper)
+        rows.append({"mean": m, "low": lo, "high": hi, "n": n, "t": t, "p": p,
+                     "paper": paper})
+    for row, q in zip(rows, holm([r["p"] for r in rows])):
+        row["p_holm"] = float(q)
+        row["verdict"] = (INCONCLUSIVE if not math.isfinite(q) else
+                          OUTSIDE if q < alpha else CONSISTENT)
+    return rows
 
 
 # ------------------------------------------------------------ signs and effects

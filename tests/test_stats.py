@@ -169,3 +169,38 @@ def test_bootstrap_harmonics_seeded_and_covering():
     assert ci["a2"][1] - ci["a2"][0] < 0.08   # about 4·√(2/n)/2 for n = 5000
     assert ci["a4_sq_unbiased"][0] < 0.0 < ci["a4_sq_unbiased"][1]
     assert st.bootstrap_harmonics([1.0], [0.0]) == {}
+
+
+def _p_t4(t):
+    """Two-sided p of Student's t with 4 dof in closed form: 1 − (3u − u³)/2, u = t/√(t² + 4)."""
+    u = abs(t) / math.sqrt(t * t + 4)
+    return 1 - (3 * u - u ** 3) / 2
+
+
+def test_single_value_p_and_the_holm_family_by_hand():
+    # t = (9 − 3)/(√2.5·√1.2) = 2√3: p = 1 − 9√3/16 = 0.025721
+    t, p = st.single_value_p([1, 2, 3, 4, 5], 9.0)
+    assert t == pytest.approx(2 * math.sqrt(3), rel=1e-12)
+    assert p == pytest.approx(1 - 9 * math.sqrt(3) / 16, rel=1e-9)
+    # p < 0.05 exactly when the value is outside the 95 % prediction interval (±4.808935)
+    assert st.single_value_p([1, 2, 3, 4, 5], 3 + 4.80)[1] > 0.05
+    assert st.single_value_p([1, 2, 3, 4, 5], 3 + 4.82)[1] < 0.05
+    # alike seeds: consistent only with their own value
+    assert st.single_value_p([0, 0, 0], 0.0) == (0.0, 1.0)
+    assert st.single_value_p([2, 2, 2], 0.0)[1] == 0.0
+    assert math.isnan(st.single_value_p([1.0], 0.0)[1])
+    # three values tested together: each outside alone, neither after Holm's adjustment
+    t3 = 4.9 / math.sqrt(3.0)
+    rows = st.single_value_family([([1, 2, 3, 4, 5], 9.0), ([1, 2, 3, 4, 5], 3.0),
+                                   ([1, 2, 3, 4, 5], 7.9), ([5.0], 1.0)])
+    assert rows[2]["p"] == pytest.approx(_p_t4(t3), rel=1e-9) and rows[2]["p"] < 0.05
+    assert rows[0]["p_holm"] == pytest.approx(3 * (1 - 9 * math.sqrt(3) / 16), rel=1e-9)
+    assert rows[2]["p_holm"] == pytest.approx(2 * _p_t4(t3), rel=1e-9)
+    assert rows[1]["p_holm"] == 1.0
+    assert [r["verdict"] for r in rows] == [st.CONSISTENT, st.CONSISTENT, st.CONSISTENT,
+                                            st.INCONCLUSIVE]
+    assert (rows[0]["low"], rows[0]["high"]) == pytest.approx((3 - 4.808935, 3 + 4.808935),
+                                                              abs=1e-5)
+    # and a value far outside stays outside after the adjustment
+    far = st.single_value_family([([1, 2, 3, 4, 5], 30.0), ([1, 2, 3, 4, 5], 3.0)])
+    assert far[0]["verdict"] == st.OUTSIDE and far[0]["p_holm"] == 2 * far[0]["p"]

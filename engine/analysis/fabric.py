@@ -35,7 +35,7 @@ def polar_histogram(nx, ny, fn, ft, bin_deg=10.0):
       "density"   f(θ_k) = N_k/(N_total·Δθ) [1/rad] (∫₀^π f dθ = 1; uniform = 1/π),
       "mean_fn"   mean normal force F̄n(θ_k) [N], NaN for empty bins (eq. 5 data),
       "mean_ft"   mean SIGNED tangential force F̄t(θ_k) [N], NaN for empty bins (eq. 6 data),
-      "mean_abs_ft" mean |Ft| per bin [N], NaN for empty bins (the paper's rose plots).
+      "mean_abs_ft" mean |Ft| per bin [N], NaN for empty bins (wetdem's reading of the paper's rose plots).
     bin_deg must divide 180."""
     nbins = int(round(180.0 / bin_deg))
     if nbins < 1 or abs(nbins * bin_deg - 180.0) > 1e-9 * 180.0:
@@ -105,7 +105,8 @@ def fit_tangential_rose(theta_rad, mean_ft, weights=None):
 def fit_abs_tangential_rose(theta_rad, mean_abs_ft, weights=None):
     """Fit the magnitude form of eq. (6), mean |Ft|(θ) = |c sin 2θ|; returns c ≥ 0 [N].
 
-    The paper's force roses plot |Ft|, so its c is read from them: per-bin means of |Ft|
+    wetdem reads the paper's tangential roses as plots of |Ft| (the paper does not say
+    whether Ft is signed) and compares their c with this one: per-bin means of |Ft|
     fitted by weighted least squares, c = Σ w |F̄t| |sin2θ| / Σ w sin²2θ. Unlike the
     signed fit it does not vanish when shear forces of both signs share a bin."""
     th, f, w = _valid(theta_rad, mean_abs_ft, weights)

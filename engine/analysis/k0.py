@@ -49,7 +49,7 @@ def k0_eq10_abs(a, b, c_abs):
 
     The magnitude fit loses the sign of c; it is taken positive, the sign of K0 loading
     under a vertical major stress (docs/model.md §5), which lowers K0 (the −4y/3, +4y/3
-    terms). The paper's c = 0.96 kN is such a magnitude."""
+    terms). wetdem reads the paper's c = 0.96 kN as such a magnitude (the paper does not say)."""
     return k0_eq10(a, b, np.abs(np.asarray(c_abs, float)))
 
 

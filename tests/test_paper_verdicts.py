@@ -1,0 +1,73 @@
+"""bench/paper_verdicts.py: the paper's single numbers judged on the committed campaigns,
+checked against the campaign records read independently."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+scipy_stats = pytest.importorskip("scipy.stats")
+
+import paper_verdicts as pv  # noqa: E402
+import stats  # noqa: E402
+
+
+def _records(name):
+    return json.loads((ROOT / "bench" / "campaigns" / name).read_text())["jobs"]
+
+
+def test_equivalent_damping_folds_the_density_onto_the_damping_axis():
+    spec = {"material": {"damping_per_s": 5.0, "density_kg_m3": 2.7e5}}
+    assert pv.equivalent_damping(spec) == pytest.approx(5.0 * math.sqrt(0.1))
+    groups = pv.settings([ROOT / "bench/campaigns/convergence_damping.json",
+                          ROOT / "bench/campaigns/convergence_density.json"])
+    assert sorted({a for _, a in groups}) == [1.58, 2.74, 5.0, 15.0, 50.0, 150.0]
+    # the paper's settings are in both campaigns, counted once: seeds 1–5 and 1–3
+    assert sorted(groups[("lubrication", 5.0)]) == [1, 2, 3, 4, 5]
+    assert sorted(groups[("breakage", 5.0)]) == [1, 2, 3]
+
+
+def test_state_f_a_and_the_particle_count_match_the_records_read_directly():
+    # a after lubrication at 1.2 MPa and the particles after breakage at 1.2 MPa, from
+    # the summaries of the α = 5 /s, ρ = 2.7e6 jobs
+    a, n = [], []
+    for rec in _records("convergence_damping.json"):
+        m = rec["spec"]["material"]
+        if rec["state"] != "succeeded" or m["damping_per_s"] != 5.0:
+            continue
+        wet = next(w for w in rec["summary"]["wetting"] if w["sigma_v_mpa"] == 1.2)
+        if wet["kind"] == "lubrication":
+            a.append(wet["fabric_fit_after"]["a_kn"])
+        else:
+            n.append(wet["n_particles_after"])
+    assert (len(a), len(n)) == (5, 3)
+    groups = pv.settings([ROOT / "bench/campaigns/convergence_damping.json"])
+    col = pv.verdict_columns(groups, [5.0])[5.0]
+    rows = {c[1]: r for c, r in zip(pv.CLAIMS, col)}
+    for key, vals, paper in (("lubrication.a_after@1.2", a, 4.5),
+                             ("breakage.n_particles_after@1.2", n, 2500.0)):
+        x = np.asarray(vals, float)
+        k = x.size
+        half = scipy_stats.t.ppf(0.975, k - 1) * x.std(ddof=1) * math.sqrt(1 + 1 / k)
+        r = rows[key]
+        assert r["n"] == k and r["mean"] == pytest.approx(x.mean(), rel=1e-12)
+        assert (r["low"], r["high"]) == pytest.approx((x.mean() - half, x.mean() + half))
+        t = (paper - x.mean()) / (x.std(ddof=1) * math.sqrt(1 + 1 / k))
+        assert r["p"] == pytest.approx(2 * scipy_stats.t.sf(abs(t), k - 1))
+    # Holm across the ten claims of the column: each adjusted p at least the raw one
+    assert len(col) == len(pv.CLAIMS) == 10
+    assert all(r["p_holm"] >= r["p"] for r in col)
+    assert [r["verdict"] == stats.OUTSIDE for r in col] == [r["p_holm"] < 0.05 for r in col]
+
+
+def test_the_printed_table_has_a_row_per_claim_and_a_column_per_setting(capsys):
+    pv.main([])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 2 + len(pv.CLAIMS)
+    assert "α = 5 /s (the paper's settings)" in out[0] and "α = 150 /s" in out[0]
+    assert all(row.count(" | ") == 4 for row in out[2:])
