@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 import stats
-from replicates import (PAPER, STRESSES, ci, column, direction_verdict, fmt_ci, group_jobs,
-                        paired)
+from replicates import PAPER, STRESSES, ci, column, fmt_ci, group_jobs, paired
+from stats import direction_verdict  # "inconclusive at n = k" where the CI crosses 0
 
 HEADER = ("mean ± 95 % CI half-width over n seeds (Student's t, n − 1 dof, "
           "scipy.stats.t)")
@@ -207,8 +207,8 @@ def _one_specimen(claim_item, row):
 def _nonzero(values, what):
     m, h, n = ci(values)
     if n < 2:
-        return "seed-dependent", f"{what}: too few seeds"
-    v = "reproduced" if abs(m) > h else "seed-dependent"
+        return f"inconclusive at n = {n}", f"{what}: too few seeds"
+    v = "reproduced" if abs(m) > h else f"inconclusive at n = {n}"
     return v, f"{what} = {m:+.4g} ± {h:.2g}"
 
 
@@ -220,20 +220,20 @@ def _zero(values, what):
         return "reproduced", f"{what}: 0 in all {n} seeds"
     if k == 0 and math.isfinite(h) and m - h > 0:
         return "not reproduced", f"{what} = {m:.4g} ± {h:.2g}, none of {n} seeds has 0"
-    return "seed-dependent", f"{what}: 0 in {k} of {n} seeds"
+    return f"inconclusive at n = {n}", f"{what}: 0 in {k} of {n} seeds"
 
 
 def _within(values, centre, tol, what, absolute=False):
     m, h, n = ci(values)
     if n < 2:
-        return "seed-dependent", f"{what}: too few seeds"
+        return f"inconclusive at n = {n}", f"{what}: too few seeds"
     lo, hi = centre - tol, centre + tol
     band = f"[{lo:.3g}, {hi:.3g}]"
     if m - h >= lo and m + h <= hi:
         return "reproduced", f"{what} = {m:.4g} ± {h:.2g}, within {band}"
     if m + h < lo or m - h > hi:
         return "not reproduced", f"{what} = {m:.4g} ± {h:.2g}, outside {band}"
-    return "seed-dependent", f"{what} = {m:.4g} ± {h:.2g}, overlaps the edge of {band}"
+    return f"inconclusive at n = {n}", f"{what} = {m:.4g} ± {h:.2g}, overlaps the edge of {band}"
 
 
 def _two_sample(x, y, what):
@@ -243,13 +243,14 @@ def _two_sample(x, y, what):
     x = np.asarray([v for v in x if v is not None], float)
     y = np.asarray([v for v in y if v is not None], float)
     if x.size < 2 or y.size < 2:
-        return "seed-dependent", f"{what}: too few seeds"
+        return f"inconclusive at n = {x.size}, {y.size}", f"{what}: too few seeds"
     vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
     d = x.mean() - y.mean()
     dof = (vx + vy) ** 2 / (vx**2 / (x.size - 1) + vy**2 / (y.size - 1)) if vx + vy > 0 \
         else x.size + y.size - 2
     h = stats.t.ppf(0.975, dof) * math.sqrt(vx + vy)
-    v = "reproduced" if d + h < 0 else "not reproduced" if d - h > 0 else "seed-dependent"
+    v = ("reproduced" if d + h < 0 else "not reproduced" if d - h > 0 else
+         f"inconclusive at n = {x.size}, {y.size}")
     return v, f"{what} = {d:+.4g} ± {h:.2g} (Welch)"
 
 
@@ -272,7 +273,8 @@ def replicate_report(jobs):
                   "grains (GET /v1/jobs/{id}/results/fractal):", "",
                   fractal_table(brk), ""]
     lines += ["Verdicts (reproduced: the CI excludes the opposite; not reproduced: the CI "
-              "excludes the paper's value or direction; seed-dependent: neither):", "",
+              "excludes the paper's value or direction; inconclusive at n = k: neither, whatever "
+              "the seeds' signs; a single number of the paper: by the prediction interval):", "",
               _table(["claim of the paper", "verdict", "evidence"], verdicts(lub, brk)), ""]
     per_seed_lines = []
     for name, g in (("lubrication", lub), ("breakage", brk)):
