@@ -13,6 +13,8 @@ Reads bench/campaigns/convergence_damping.json and convergence_density.json (the
 jobs at the paper's settings; the density ×100 is α = 1.58 /s at the paper's density,
 see README "Convergence in the numerical settings") and runs nothing. Columns: the
 lowest equivalent damping tried (1.58 /s), the paper's 5 /s and the highest (150 /s).
+A second table judges the paper's fabric claims on the unbiased harmonics (the per-seed
+changes of −2⟨cos 2θ⟩ and 2⟨cos 4θ⟩) by the 95 % CI of the mean, as sign claims.
 """
 
 import argparse
@@ -45,6 +47,60 @@ CLAIMS = [
      2500.0),
     ("fractal B = 1.36 (1.2 MPa)", "breakage.B@1.2", 1.36),
 ]
+
+
+# fabric claims on the unbiased harmonics (bench/stats.py): −2⟨cos 2θ⟩ is the vertical
+# preference, 2⟨cos 4θ⟩ the vertical–horizontal one; (claim, quantity, sign claimed)
+FABRIC_CLAIMS = [
+    ("state e (before lubrication, 1.2 MPa) prefers vertical contacts (Fig. 5a)",
+     "lubrication.a2v_before@1.2", +1),
+    ("lubrication lowers the vertical preference (1.2 MPa)", "lubrication.da2v@1.2", -1),
+    ("breakage lowers the vertical preference (1.2 MPa)", "breakage.da2v@1.2", -1),
+    ("breakage lowers the vertical–horizontal preference (Fig. 11, 1.2 MPa)",
+     "breakage.da4c@1.2", -1),
+]
+DISTURBS_MORE = ("breakage disturbs the fabric more than lubrication (conclusion 2): "
+                 "|Δ(−2⟨cos 2θ⟩)| larger, 1.2 MPa", "da2v@1.2")
+
+
+def welch(x, y):
+    """(mean(x) − mean(y), Welch 95 % CI half-width, dof); NaN with fewer than 2 each."""
+    from scipy import stats as st
+
+    x, y = stats._finite(x), stats._finite(y)
+    if x.size < 2 or y.size < 2:
+        return float("nan"), float("nan"), float("nan")
+    vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    dof = ((vx + vy) ** 2 / (vx ** 2 / (x.size - 1) + vy ** 2 / (y.size - 1))
+           if vx + vy > 0 else float(x.size + y.size - 2))
+    return float(x.mean() - y.mean()), float(st.t.ppf(0.975, dof) * math.sqrt(vx + vy)), dof
+
+
+def fabric_rows(groups, alpha):
+    """(claim, verdict, evidence) of the fabric claims at one equivalent damping."""
+    out = []
+    for claim, key, sign in FABRIC_CLAIMS:
+        out.append((claim, *stats.direction_verdict(values_of(groups, key, alpha), sign,
+                                                    key.split(".", 1)[1])))
+    claim, q = DISTURBS_MORE
+    brk = [abs(v) for v in values_of(groups, f"breakage.{q}", alpha) if v is not None]
+    lub = [abs(v) for v in values_of(groups, f"lubrication.{q}", alpha) if v is not None]
+    d, h, _ = welch(brk, lub)
+    v = ("reproduced" if d - h > 0 else "not reproduced" if d + h < 0 else
+         f"inconclusive at n = {len(brk)}, {len(lub)}")
+    out.append((claim, v, f"|Δ| breakage − lubrication = {d:+.4g} ± {h:.2g} (Welch)"))
+    return out
+
+
+def fabric_table(groups, alphas):
+    head = ["claim of the paper (unbiased fabric measure)"] + [
+        f"α = {a:g} /s" + (" (the paper's)" if a == PAPER_DAMPING else "") for a in alphas]
+    cols = [fabric_rows(groups, a) for a in alphas]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for k in range(len(cols[0])):
+        cells = [cols[0][k][0]] + [f"{c[k][1]}: {c[k][2]}" for c in cols]
+        lines.append("| " + " | ".join(x.replace("|", "\\|") for x in cells) + " |")
+    return "\n".join(lines)
 
 
 def equivalent_damping(spec):
@@ -114,6 +170,8 @@ def main(argv=None):
     chosen = [alphas[0], PAPER_DAMPING, alphas[-1]]
     columns = verdict_columns(groups, chosen)
     print(table(columns))
+    print()
+    print(fabric_table(groups, chosen))
     if args.json:
         Path(args.json).write_text(json.dumps(
             {str(a): [dict(r, claim=c[0], quantity=c[1]) for r, c in zip(rows, CLAIMS)]

@@ -67,7 +67,38 @@ def test_state_f_a_and_the_particle_count_match_the_records_read_directly():
 
 def test_the_printed_table_has_a_row_per_claim_and_a_column_per_setting(capsys):
     pv.main([])
-    out = capsys.readouterr().out.strip().splitlines()
+    single, fabric = capsys.readouterr().out.strip().split("\n\n")
+    out = single.splitlines()
     assert len(out) == 2 + len(pv.CLAIMS)
     assert "α = 5 /s (the paper's settings)" in out[0] and "α = 150 /s" in out[0]
     assert all(row.count(" | ") == 4 for row in out[2:])
+    assert len(fabric.splitlines()) == 2 + len(pv.FABRIC_CLAIMS) + 1
+
+
+def test_fabric_claims_use_the_unbiased_components_of_the_records():
+    # −2⟨cos 2θ⟩ of the dry state at 1.2 MPa (state e) and its change, read directly
+    lub_e, lub_d, brk_d = [], [], []
+    for rec in _records("convergence_damping.json"):
+        if rec["state"] != "succeeded" or rec["spec"]["material"]["damping_per_s"] != 5.0:
+            continue
+        before = rec["states"]["1.200MPa_before"]["harmonics"]["cos2"]
+        after = rec["states"]["1.200MPa_after"]["harmonics"]["cos2"]
+        if rec["spec"]["protocol"]["wetting"]["kind"] == "lubrication":
+            lub_e.append(-2 * before)
+            lub_d.append(-2 * after + 2 * before)
+        else:
+            brk_d.append(-2 * after + 2 * before)
+    groups = pv.settings([ROOT / "bench/campaigns/convergence_damping.json"])
+    rows = pv.fabric_rows(groups, 5.0)
+    assert len(rows) == len(pv.FABRIC_CLAIMS) + 1
+    m, h, n = stats.mean_ci(lub_e)
+    assert rows[0][1] == "reproduced" and f"{m:+.4g} ± {h:.2g}" in rows[0][2] and n == 5
+    m, h, n = stats.mean_ci(lub_d)
+    assert f"{m:+.4g} ± {h:.2g}" in rows[1][2]
+    # conclusion (2): Welch's interval of |Δ| breakage − |Δ| lubrication, by scipy
+    res = scipy_stats.ttest_ind(np.abs(brk_d), np.abs(lub_d), equal_var=False)
+    lo, hi = res.confidence_interval(0.95)
+    d = np.abs(brk_d).mean() - np.abs(lub_d).mean()
+    assert f"{d:+.4g} ± {(hi - lo) / 2:.2g}" in rows[-1][2]
+    assert rows[-1][1] == ("reproduced" if lo > 0 else "not reproduced" if hi < 0 else
+                           "inconclusive at n = 3, 5")
