@@ -58,6 +58,8 @@ FABRIC_CLAIMS = [
     ("breakage lowers the vertical preference (1.2 MPa)", "breakage.da2v@1.2", -1),
     ("breakage lowers the vertical–horizontal preference (Fig. 11, 1.2 MPa)",
      "breakage.da4c@1.2", -1),
+    ("the grain numbers come closer to a fractal as breakage proceeds (Fig. 15): r² of "
+     "the fit at 1.2 minus at 0.4 MPa", "breakage.fractal_r2_trend", +1),
 ]
 DISTURBS_MORE = ("breakage disturbs the fabric more than lubrication (conclusion 2): "
                  "|Δ(−2⟨cos 2θ⟩)| larger, 1.2 MPa", "da2v@1.2")
@@ -93,7 +95,7 @@ def fabric_rows(groups, alpha):
 
 
 def fabric_table(groups, alphas):
-    head = ["claim of the paper (unbiased fabric measure)"] + [
+    head = ["claim of the paper (fabric: the unbiased measure)"] + [
         f"α = {a:g} /s" + (" (the paper's)" if a == PAPER_DAMPING else "") for a in alphas]
     cols = [fabric_rows(groups, a) for a in alphas]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -334,7 +334,8 @@ def per_seed(job):
         q.update(a_after=fa["a_kn"], b_after=fa["b_kn"], c_after=fa["c_kn"],
                  c_abs_after=fa.get("c_abs_kn"), a_before=fb["a_kn"], b_before=fb["b_kn"],
                  c_before=fb["c_kn"], c_abs_before=fb.get("c_abs_kn"),
-                 B=(w["fractal_after"] or {}).get("B"), converged=w["converged"])
+                 B=(w["fractal_after"] or {}).get("B"),
+                 fractal_r2=(w["fractal_after"] or {}).get("r2"), converged=w["converged"])
         q["b_over_a_after"] = fa["b_kn"] / fa["a_kn"] if fa["a_kn"] else None
         q["dk0"] = w["k0_after"] - w["k0_before"]
         q["dsigma_h_mpa"] = w["sigma_h_after_mpa"] - w["sigma_h_before_mpa"]

@@ -102,3 +102,18 @@ def test_fabric_claims_use_the_unbiased_components_of_the_records():
     assert f"{d:+.4g} ± {(hi - lo) / 2:.2g}" in rows[-1][2]
     assert rows[-1][1] == ("reproduced" if lo > 0 else "not reproduced" if hi < 0 else
                            "inconclusive at n = 3, 5")
+
+
+def test_the_fractal_r2_trend_is_the_paired_change_of_the_records_r2():
+    trend = []
+    for rec in _records("convergence_damping.json"):
+        if (rec["state"] != "succeeded" or rec["spec"]["material"]["damping_per_s"] != 5.0
+                or rec["spec"]["protocol"]["wetting"]["kind"] != "breakage"):
+            continue
+        r2 = {w["sigma_v_mpa"]: w["fractal_after"]["r2"] for w in rec["summary"]["wetting"]}
+        trend.append(r2[1.2] - r2[0.4])
+    row = pv.fabric_rows(pv.settings([ROOT / "bench/campaigns/convergence_damping.json"]),
+                         5.0)[4]
+    assert row[0].startswith("the grain numbers come closer to a fractal")
+    assert (row[1], row[2]) == stats.direction_verdict(trend, +1, "fractal_r2_trend")
+    assert len(trend) == 3
