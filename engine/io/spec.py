@@ -197,6 +197,9 @@ class Numerics(_Strict):
     # fraction of the force error corrected per step, speed cap in smallest radii per step
     servo_gain: Annotated[float, Field(gt=0, lt=1)] = 0.5
     servo_speed_cap: Annotated[float, Field(gt=0, le=0.1)] = 1e-3
+    # numba threads of one specimen; the numbers do not depend on it, so it is left out
+    # of the canonical JSON (the hash) and the stage keys
+    threads: Annotated[int, Field(ge=1, le=256)] = 1
 
 
 class Experiment(_Strict):
@@ -325,11 +328,12 @@ def prune_defaults(data, prefix=()):
 def canonical_json(experiment):
     """Sorted keys, defaults filled in, no whitespace: the spec's identity. `output` is
     left out when it records nothing, and OPTIONAL_DEFAULTS at their defaults, so such
-    specs keep their hash."""
+    specs keep their hash; `numerics.threads` always (it changes no number)."""
     data = experiment.model_dump(mode="json")
     if not experiment.output.records():
         data.pop("output", None)
     prune_defaults(data)
+    data["numerics"].pop("threads", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
