@@ -122,6 +122,10 @@ def overflow(threads=None):
     return digest(s, mat)
 
 
+# summary keys added after bitwise.json was computed (they add numbers, change none)
+ADDED_WETTING_KEYS = ("k0_lw_before", "k0_lw_after")
+
+
 def breakage(threads=None):
     """A small breakage run of the protocol (engine.run), its summary and final states."""
     import tempfile
@@ -142,6 +146,9 @@ def breakage(threads=None):
         out = Path(tmp) / "b.h5"
         summary = engine.run(spec, out, **kw)
         summary.pop("timing")
+        for wet in summary["wetting"]:  # keys added since the digests: new numbers only
+            for key in ADDED_WETTING_KEYS:
+                wet.pop(key, None)
         h.update(json.dumps(summary, sort_keys=True).encode())
         with h5py.File(out, "r") as f:
             for label in sorted(f["states"]):
