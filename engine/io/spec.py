@@ -1,4 +1,4 @@
-"""Experiment specs: what to simulate, as a validated pydantic model (design.md "Specs").
+"""Experiment specs: what to simulate, as a validated pydantic model (docs/spec.md).
 
 Field names carry their units; the sweep service addresses fields by dotted path, so the
 names are a contract. Unknown fields, NaN/inf, values of the wrong type ("20" or true for
@@ -160,7 +160,7 @@ class Wetting(_Strict):
 
 
 class Equilibrium(_Strict):
-    """A "stable step" (physics.md §3a)."""
+    """A "stable step" (docs/model.md §7)."""
 
     tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-3
     check_interval_steps: Annotated[int, Field(ge=1, le=1_000_000)] = 100
@@ -186,6 +186,15 @@ class Protocol(_Strict):
             raise ValueError("wet_at_mpa must list at least one stress")
         if len(set(v)) != len(v):
             raise ValueError("wet_at_mpa must not repeat a stress")
+        by_label = {}
+        for s in sorted(v):   # results name each wetting by this label (io/frames.label)
+            by_label.setdefault(f"{float(s):.3f}MPa", []).append(s)
+        clash = [(lab, ss) for lab, ss in by_label.items() if len(ss) > 1]
+        if clash:
+            raise ValueError("wet_at_mpa: " + "; ".join(
+                f"{' and '.join(f'{s:g}' for s in ss)} would "
+                f"{'both' if len(ss) == 2 else 'all'} be named {lab}" for lab, ss in clash)
+                + " (results name a wetting stress to 0.001 MPa: make them differ there)")
         return sorted(v)
 
 

@@ -12,7 +12,7 @@ from .material import Material, Servo
 from .scene import ContactState, Scene, validate
 from . import threads as thr
 
-DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), physics.md §3
+DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), docs/model.md §2
 MAX_DT_FACTOR = 0.5       # an explicit Δt above 0.5·√(m_min/kn) is unstable
 OK = nb.OK
 
@@ -31,7 +31,7 @@ def critical_dt(scene, material):
 
 
 def safe_dt(scene, material, safety=DEFAULT_DT_SAFETY):
-    """The automatic step Δt = safety·√(m_min/kn) [s] (physics.md §3)."""
+    """The automatic step Δt = safety·√(m_min/kn) [s] (docs/model.md §2)."""
     return safety * critical_dt(scene, material)
 
 

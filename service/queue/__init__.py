@@ -1,13 +1,14 @@
-"""The job queue: every statement about jobs' states lives here (design.md "The queue").
+"""The job queue: every statement about jobs' states lives here (docs/service.md, "The
+queue and the workers").
 
 Each operation is one transaction: the state change (one UPDATE … RETURNING, or an
 INSERT) and its line in the append-only job_events log. A worker's writes about a job
 (heartbeat, finish, fail, release) carry its lease token in the WHERE clause, so a worker
 that lost its lease — expired, or the job was cancelled — changes nothing.
 
-Claims are one atomic statement: on SQLite `UPDATE … WHERE id = (SELECT … LIMIT 1)
-RETURNING …` inside BEGIN IMMEDIATE; on PostgreSQL the same through a CTE with
-`FOR UPDATE SKIP LOCKED`. A claim also takes running jobs whose lease expired.
+Claims pick the job by a partial index over queued jobs (and one over running leases)
+inside BEGIN IMMEDIATE on SQLite, with `FOR UPDATE SKIP LOCKED` on PostgreSQL, then take
+it in one UPDATE. A claim also takes running jobs whose lease expired.
 
 A job taken from its worker by someone else (cancelled, or failed by the wall-time limit)
 keeps its lease token and expiry: retried, it stays queued but is not claimable until
@@ -18,7 +19,8 @@ The statements by role (this package re-exports every public name, so callers us
 `service.queue.<name>`):
 
     common.py     the state names, the job columns, ids, the database's clock, events
-    lifecycle.py  submit (enqueue), claim, heartbeat, finish, fail, release, child_ended,
+    claims.py     claim (by the claim index, with an idempotency key), claimable
+    lifecycle.py  submit (enqueue), heartbeat, finish, fail, release, child_ended,
                   record_event; cancel, retry, cancel_sweep, delete_sweep
     reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
     stages.py     stage leases (the stage cache, one holder at a time), stage provenance
@@ -26,17 +28,21 @@ The statements by role (this package re-exports every public name, so callers us
     events.py     workers' notes in a job's events, bounded and counted
     verify.py     verification of stored stages by another worker; suspect jobs
     sweeper.py    the service's expiry and wall-time sweep (requeue_expired, overtime)
-    reading.py    jobs, events, specs and sweeps as the API and the pages read them
+    results_table.py  the results table (one typed row per job and wetting stress)
+    reading.py    jobs, events, specs and sweeps as the API and the pages read them;
+                  the work waiting per engine identity (demand, for the autoscaler)
 """
 
 from .common import (CANCELLED, ENGINE_VERSION, FAILED, JOB_COLUMNS, QUEUED, RUNNING,
                      SUCCEEDED, db_now, new_id)
-from .lifecycle import (cancel, cancel_sweep, child_ended, claim, claimable, delete_sweep,
-                        enqueue, fail, finish, heartbeat, holds_lease, record_event, release,
-                        retry, waiting_by_engine)
-from .reading import (SWEEP_COLUMNS, get_job, get_sweep, job_events, list_jobs, list_sweeps,
-                      sweep_counts, sweep_result_rows, sweep_results_mark, sweep_summaries)
+from .claims import claim, claimable, claimable_engines, waiting_by_engine
+from .lifecycle import (cancel, cancel_sweep, child_ended, delete_sweep, enqueue, fail,
+                        finish, heartbeat, holds_lease, record_event, release, retry)
+from .reading import (SWEEP_COLUMNS, demand, engines_heard, get_job, get_sweep, job_events,
+                      list_jobs, list_sweeps, sweep_counts, sweep_result_rows,
+                      sweep_results_mark, sweep_summaries)
 from .events import events_dropped, record_worker_events
+from .results_table import copy_results, drop_results, store_results, sweep_table_rows
 from .spec_store import pack_body, spec_of, store_experiments
 from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import (holds_stage_lease, job_force, job_plan_source, lease_stages,
@@ -47,11 +53,14 @@ from .sweeper import fail_overtime, overtime_jobs, requeue_expired, running_seco
 __all__ = [
     "CANCELLED", "ENGINE_VERSION", "FAILED", "JOB_COLUMNS", "QUEUED", "RUNNING", "SUCCEEDED",
     "SWEEP_COLUMNS", "cancel", "cancel_sweep", "child_ended", "claim", "claimable",
-    "db_now", "delete_sweep", "enqueue", "fail", "fail_overtime", "finish", "get_job",
-    "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease", "inflight_jobs",
+    "claimable_engines",
+    "db_now", "delete_sweep", "demand", "engines_heard", "enqueue", "fail", "fail_overtime",
+    "finish", "get_job", "get_sweep", "heartbeat", "holds_lease", "holds_stage_lease",
+    "inflight_jobs",
     "job_plan_source", "offer_stage", "record_stage_use", "stage_entry", "store_stage_entry", "job_events", "job_force",
     "lease_stages", "list_jobs", "list_sweeps", "new_id", "overtime_jobs", "record_event",
     "release", "requeue_expired", "retry", "reusable_results", "running_seconds",
     "settle_attached", "spec_of", "stage_leases", "store_experiments", "sweep_counts",
     "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "waiting_by_engine",
+    "copy_results", "drop_results", "store_results", "sweep_table_rows",
 ]

@@ -14,12 +14,8 @@ from engine.analysis.replicates import aggregate as fold
 
 from ..contract.summary_check import stored
 
-METRICS = ("delta_e", "e_before", "e_after", "vertical_strain", "k0_before", "k0_after",
-           "k0_eq10_after", "sigma_h_before_mpa", "sigma_h_after_mpa", "n_particles_before",
-           "n_particles_after", "n_breakage_events", "fractal_B", "fractal_r2", "a_kn",
-           "b_kn", "c_kn")
-BREAKAGE_ONLY = ("n_breakage_events", "fractal_B", "fractal_r2")
-FLAGS = ("converged", "n_warnings")
+from ..contract.tidy_columns import BREAKAGE_ONLY, FLAGS, METRICS  # noqa: F401
+
 COLUMNS = ("job_id", "state", "sigma_v_mpa") + METRICS + FLAGS  # + varied, after state
 NUMERIC = METRICS + ("n_warnings",)
 REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when varied
@@ -35,13 +31,60 @@ _LUBRICATION_NULL = tuple(METRICS.index(m) + 1 for m in BREAKAGE_ONLY)
 
 
 def read(conn, sweep_id, varied, compression=False):
-    """(lean job rows, tidy rows) of a sweep."""
+    """(lean job rows, tidy rows) of a sweep: from the results table; with compression
+    (the overlay figure's curves), from the summaries."""
     from .. import queue
 
+    if not compression:
+        return from_table(queue.sweep_table_rows(conn, sweep_id), varied)
     lean = queue.sweep_result_rows(conn, sweep_id, PATHS, compression=compression)
     if lean is None:   # a summary the database cannot parse: pick the values here
         lean = lean_rows(queue.sweep_summaries(conn, sweep_id), compression)
     return lean, rows(lean, varied)
+
+
+def from_table(table, varied):
+    """(lean job rows, tidy rows) of results-table rows (queue.sweep_table_rows), the
+    same as rows() gives from the summaries: `vals` of a lean row is True for a stored
+    wetting entry."""
+    names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
+    nm = len(METRICS)
+    empty = [None] * (len(PATHS) - 1)
+    breakage = [METRICS.index(m) for m in BREAKAGE_ONLY]
+    texts = {r.id: r.params for r in table if isinstance(r.params, str)}
+    params = {r.id: r.params or {} for r in table if not isinstance(r.params, str)}
+    params.update(zip(texts, _all_json(texts.values())))
+    bits = {}    # int_mask → the metrics stored as integers (bit nm: sigma_v_mpa)
+    lean, out, done, head_of = [], [], set(), (None, None)
+    for k, r in enumerate(table):
+        # sweep_table_rows' columns: id, state, params, seq, result_checksum, error,
+        # k, sigma_v_mpa, int_mask, converged, kind, n_warnings, the metrics
+        jid = r[0]
+        lean.append(SimpleNamespace(id=jid, state=r[1], vals=r[6] is not None))
+        if head_of[0] != jid:
+            pv = params[jid] if isinstance(params[jid], dict) else {}
+            head_of = (jid, [jid, r[1], *(pv.get(p) for p in varied)])
+        head = head_of[1]
+        if r[6] is not None and r[7] is not None:
+            vals = list(r[12:12 + nm])
+            mask = r[8] or 0
+            if mask:
+                ints = bits.get(mask)
+                if ints is None:
+                    ints = bits[mask] = [i for i in range(nm) if mask >> i & 1]
+                for i in ints:
+                    if vals[i] is not None:
+                        vals[i] = int(vals[i])
+            if r[10] == "lubrication":
+                for i in breakage:
+                    vals[i] = None
+            sigma = int(r[7]) if mask >> nm & 1 else r[7]
+            conv = None if r[9] is None else bool(r[9])
+            out.append(dict(zip(names, [*head, sigma, *vals, conv, r[11]])))
+            done.add(jid)
+        elif jid not in done and (k + 1 == len(table) or table[k + 1][0] != jid):
+            out.append(dict(zip(names, [*head, *empty, None])))
+    return lean, out
 
 
 def _pick(entry, path):
