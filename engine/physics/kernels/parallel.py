@@ -47,12 +47,13 @@ def integrate_parallel(n_ranges, x, y, vx, vy, w, fx, fy, tq, inv_mass, inv_iner
 
 
 @jit
-def forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wall_ft,
-                  box, kn, kt, mu, mu_wall, dt_slip, fx, fy, tq, wall_fn, wall_nc,
-                  counters, energy, n_ranges, bounds, hlims, counts, pair_fx, pair_fy,
-                  row_def, slide):
+def forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
+                  wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, dt_slip, fx, fy,
+                  tq, wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims, counts,
+                  pair_fx, pair_fy, row_def, slide):
     """stepper.compute_forces (into the arrays integrate() cleared) with the disk–disk
-    forces over the n_ranges ranges of plan_ranges(), in parallel."""
+    forces over the n_ranges ranges of plan_ranges(), in parallel. No rolling
+    resistance (dynamics.advance runs the one-thread step when it is on)."""
     if n_ranges > 1:
         rows_parallel(n_ranges, bounds, hlims, counts, x, y, vx, vy, w, r, row_start,
                       pair_j, pair_ft, kn, kt, mu, dt_slip, fx, fy, tq, pair_fx, pair_fy,
@@ -67,24 +68,25 @@ def forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wa
             for m in range(counts[c]):
                 d1 += slide[s0 + m]
     else:
-        d1 = disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu,
-                              dt_slip, fx, fy, tq)
-    d2 = disk_wall_forces(x, y, vx, vy, w, r, wc_p, wc_w, counters[N_WALL], wall_ft, box,
-                          kn, kt, mu_wall, dt_slip, fx, fy, tq, wall_fn, wall_nc)
+        d1 = disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, kn,
+                              kt, mu, 0.0, dt_slip, fx, fy, tq)
+    d2 = disk_wall_forces(x, y, vx, vy, w, r, wc_p, wc_w, counters[N_WALL], wall_ft,
+                          wall_mr, box, kn, kt, mu_wall, mu_platen, 0.0, dt_slip, fx, fy,
+                          tq, wall_fn, wall_nc)
     energy[E_FRICTION] += d1 + d2
 
 
 @jit
 def run_steps_parallel(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv_inertia,
-                       fx, fy, tq, row_start, pair_i, pair_j, pair_ft, row_tmp, pi_tmp,
-                       pj_tmp, ft_tmp, wc_p, wc_w, wall_ft, box, box_build, x_build,
-                       y_build, wall_fn, wall_nc, counters, energy,
-                       kn, kt, mu, mu_wall, gx, gy, damping, dt, skin,
+                       fx, fy, tq, row_start, pair_i, pair_j, pair_ft, pair_mr, row_tmp,
+                       pi_tmp, pj_tmp, ft_tmp, mr_tmp, wc_p, wc_w, wall_ft, wall_mr, box,
+                       box_build, x_build, y_build, wall_fn, wall_nc, counters, energy,
+                       kn, kt, mu, mu_wall, mu_platen, mu_roll, gx, gy, damping, dt, skin,
                        servo_on, target_force, gain, vmax, track_energy, rebuild_every,
                        threads, bounds, hlims, counts, pair_fx, pair_fy, row_def, slide,
                        maxd):
     """stepper.run_steps on `threads` threads, with bitwise its numbers: the same
-    arguments, then the scratch of the ranges (bounds: threads + 1 entries; hlims,
+    arguments (mu_roll must be 0), then the scratch of the ranges (bounds: threads + 1 entries; hlims,
     counts, maxd: threads; pair_fx, pair_fy, slide: one per pair; row_def: (n, 3))."""
     n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
     for s in range(n_steps):
@@ -101,14 +103,14 @@ def run_steps_parallel(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv
         wall_moved = abs(box[3] - box_build[3])
         if (2.0 * maxd_s > skin or maxd_s + wall_moved > skin
                 or (rebuild_every > 0 and (s + 1) % rebuild_every == 0)):
-            code = rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft,
-                           row_tmp, pi_tmp, pj_tmp, ft_tmp, wc_p, wc_w, x_build, y_build,
-                           box_build, counters)
+            code = rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft, pair_mr,
+                           row_tmp, pi_tmp, pj_tmp, ft_tmp, mr_tmp, wc_p, wc_w, x_build,
+                           y_build, box_build, counters, False)
             if code != OK:
                 return s, code
             n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
-        forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, wc_p, wc_w, wall_ft,
-                      box, kn, kt, mu, mu_wall, dt, fx, fy, tq, wall_fn, wall_nc,
-                      counters, energy, n_ranges, bounds, hlims, counts, pair_fx, pair_fy,
-                      row_def, slide)
+        forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
+                      wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, dt, fx, fy, tq,
+                      wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims, counts,
+                      pair_fx, pair_fy, row_def, slide)
     return n_steps, OK
