@@ -6,6 +6,7 @@ docs_dir: docs
 strict: true
 exclude_docs: |
   conftest.py
+  __init__.py
   __pycache__/
 theme:
   name: material
