@@ -117,11 +117,13 @@ def test_it_retries_only_once_and_only_submissions(server):
 
 def test_wetdem_submit_survives_a_dropped_connection(server, tmp_path):
     spec = tmp_path / "spec.json"
-    spec.write_text(json.dumps({"specimen": {"count": 30}}))
+    # a valid spec: submit checks it locally before it sends anything
+    spec.write_text(json.dumps({"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1],
+                                             "count": 30, "width_mm": 30.0, "seed": 1}}))
     p = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(spec), "--url",
                         server.url], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == server.answer["id"]
     k1, k2 = server.keys()
     assert k1 == k2 and uuid.UUID(k1).version == 4
-    assert json.loads(server.requests[1][3])["spec"] == {"specimen": {"count": 30}}
+    assert json.loads(server.requests[1][3])["spec"] == json.loads(spec.read_text())
