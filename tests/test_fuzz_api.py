@@ -22,7 +22,7 @@ from itertools import zip_longest
 
 import pytest
 
-from service_harness import Service, tiny_spec
+from service_harness import Service, scaled, tiny_spec
 
 schemathesis = pytest.importorskip("schemathesis")
 from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
@@ -37,7 +37,7 @@ ALL_CHECKS = [c for c in CHECKS.get_all() if c is not positive_data_acceptance]
 
 pytestmark = pytest.mark.integration
 
-TIME_CAP_S = 240.0
+TIME_CAP_S = scaled(240.0)      # as on a quiet core; longer on a busy machine
 EXAMPLES = 12                     # per operation and generation mode
 TABLES = ("jobs", "sweeps", "experiments", "job_events", "schedules", "schedule_firings",
           "idempotency_keys", "stage_leases", "stage_entries", "stage_uses",
