@@ -31,6 +31,7 @@ class Sweep(Base):
     cancelled: Mapped[bool] = mapped_column(Boolean, default=False)
     schedule_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
     created_at: Mapped[float] = mapped_column(Float)
+    study_json: Mapped[str | None] = mapped_column(Text, nullable=True)  # never in a spec
 
 
 class Job(Base):

@@ -15,6 +15,7 @@ from fastapi import HTTPException
 from . import queue
 from .contract import summary_check
 from .contract.schemas import iso, sweep_state
+from .contract.study import replicate_dims
 
 MISSING = object()
 
@@ -52,12 +53,20 @@ def sweeps_out(conn, limit=200):
     return [sweep_out(conn, s) for s in queue.list_sweeps(conn, limit)]
 
 
+def sweep_study(s):
+    """A sweep row's study table (a dict), or None."""
+    return json.loads(s.study_json) if s.study_json else None
+
+
 def sweep_out(conn, s):
     counts, progress = queue.sweep_counts(conn, s.id)
+    varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
+    study = sweep_study(s)
     return {"id": s.id, "name": s.name, "n_jobs": s.n_jobs, "state": sweep_state(counts),
             "counts": counts, "progress": progress / s.n_jobs if s.n_jobs else 1.0,
-            "varied": s.varied if isinstance(s.varied, list) else json.loads(s.varied),
-            "cancelled": bool(s.cancelled), "created_at": iso(s.created_at)}
+            "varied": varied, "cancelled": bool(s.cancelled),
+            "created_at": iso(s.created_at), "study": study,
+            "replicates": replicate_dims(study, varied)}
 
 
 def get_sweep_or_404(conn, sweep_id):

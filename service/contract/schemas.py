@@ -6,6 +6,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..models import JobState
+from .study import StudyIn
 
 
 def iso(t):
@@ -36,6 +37,9 @@ class SweepIn(BaseModel):
     overrides: list[dict[str, Any]] | None = None
     priority: int = Field(0, ge=-1000, le=1000)
     force: bool = False
+    study: StudyIn | None = Field(None, description="what the sweep is for (display names "
+                                  "and units, replicate dimensions, margins, notes); "
+                                  "stored with the sweep, never part of a spec")
 
 
 class ScheduleIn(BaseModel):
@@ -100,6 +104,10 @@ class SweepOut(BaseModel):
     varied: list[str]
     cancelled: bool
     created_at: str | None
+    study: dict[str, Any] | None = Field(None, description="the sweep's study table as "
+                                         "given (null: none)")
+    replicates: list[str] = Field([], description="the varied paths that are replicate "
+                                  "dimensions (study.replicates, default specimen.seed)")
 
 
 class SweepCreated(SweepOut):

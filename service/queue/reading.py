@@ -36,7 +36,7 @@ def job_events(conn, job_id):
              "detail": json.loads(r.detail) if r.detail else None} for r in rows]
 
 
-SWEEP_COLUMNS = "id, name, n_jobs, varied, cancelled, created_at"
+SWEEP_COLUMNS = "id, name, n_jobs, varied, cancelled, created_at, study_json"
 
 
 def get_sweep(conn, sweep_id):

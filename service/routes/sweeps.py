@@ -27,8 +27,9 @@ def create_sweep_in(conn, settings, body: SweepIn, jobs, schedule_id=None, actor
     varied = varied_paths(body.grid, body.zip, body.overrides)
     conn.execute(text(
         "INSERT INTO sweeps (id, name, body_json, varied, n_jobs, cancelled, "
-        "schedule_id, created_at) VALUES (:id, :name, :body, :varied, :n, :c, :sch, "
-        ":t)"), {"id": sid, "name": body.name,
+        "schedule_id, created_at, study_json) VALUES (:id, :name, :body, :varied, :n, :c, "
+        ":sch, :t, :study)"), {"id": sid, "name": body.name,
+                 "study": None if body.study is None else json.dumps(body.study.stored()),
                  "body": queue.pack_body(conn, body_json(body.base, body.grid, body.zip,
                                                           body.overrides)),
                  "varied": json.dumps(varied), "n": len(jobs), "c": False,
