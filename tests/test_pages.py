@@ -131,7 +131,7 @@ def test_sweep_page_shows_the_summary_and_figures(live):
     rows = page.locator("#summary tbody tr")
     assert rows.count() == 2
     headers = page.inner_text("#summary thead")
-    for h in ("Job", "specimen.seed", "σv = 0.1 MPa", "Δe", "K0 before", "K0 after",
+    for h in ("Job", "seed", "σv = 0.1 MPa", "Δe", "K0 before", "K0 after",
               "particles after", "fractal B"):
         assert h in headers, (h, headers)
     first = rows.nth(0).text_content()

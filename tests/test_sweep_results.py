@@ -61,7 +61,7 @@ def test_tidy_rows_one_per_job_and_stress(sweep):
     rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
     assert len(rows) == 6 * 2
     assert list(rows[0]) == ["job_id", "state", "override", "specimen.seed", "sigma_v_mpa",
-                             *METRICS, "converged", "n_warnings"]
+                             *METRICS, "converged", "n_warnings", "kind"]
     assert [r["job_id"] for r in rows[::2]] == s["job_ids"]
     assert [r["sigma_v_mpa"] for r in rows[:2]] == [0.1, 0.2]
     # the override column holds the override's label; params by their dotted path
@@ -198,10 +198,21 @@ def test_override_label_is_checked(sweep, label, msg):
 def test_sweep_figures_in_three_formats(sweep):
     svc, s = sweep
     names = get(svc, f"/v1/sweeps/{s['id']}/plots").json()["plots"]
-    assert names == ["trend_delta_e", "trend_vertical_strain", "trend_k0_after",
-                     "trend_n_particles_after", "trend_fractal_B", "compression_overlay",
-                     "map_delta_e", "map_vertical_strain", "map_k0_after",
-                     "map_n_particles_after", "map_fractal_B"]
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    # a trend (and a map) for every numeric tidy metric that has a value, none else
+    with_values = [m for m in METRICS if any(r[m] is not None for r in rows)]
+    assert set(with_values) >= {"delta_e", "a_kn", "b_over_a", "c_abs_kn",
+                                "k0_eq10_abs_after", "mean_fn_after_kn",
+                                "mean_abs_ft_after_kn", "coordination_after", "fractal_B"}
+    trends = [n for n in names if n.startswith("trend_")]
+    assert sorted(trends) == sorted(f"trend_{m}" for m in with_values)
+    assert trends[:5] == ["trend_delta_e", "trend_vertical_strain", "trend_k0_after",
+                          "trend_n_particles_after", "trend_fractal_B"]
+    assert names[len(trends)] == "compression_overlay"
+    # a map for each of the page's first metrics (sweep_plots.PRIMARY)
+    assert names[len(trends) + 1:] == [n.replace("trend_", "map_") for n in trends
+                                       if n[len("trend_"):] in sweep_plots.PRIMARY]
+    assert "map_delta_e" in names and "map_fractal_B" in names
     magic = {"png": b"\x89PNG", "svg": b"<?xml", "pdf": b"%PDF"}
     media = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
     for name in ("trend_delta_e", "compression_overlay", "map_delta_e"):
@@ -230,20 +241,27 @@ def test_trend_figure_draws_the_aggregate_numbers(sweep):
                     continue
                 (x0, y0), (_x1, y1) = seg
                 halves[float(x0)] = (y1 - y0) / 2
-            drawn[c.get_label()] = [(float(x), float(y), halves.get(float(x)))
+            # dodged: the drawn x is σv + the line's own offset, the bars at the points
+            drawn[c.get_label()] = [(float(x) - c.dodge, float(y), halves.get(float(x)))
                                     for x, y in zip(line.get_xdata(), line.get_ydata())]
+        offsets = [c.dodge for c in ax.containers]
+        assert len(set(offsets)) == len(offsets) and all(abs(o) < 0.05 for o in offsets)
         for a in agg:
             mean = a[f"{metric}_mean"]
             if mean is None:
                 continue
-            pts = drawn[f"override={a['override']}"]
-            (x, y, half) = [p for p in pts if p[0] == a["sigma_v_mpa"]][0]
+            pts = drawn[f"override = {a['override']}"]
+            (x, y, half) = [p for p in pts if p[0] == pytest.approx(a["sigma_v_mpa"],
+                                                                   abs=1e-12)][0]
             assert y == pytest.approx(mean, rel=1e-12)
             if a[f"{metric}_ci95_high"] is None:  # one value: no error bar
                 assert half is None or math.isnan(half)
             else:
                 assert half == pytest.approx(a[f"{metric}_ci95_high"] - mean, rel=1e-9)
-        assert "95 % CI" in ax.get_title()
+        assert "95 % CI" in fig.get_supxlabel() and "mean over seed (n = " in \
+            fig.get_supxlabel()
+        if metric == "fractal_B":   # no empty legend entry: lubrication has no B
+            assert list(drawn) == ["override = breakage"]
         # and each seed's own value is a dot beside its point: the spread behind the CI
         dots = {ln.get_gid(): ln for ln in ax.lines
                 if (ln.get_gid() or "").endswith(" per specimen.seed")}
@@ -252,13 +270,15 @@ def test_trend_figure_draws_the_aggregate_numbers(sweep):
             want = sorted((r["sigma_v_mpa"], r[metric]) for r in rows
                           if r["override"] == label and r[metric] is not None)
             if not want:  # e.g. fractal_B of lubrication: nothing to draw
-                assert f"override={label} per specimen.seed" not in dots
+                assert f"override = {label} per specimen.seed" not in dots
                 continue
-            ln = dots[f"override={label} per specimen.seed"]
+            ln = dots[f"override = {label} per specimen.seed"]
             xs, ys = np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)
             assert sorted(ys.tolist()) == sorted(v for _, v in want)
-            for sigma in {w[0] for w in want}:  # beside their σv, right of the mean
-                near = ys[(xs > sigma) & (xs < sigma + 0.05)]
+            dodge = next(c.dodge for c in ax.containers
+                         if c.get_label() == f"override = {label}")
+            for sigma in {w[0] for w in want}:  # beside their σv, right of their mean
+                near = ys[(xs > sigma + dodge) & (xs < sigma + dodge + 0.05)]
                 assert sorted(near.tolist()) == sorted(v for s_, v in want if s_ == sigma)
 
 
@@ -556,3 +576,72 @@ def test_plot_a_sweep_into_folders(sweep, tmp_path):
                               f"{r['specimen.seed']}"
         assert (folder / "compression.png").exists() and (folder / "compression.svg").exists()
         assert not (folder / "compression.pdf").exists()
+
+
+# ------------------------------------------------------------------ maps, nulls
+
+
+def test_maps_one_colour_scale_per_kind_and_na_cells(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    for metric in ("delta_e", "fractal_B"):
+        fig = sweep_plots.figure(f"map_{metric}", rows, VARIED)
+        panels = [a for a in fig.axes if hasattr(a, "grid_values")]
+        assert [a.get_title() for a in panels] == ["lubrication", "breakage"]
+        for ax in panels:
+            kind = ax.get_title()
+            sub = [r for r in rows if r["kind"] == kind]
+            want = {}
+            for r in sub:
+                if r[metric] is not None:
+                    want.setdefault(r["sigma_v_mpa"], []).append(r[metric])
+            grid = ax.grid_values          # one row (this kind's override) × σv
+            sigmas = sorted({r["sigma_v_mpa"] for r in sub})
+            for j, sigma in enumerate(sigmas):
+                if sigma in want:
+                    assert grid[0, j] == pytest.approx(np.mean(want[sigma]), rel=1e-12)
+                else:
+                    assert np.isnan(grid[0, j])
+            na = [t for t in ax.texts if t.get_text() == "n/a"]
+            assert len(na) == int(np.isnan(grid).sum())
+            meshes = ax.collections
+            if np.isfinite(grid).any():   # its own scale: this kind's values only
+                lo, hi = meshes[0].get_clim()
+                assert (lo, hi) == pytest.approx((np.nanmin(grid), np.nanmax(grid)))
+            else:
+                assert not meshes
+        if metric == "fractal_B":   # lubrication: every cell said n/a, no scale
+            assert len([t for t in panels[0].texts if t.get_text() == "n/a"]) == 2
+
+
+def test_wide_summary_says_null_not_zero_on_lubrication(sweep):
+    svc, s = sweep
+    wide = get(svc, f"/v1/sweeps/{s['id']}/summary").json()["rows"]
+    tidy_rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    for w in wide:
+        for sigma in (0.1, 0.2):
+            t = [r for r in tidy_rows if r["job_id"] == w["job_id"]
+                 and r["sigma_v_mpa"] == sigma][0]
+            assert w[f"n_breakage_events@{sigma:g}MPa"] == t["n_breakage_events"]
+            ratio = w[f"b_over_a@{sigma:g}MPa"]
+            assert ratio is None if t["b_over_a"] is None else \
+                ratio == pytest.approx(t["b_over_a"], rel=1e-15)
+            assert w[f"mean_abs_ft_after_kn@{sigma:g}MPa"] == t["mean_abs_ft_after_kn"]
+            if w["override"] == "lubrication":
+                assert w[f"n_breakage_events@{sigma:g}MPa"] is None
+
+
+def test_tidy_dataframe_is_numeric_with_nan(sweep):
+    svc, s = sweep
+    rows = get(svc, f"/v1/sweeps/{s['id']}/results").json()
+    with Client(svc.url) as c:
+        df = c.sweep_results(s["id"])
+    for m in METRICS:
+        assert df[m].dtype == np.float64, m
+        want = [np.nan if r[m] is None else float(r[m]) for r in rows]
+        np.testing.assert_array_equal(df[m].to_numpy(), np.array(want))
+    lub = df[df["override"] == "lubrication"]
+    assert lub["fractal_B"].isna().all() and lub["n_breakage_events"].isna().all()
+    assert df["fractal_B"].mean() == pytest.approx(np.mean(
+        [r["fractal_B"] for r in rows if r["fractal_B"] is not None]))
+    assert df["kind"].tolist() == [r["kind"] for r in rows]

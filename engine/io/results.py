@@ -159,17 +159,50 @@ class Results:
 
         return frames.wetting(self, sigma, WETTING_COLUMNS)
 
-    def particles(self, label):
-        """DataFrame of the disks of a state (x, y, r, vx, vy, omega; SI)."""
+    def particles(self, label, side=None, units="si"):
+        """DataFrame of the disks of a state: particles("initial"), particles(0.4,
+        "after") or particles("0.4MPa_after"); x, y, r [m], vx, vy [m/s], omega [rad/s],
+        or with units="mm" x_mm, y_mm, r_mm, vx_mm_s, vy_mm_s, omega."""
         from . import frames
 
-        return frames.particles(self, label)
+        return frames.particles(self, frames.state_label(label, side), units)
 
-    def contacts(self, label):
-        """DataFrame of the disk–disk contacts of a state (i, j, fn, ft, nx, ny)."""
+    def contacts(self, label, side=None, units="si"):
+        """DataFrame of the disk–disk contacts of a state (labels as particles): i, j,
+        fn, ft [N], nx, ny, or with units="kn" fn_kn, ft_kn."""
         from . import frames
 
-        return frames.contacts(self, label)
+        return frames.contacts(self, frames.state_label(label, side), units)
+
+    def summary_frame(self):
+        """DataFrame of the summary, one row per wetting stress (float columns, NaN where
+        a value is missing; units in the names: _mpa, _kn, _mm)."""
+        from . import frames
+
+        return frames.summary_frame(self)
+
+    def gsd(self, label=None, side=None):
+        """DataFrame of the grain-size distributions (every state, or one)."""
+        from . import frames
+
+        return frames.gsd(self, label, side)
+
+    def fabric(self, label=None, side=None):
+        """DataFrame of the contact-orientation histograms (every state, or one)."""
+        from . import frames
+
+        return frames.fabric(self, label, side)
+
+    def fractal(self, label=None, side=None):
+        """DataFrame of the fractal points N(d ≥ D) (every state, or one)."""
+        from . import frames
+
+        return frames.fractal(self, label, side)
+
+    def __repr__(self):
+        from . import frames
+
+        return frames.describe(self)
 
 
 def _read_group(g):

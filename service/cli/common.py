@@ -59,7 +59,7 @@ def connect(url):
         err(f"error: {exc}")
         raise typer.Exit(EXIT_BAD_INPUT)
     except Unreachable as exc:
-        err(f"error: cannot reach the wetdem service at {url}: {exc}\n"
+        err(f"error: {exc}\n"
             f"  start one with `wetdem up`, or point --url or WETDEM_URL at it")
         raise typer.Exit(EXIT_UNREACHABLE)
     except APIError as exc:

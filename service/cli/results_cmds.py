@@ -135,8 +135,14 @@ def _plain(v):
     return str(v)
 
 
-def _plot_sweep(c, sweep_id, out: Path, formats):
+def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None):
     sweep = c.sweep(sweep_id)  # 404 for an unknown sweep
+    if only:   # one sweep figure, in the formats asked for
+        for fmt in formats:
+            path = out / f"{only}.{fmt}"
+            write_atomic(path, c.sweep_plot(sweep_id, only, fmt, x=x, by=by))
+            typer.echo(str(path))
+        return
     varied = sweep["varied"]
     jobs = sorted(c.jobs(sweep=sweep_id, limit=100_000), key=lambda j: j["seq"])
     done = [j for j in jobs if j["state"] == "succeeded"]
@@ -150,7 +156,7 @@ def _plot_sweep(c, sweep_id, out: Path, formats):
         if _usable(name):
             for fmt in FORMATS:
                 path = out / f"{name}.{fmt}"
-                write_atomic(path, c.sweep_plot(sweep_id, name, fmt))
+                write_atomic(path, c.sweep_plot(sweep_id, name, fmt, x=x, by=by))
                 typer.echo(str(path))
     index = io.StringIO()
     w = csv.writer(index, lineterminator="\n")
@@ -172,6 +178,15 @@ def plot(
     formats: Annotated[str, typer.Option(
         "--format", help="the job figures' formats, comma-separated: png, svg, pdf")]
     = "png",
+    x: Annotated[str | None, typer.Option(
+        "--x", help="a sweep's trend figures against this varied path (default: "
+                    "sigma_v_mpa)")] = None,
+    by: Annotated[str | None, typer.Option(
+        "--by", help="a sweep's trend lines coloured by this varied path (or "
+                     "sigma_v_mpa)")] = None,
+    figure: Annotated[str | None, typer.Option(
+        "--figure", help="a sweep: only this figure (e.g. trend_b_over_a), in --format's "
+                         "formats")] = None,
     url: UrlOption = None,
 ):
     """Draw the paper's kinds of figures into a directory.
@@ -180,8 +195,15 @@ def plot(
     plots of it), or a sweep ID: the sweep's figures (trend_*, compression_overlay,
     map_*; PNG, SVG and PDF) at the top of OUT, each succeeded job's figures in
     OUT/<job_id>_<parameters>/, and OUT/index.csv mapping the folders to the parameters.
+    With --figure only that sweep figure; --x and --by choose a trend's axes, e.g.
+    `wetdem plot SWEEP --out figs --figure trend_b_over_a --x protocol.wetting.friction
+    --by sigma_v_mpa`.
     """
     fmts = _formats(formats)
+    if (x or by or figure) and not (looks_like_id(id_or_file) and kind(id_or_file) ==
+                                    "sweep" and not Path(id_or_file).exists()):
+        err("error: --x, --by and --figure are for a sweep ID")
+        raise typer.Exit(EXIT_BAD_INPUT)
     if Path(id_or_file).exists() or not looks_like_id(id_or_file):
         plot_local(Path(id_or_file), out, fmts)
         return
@@ -189,7 +211,7 @@ def plot(
         if kind(id_or_file) == "job":
             _fetch_plots(c, id_or_file, out, fmts)
             return
-        _plot_sweep(c, id_or_file, out, fmts)
+        _plot_sweep(c, id_or_file, out, fmts, x, by, figure)
 
 
 @app.command()

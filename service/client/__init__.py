@@ -1,9 +1,17 @@
-"""A small httpx client of the wetdem API (service/app.py), used by the command line.
+"""A small httpx client of the wetdem API (service/app.py), used by the command line and
+by scripts (docs/scripting.md):
 
-Every method returns the decoded answer or raises: `Unreachable` when no service answers
-at the URL, `BadURL` when the URL itself is unusable, `APIError` (with the status and the
-service's `detail`) for any 4xx/5xx answer or an answer that is not what a wetdem service
-sends.
+    with Client("http://127.0.0.1:8000") as c:
+        s = c.submit_sweep("examples/sweep.toml")      # a TOML/JSON file, or a dict
+        c.wait(s["id"])
+        df = c.sweep_results(s["id"])                  # pandas, NaN where missing
+        r = c.load(df.job_id[0])                       # engine.io.results.Results
+
+Every method returns the decoded answer or raises: `Unreachable` (naming the URL) when no
+service answers there, `BadURL` when the URL itself is unusable, `APIError` (with the
+status and the service's `detail`) for any 4xx/5xx answer or an answer that is not what a
+wetdem service sends. The scripting methods (wait, load, the DataFrames) are in
+frames.py.
 """
 
 import hashlib
@@ -14,6 +22,8 @@ from pathlib import Path
 from urllib.parse import quote
 
 import httpx
+
+from .frames import ScriptingMixin, read_file
 
 TIMEOUT = httpx.Timeout(60.0, connect=5.0)  # plots are rendered on first request
 # the connection dropped after the request may have been sent: safe to repeat with the
@@ -26,7 +36,11 @@ class ClientError(Exception):
 
 
 class Unreachable(ClientError):
-    """Nothing (or nothing that answers HTTP) at the URL."""
+    """Nothing (or nothing that answers HTTP) at the URL (.url)."""
+
+    def __init__(self, url, reason):
+        self.url, self.reason = url, reason
+        super().__init__(f"cannot reach the wetdem service at {url}: {reason}")
 
 
 class BadURL(ClientError):
@@ -65,7 +79,9 @@ def kind_of(id_):
     return {"j": "job", "s": "sweep"}.get(id_[:1])
 
 
-class Client:
+class Client(ScriptingMixin):
+    """The wetdem API at `url` (close it, or use it in a with block)."""
+
     def __init__(self, url, timeout=TIMEOUT, transport=None, token=None):
         """token: the service's API token (default WETDEM_API_TOKEN), sent as a bearer."""
         self.url = url.rstrip("/")
@@ -79,7 +95,11 @@ class Client:
         except (httpx.InvalidURL, httpx.UnsupportedProtocol, TypeError) as exc:
             raise BadURL(f"{url!r} is not a usable URL ({exc})") from None
 
+    def __repr__(self):
+        return f"Client({self.url!r})"
+
     def close(self):
+        """Close the connections."""
         self.http.close()
 
     def __enter__(self):
@@ -101,7 +121,7 @@ class Client:
         except (httpx.UnsupportedProtocol, httpx.InvalidURL) as exc:
             raise BadURL(f"{self.url!r} is not a usable URL ({exc})") from None
         except httpx.TransportError as exc:
-            raise Unreachable(_reason(exc)) from None
+            raise Unreachable(self.url, _reason(exc)) from None
         _check(resp)
         return resp
 
@@ -116,6 +136,7 @@ class Client:
     # ------------------------------------------------------------ the API
 
     def health(self):
+        """GET /healthz: the service's health and version."""
         return self._json("GET", "/healthz")
 
     def _submit(self, path, body, key):
@@ -124,13 +145,32 @@ class Client:
                           retry_dropped=True)
 
     def submit_job(self, spec, priority=0, force=False, idempotency_key=None):
+        """Submit one experiment (a spec dict, or a TOML/JSON spec file's path); returns
+        the new job (reused_from set when the same spec already has results)."""
+        if isinstance(spec, (str, Path)):
+            spec = read_file(spec)
         return self._submit("/v1/jobs", {"spec": spec, "priority": priority, "force": force},
                             idempotency_key)
 
-    def submit_sweep(self, body, idempotency_key=None):
+    def submit_sweep(self, body, idempotency_key=None, priority=None, force=None):
+        """Submit a sweep: a dict (name, base, grid, zip, overrides, study, …) or the path
+        of a TOML/JSON sweep file as `wetdem submit` takes it (name defaults to the file's
+        stem). Returns the sweep with its job_ids. Resending with the same
+        idempotency_key stores nothing twice."""
+        if isinstance(body, (str, Path)):
+            path = Path(body)
+            body = read_file(path)
+            body.setdefault("name", path.stem)
+        else:
+            body = dict(body)
+        if priority is not None:
+            body["priority"] = priority
+        if force is not None:
+            body["force"] = force
         return self._submit("/v1/sweeps", body, idempotency_key)
 
     def jobs(self, state=None, sweep=None, limit=1000):
+        """Jobs, newest first (of one state, of one sweep)."""
         params = {"limit": limit}
         if state:
             params["state"] = state
@@ -139,24 +179,31 @@ class Client:
         return self._json("GET", "/v1/jobs", params=params)
 
     def job(self, job_id):
+        """A job with its spec and events."""
         return self._json("GET", f"/v1/jobs/{job_id}")
 
     def sweeps(self, limit=200):
+        """The newest sweeps."""
         return self._json("GET", "/v1/sweeps", params={"limit": limit})
 
     def sweep(self, sweep_id):
+        """A sweep: its counts, varied paths, study table and replicate dimensions."""
         return self._json("GET", f"/v1/sweeps/{sweep_id}")
 
     def add_schedule(self, body):
+        """Add a schedule (name, cron, timezone, sweep)."""
         return self._json("POST", "/v1/schedules", json=body)
 
     def schedules(self):
+        """Every schedule with its recent firings."""
         return self._json("GET", "/v1/schedules")
 
     def edit_schedule(self, schedule_id, changes):
+        """Change a schedule's fields (a dict of the fields to change)."""
         return self._json("PATCH", f"/v1/schedules/{schedule_id}", json=changes)
 
     def remove_schedule(self, schedule_id):
+        """Delete a schedule (its sweeps stay)."""
         self._send("DELETE", f"/v1/schedules/{schedule_id}")
 
     def get(self, id_):
@@ -164,19 +211,26 @@ class Client:
         return self.sweep(id_) if kind_of(id_) == "sweep" else self.job(id_)
 
     def cancel_job(self, job_id):
+        """Cancel a queued or running job."""
         return self._json("POST", f"/v1/jobs/{job_id}/cancel")
 
     def retry_job(self, job_id):
+        """Run a failed, cancelled or suspect job again."""
         return self._json("POST", f"/v1/jobs/{job_id}/retry")
 
     def cancel_sweep(self, sweep_id):
+        """Cancel a sweep's queued and running jobs."""
         return self._json("POST", f"/v1/sweeps/{sweep_id}/cancel")
 
     def results(self, job_id, kind="summary"):
+        """A job's summary (a dict), or one part of its results (kind: e.g. "fabric",
+        "gsd", "fractal", "wetting"; GET /v1/jobs/{id}/results/{kind})."""
         path = f"/v1/jobs/{job_id}/results"
         return self._json("GET", path if kind == "summary" else f"{path}/{kind}")
 
     def sweep_summary(self, sweep_id, fmt="json", aggregate=None):
+        """The wide table of a sweep (one row per job, key@σv columns; null where a value
+        is missing): a dict (json) or the CSV text; aggregate folds a varied path."""
         params = {"format": fmt}
         if aggregate:
             params["aggregate"] = aggregate
@@ -191,30 +245,28 @@ class Client:
         params = {"aggregate": aggregate} if aggregate else {}
         return self._json("GET", f"/v1/sweeps/{sweep_id}/results", params=params)
 
-    def sweep_results(self, sweep_id, aggregate=None):
-        """The tidy rows of a sweep as a pandas DataFrame (columns as the route's)."""
-        import pandas as pd
-
-        rows = self.sweep_rows(sweep_id, aggregate)
-        cols = list(dict.fromkeys(c for r in rows for c in r))
-        return pd.DataFrame(rows, columns=cols)
-
     def sweep_results_csv(self, sweep_id, aggregate=None):
+        """The tidy rows (or their aggregate) as CSV text (empty where missing)."""
         params = {"format": "csv", **({"aggregate": aggregate} if aggregate else {})}
         return self._send("GET", f"/v1/sweeps/{sweep_id}/results", params=params).text
 
     def sweep_plot_names(self, sweep_id):
+        """The names of a sweep's figures (trend_<metric>, compression_overlay, map_…)."""
         return self._json("GET", f"/v1/sweeps/{sweep_id}/plots")["plots"]
 
-    def sweep_plot(self, sweep_id, name, fmt="png"):
-        """The bytes of one sweep figure (png, svg or pdf)."""
-        return self._send("GET", f"/v1/sweeps/{sweep_id}/plots/{quote(name)}.{fmt}").content
+    def sweep_plot(self, sweep_id, name, fmt="png", x=None, by=None):
+        """The bytes of one sweep figure (png, svg or pdf); x: its abscissa
+        (sigma_v_mpa or a varied path), by: the path whose values colour the lines."""
+        params = {k: v for k, v in (("x", x), ("by", by)) if v is not None}
+        return self._send("GET", f"/v1/sweeps/{sweep_id}/plots/{quote(name)}.{fmt}",
+                          params=params).content
 
     def wetting(self, job_id):
         """Per wetting stress, the series of checks while wetting (GET …/results/wetting)."""
         return self._json("GET", f"/v1/jobs/{job_id}/results/wetting")["wetting"]
 
     def plot_names(self, job_id):
+        """The names of a job's figures."""
         return self._json("GET", f"/v1/jobs/{job_id}/plots")["plots"]
 
     def plot(self, job_id, name, fmt="png"):
@@ -299,7 +351,7 @@ class Client:
             raise BadURL(f"{self.url!r} is not a usable URL ({exc})") from None
         except httpx.TransportError as exc:
             tmp.unlink(missing_ok=True)
-            raise Unreachable(_reason(exc)) from None
+            raise Unreachable(self.url, _reason(exc)) from None
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise

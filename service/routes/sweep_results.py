@@ -1,6 +1,7 @@
 """/v1/sweeps/{id}/results (tidy rows, ?aggregate=, ?format=csv) and the sweep figures
 /v1/sweeps/{id}/plots[/{name}.{png|svg|pdf}]."""
 
+import hashlib
 import json
 import threading
 
@@ -9,7 +10,8 @@ from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
 from .. import queue
 from ..sweeps import tidy
-from ..reads import get_sweep_or_404
+from ..reads import get_sweep_or_404, sweep_study
+from ..contract.study import replicate_dims
 from ..contract.summary_check import stored
 from .common import db_of, store_cached, unprocessable
 
@@ -18,10 +20,29 @@ MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
 
 def sweep_tidy(conn, sweep_id, compression=False):
     """(varied paths, lean job rows, tidy rows) of a sweep (404 without it)."""
+    varied, jobs, rows, _study = sweep_tidy_study(conn, sweep_id, compression)
+    return varied, jobs, rows
+
+
+def sweep_tidy_study(conn, sweep_id, compression=False):
+    """(varied paths, lean job rows, tidy rows, the sweep's study table or None)."""
     s = get_sweep_or_404(conn, sweep_id)
     varied = s.varied if isinstance(s.varied, list) else json.loads(s.varied)
     jobs, rows = tidy.read(conn, sweep_id, varied, compression=compression)
-    return varied, jobs, rows
+    return varied, jobs, rows, sweep_study(s)
+
+
+def figure_options(study, x, by, varied):
+    """The sweep figures' keyword options: x, by, the study's display names and
+    replicate dimensions; a 422 naming the varied paths for an x or by not among them."""
+    from engine.viz.sweep.common import AxisError, check_axes
+
+    try:
+        check_axes(varied, x, by)
+    except AxisError as exc:
+        raise unprocessable([(["query", exc.field], str(exc))])
+    return {"x": x, "by": by, "display": (study or {}).get("display"),
+            "replicates": replicate_dims(study, varied)}
 
 
 def check_aggregate(aggregate, varied):
@@ -91,7 +112,7 @@ def router(app, settings):
 
         def read():
             with db_of(app).read() as conn:
-                return sweep_tidy(conn, sweep_id, compression=overlay)
+                return sweep_tidy_study(conn, sweep_id, compression=overlay)
 
         return memo.get((sweep_id, *mark, overlay), read)
 
@@ -112,11 +133,17 @@ def router(app, settings):
     def sweep_plot_names(sweep_id: str):
         from engine.viz import sweep_plots
 
-        varied, jobs, rows = for_figures(sweep_id, overlay=False)
-        return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs))}
+        varied, jobs, rows, study = for_figures(sweep_id, overlay=False)
+        return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs),
+                                                replicate_dims(study, varied)),
+                "varied": varied, "replicates": replicate_dims(study, varied)}
 
     @r.get("/plots/{filename}")
-    def sweep_plot(sweep_id: str, filename: str):
+    def sweep_plot(sweep_id: str, filename: str,
+                   x: str = Query("sigma_v_mpa", max_length=200, description=(
+                       "the abscissa of a trend figure: sigma_v_mpa or a varied path")),
+                   by: str | None = Query(None, max_length=200, description=(
+                       "the path (or sigma_v_mpa) whose values colour the lines"))):
         from engine.viz import sweep_plots
 
         name, _, fmt = filename.rpartition(".")
@@ -125,14 +152,19 @@ def router(app, settings):
                                      f"or .pdf (names at /v1/sweeps/{sweep_id}/plots)")
         overlay = name == "compression_overlay"
         mark = results_mark(sweep_id)
+        varied, jobs, rows, study = for_figures(sweep_id, overlay, mark)
+        options = figure_options(study, x, by, varied)
+        variant = hashlib.sha256(json.dumps([x, by], separators=(",", ":")).encode()
+                                 ).hexdigest()[:16]
         cache = (settings.plots_dir / "sweeps" / sweep_id / "{}-{:.6f}".format(*mark)
-                 / f"{name}.{fmt}")
+                 / f"{name}-{variant}.{fmt}")
         if not cache.exists():
-            varied, jobs, rows = for_figures(sweep_id, overlay, mark)
             curves = curves_of(jobs) if overlay else with_results(jobs)
-            if name not in sweep_plots.plot_names(rows, varied, curves):
+            if name not in sweep_plots.plot_names(rows, varied, curves,
+                                                  options["replicates"]):
                 raise HTTPException(404, f"no figure {name!r} for sweep {sweep_id}")
-            store_cached(cache, sweep_plots.render(name, rows, varied, fmt, curves))
+            store_cached(cache, sweep_plots.render(name, rows, varied, fmt, curves,
+                                                   **options))
         return FileResponse(cache, media_type=MEDIA[fmt])
 
     return r

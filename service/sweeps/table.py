@@ -10,7 +10,10 @@ from ..contract.summary_check import wetting_of
 
 KEYS = ("delta_e", "e_before", "e_after", "k0_before", "k0_after", "sigma_h_before_mpa",
         "sigma_h_after_mpa", "n_particles_before", "n_particles_after",
-        "n_breakage_events", "vertical_strain", "k0_eq10_after")
+        "n_breakage_events", "vertical_strain", "k0_eq10_after", "k0_eq10_abs_after",
+        "mean_fn_before_kn", "mean_fn_after_kn", "mean_abs_ft_before_kn",
+        "mean_abs_ft_after_kn", "coordination_before", "coordination_after")
+BREAKAGE_ONLY = ("n_breakage_events",)   # null (not 0) on a lubrication run, as tidy
 
 def t95(df):
     """t(0.975, df) from scipy.stats, the quantile the tidy route uses too."""
@@ -28,14 +31,25 @@ def job_row(job, summary, varied):
     if summary:
         for w in wetting_of(summary)[0]:
             tag = f"{w['sigma_v_mpa']:g}MPa"
+            lubrication = w.get("kind") == "lubrication"
             for k in KEYS:
-                row[f"{k}@{tag}"] = w.get(k)
-            row[f"fractal_B@{tag}"] = (None if w.get("kind") == "lubrication" else
-                                       (w.get("fractal_after") or {}).get("B"))
+                row[f"{k}@{tag}"] = None if lubrication and k in BREAKAGE_ONLY else \
+                    _finite(w.get(k))
+            row[f"fractal_B@{tag}"] = (None if lubrication else
+                                       _finite((w.get("fractal_after") or {}).get("B")))
             fit = w.get("fabric_fit_after") or {}
-            for k in ("a_kn", "b_kn", "c_kn"):
-                row[f"{k}@{tag}"] = fit.get(k)
+            for k in ("a_kn", "b_kn", "c_kn", "c_abs_kn"):
+                row[f"{k}@{tag}"] = _finite(fit.get(k))
+            a, b = row[f"a_kn@{tag}"], row[f"b_kn@{tag}"]
+            row[f"b_over_a@{tag}"] = b / a if a and b is not None else None
     return row
+
+
+def _finite(v):
+    """A number as stored; null for anything else (NaN, a string, a table)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    return v if math.isfinite(v) else None
 
 
 def sweep_rows(jobs, varied):

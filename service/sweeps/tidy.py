@@ -14,13 +14,18 @@ from engine.analysis.replicates import aggregate as fold
 
 from ..contract.summary_check import stored
 
-METRICS = ("delta_e", "e_before", "e_after", "vertical_strain", "k0_before", "k0_after",
-           "k0_eq10_after", "sigma_h_before_mpa", "sigma_h_after_mpa", "n_particles_before",
-           "n_particles_after", "n_breakage_events", "fractal_B", "fractal_r2", "a_kn",
-           "b_kn", "c_kn")
+PICKED = ("delta_e", "e_before", "e_after", "vertical_strain", "k0_before", "k0_after",
+          "k0_eq10_after", "sigma_h_before_mpa", "sigma_h_after_mpa", "n_particles_before",
+          "n_particles_after", "n_breakage_events", "fractal_B", "fractal_r2", "a_kn",
+          "b_kn", "c_kn", "c_abs_kn", "k0_eq10_abs_after", "mean_fn_before_kn",
+          "mean_fn_after_kn", "mean_abs_ft_before_kn", "mean_abs_ft_after_kn",
+          "coordination_before", "coordination_after")
+DERIVED = ("b_over_a",)    # b_kn / a_kn of the fit after wetting
+METRICS = PICKED + DERIVED
 BREAKAGE_ONLY = ("n_breakage_events", "fractal_B", "fractal_r2")
 FLAGS = ("converged", "n_warnings")
-COLUMNS = ("job_id", "state", "sigma_v_mpa") + METRICS + FLAGS  # + varied, after state
+# + the varied paths after state; kind (lubrication, breakage, none) last
+COLUMNS = ("job_id", "state", "sigma_v_mpa") + METRICS + FLAGS + ("kind",)
 NUMERIC = METRICS + ("n_warnings",)
 REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when varied
 
@@ -29,9 +34,10 @@ REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when var
 # order of the tidy columns from sigma_v_mpa to converged, then kind
 _PATH = {"fractal_B": "fractal_after.B", "fractal_r2": "fractal_after.r2",
          "a_kn": "fabric_fit_after.a_kn", "b_kn": "fabric_fit_after.b_kn",
-         "c_kn": "fabric_fit_after.c_kn"}
-PATHS = ("sigma_v_mpa", *(_PATH.get(m, m) for m in METRICS), "converged", "kind")
-_LUBRICATION_NULL = tuple(METRICS.index(m) + 1 for m in BREAKAGE_ONLY)
+         "c_kn": "fabric_fit_after.c_kn", "c_abs_kn": "fabric_fit_after.c_abs_kn"}
+PATHS = ("sigma_v_mpa", *(_PATH.get(m, m) for m in PICKED), "converged", "kind")
+_LUBRICATION_NULL = tuple(PICKED.index(m) + 1 for m in BREAKAGE_ONLY)
+_A, _B = PICKED.index("a_kn") + 1, PICKED.index("b_kn") + 1
 
 
 def read(conn, sweep_id, varied, compression=False):
@@ -94,8 +100,9 @@ def rows(lean, varied):
     """Tidy rows of lean rows (queue.sweep_result_rows), in the sweep's order. A job
     without results (queued, running, failed) has one row with null metrics;
     breakage-only metrics are null on a lubrication run."""
-    names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
-    empty = [None] * (len(PATHS) - 1)
+    names = ["job_id", "state", *varied, "sigma_v_mpa", *PICKED, "converged", *DERIVED,
+             "n_warnings", "kind"]
+    empty = [None] * (len(PATHS) + len(DERIVED))
     params = {}
     texts = {}
     for j in lean:
@@ -114,14 +121,23 @@ def rows(lean, varied):
             if v[-1] == "lubrication":
                 for i in _LUBRICATION_NULL:
                     v[i] = None
-            out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
-                                        *v[:-1], _number(j.n_warnings)])))
+            a, b = v[_A], v[_B]
+            ratio = b / a if a and b is not None and math.isfinite(b / a) else None
+            out.append(_ordered(dict(zip(names, [
+                j.id, j.state, *(pv.get(p) for p in varied), *v[:-1], ratio,
+                _number(j.n_warnings), v[-1]])), varied))
             done.add(j.id)
         elif j.id not in done and (k + 1 == len(lean) or lean[k + 1].id != j.id):
             # no (usable) wetting entry: one row of nulls for the job
-            out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
-                                        *empty, None])))
+            out.append(_ordered(dict(zip(names, [j.id, j.state,
+                                                 *(pv.get(p) for p in varied), *empty])),
+                                varied))
     return out
+
+
+def _ordered(row, varied):
+    """A tidy row in the column order: job_id, state, varied, then COLUMNS[2:]."""
+    return {c: row[c] for c in ("job_id", "state", *varied, *COLUMNS[2:])}
 
 
 def aggregate(tidy, over, varied):

@@ -9,6 +9,7 @@ from fastapi.responses import HTMLResponse
 
 from .. import reads
 from ..sweeps import table, tidy
+from ..contract.study import replicate_dims
 from ..contract.summary_check import wetting_of
 from .layout import (TERMINAL, _mpa, badge, bar, counts_text, esc, fmt, not_found, page,
                      when)
@@ -76,7 +77,8 @@ def router(app, settings) -> APIRouter:
     # ---------------------------------------------------------------- /sweeps/{id}
 
     @r.get("/sweeps/{sweep_id}", response_class=HTMLResponse)
-    def sweep_page(sweep_id: str, aggregate: str | None = None):
+    def sweep_page(sweep_id: str, aggregate: str | None = None, x: str | None = None,
+                   by: str | None = None):
         with db().read() as conn:
             try:
                 s = reads.get_sweep_or_404(conn, sweep_id)
@@ -85,13 +87,22 @@ def router(app, settings) -> APIRouter:
             sw = reads.sweep_out(conn, s)
             jobs = reads.jobs(conn, sweep=sweep_id, limit=10**9)
             _lean, tidy_rows = tidy.read(conn, sweep_id, sw["varied"])
-        varied = sw["varied"]
+        varied, reps = sw["varied"], sw["replicates"]
+        labels = Labels((sw["study"] or {}).get("display"))
         rows = table.sweep_rows(jobs, varied)
         notice = ""
         if aggregate and aggregate not in varied:
             notice = (f'<p class="error">Cannot aggregate over <code>{esc(aggregate)}</code>: '
                       f'it is not varied in this sweep.</p>')
             aggregate = None
+        elif aggregate and aggregate not in reps:
+            notice = (f'<p class="error">The page averages over replicate dimensions only '
+                      f'({", ".join(f"<code>{esc(p)}</code>" for p in reps) or "none varied"}'
+                      f'); <code>{esc(aggregate)}</code> is a treatment. Its mean is at '
+                      f'<a href="/v1/sweeps/{esc(quote(sweep_id))}/summary?aggregate='
+                      f'{esc(quote(aggregate))}">the summary route</a>.</p>')
+            aggregate = None
+        axes_notice, x, by = _axes(x, by, varied)
         if aggregate:
             rows = table.aggregate(rows, aggregate, varied)
         done = sum(sw["counts"].get(k, 0) for k in TERMINAL)
@@ -99,12 +110,12 @@ def router(app, settings) -> APIRouter:
         if aggregate:
             csv += f"&aggregate={quote(aggregate)}"
         views = ['<a href="?">per job</a>' if aggregate else '<strong>per job</strong>']
-        for p in varied:
-            label = f"mean over <code>{esc(p)}</code>"
+        for p in reps:   # means over replicates only, never over treatments
+            label = f"mean over {esc(labels.name(p))} (95 % CI)"
             views.append(f"<strong>{label}</strong>" if p == aggregate else
                          f'<a href="?aggregate={esc(quote(p))}">{label}</a>')
-        table_html = (_aggregate_table(rows, varied, aggregate) if aggregate
-                      else _summary_table(rows, varied, job_flags(jobs)))
+        table_html = (_aggregate_table(rows, varied, aggregate, labels) if aggregate
+                      else _summary_table(rows, varied, job_flags(jobs), labels))
         body = f"""
 <div class="title"><h1>{esc(sw['name'])}</h1>{badge(sw['state'])}</div>
 <section class="panel" id="status">
@@ -113,12 +124,16 @@ def router(app, settings) -> APIRouter:
 <dl class="facts">
 <dt>ID</dt><dd><code>{esc(sw['id'])}</code></dd>
 <dt>Created</dt><dd>{when(sw['created_at'])}</dd>
-<dt>Varied</dt><dd>{', '.join(f'<code>{esc(p)}</code>' for p in varied) or 'nothing'}</dd>
+<dt>Varied</dt><dd>{_varied_text(varied, labels) or 'nothing'}</dd>
+<dt>Replicates</dt><dd>{_varied_text(reps, labels) or 'none varied'}</dd>
+{_notes(sw["study"])}
 </dl>
 </section>
 
 <h2>Trends</h2>
-{_trend_figures(sweep_id, tidy_rows, varied)}
+{axes_notice}
+{_axes_form(varied, labels, x, by)}
+{_trend_figures(sweep_id, tidy_rows, varied, sw["study"], x, by)}
 
 <h2>Summary</h2>
 {notice}
@@ -161,7 +176,57 @@ def _flag_cell(flags):
                                             for f in flags) + "</td>")
 
 
-def _summary_table(rows, varied, flags=None):
+def Labels(display=None):
+    """engine.viz.sweep.common.Labels, imported when a page needs it (matplotlib)."""
+    from engine.viz.sweep.common import Labels as labels
+
+    return labels(display)
+
+
+def _param_header(p, labels, extra=""):
+    name, unit = labels.name(p), labels.unit(p)
+    return (f'<th{extra} class="param" title="{esc(p)}">{esc(name)}'
+            f'{f" [{esc(unit)}]" if unit else ""}</th>')
+
+
+def _varied_text(paths, labels):
+    return ", ".join(f'{esc(labels.name(p))} (<code>{esc(p)}</code>)'
+                     if labels.name(p) != p else f"<code>{esc(p)}</code>" for p in paths)
+
+
+def _notes(study):
+    notes = (study or {}).get("notes")
+    return f"<dt>Notes</dt><dd>{esc(notes)}</dd>" if notes else ""
+
+
+def _axes(x, by, varied):
+    """(a notice, x, by) of the page's figure axes: a path the sweep does not vary is
+    said and dropped."""
+    from engine.viz.sweep.common import AxisError, check_axes
+
+    x = x or "sigma_v_mpa"
+    by = by or None
+    try:
+        check_axes(varied, x, by)
+    except AxisError as exc:
+        return f'<p class="error">{esc(exc)}</p>', "sigma_v_mpa", None
+    return "", x, by
+
+
+def _axes_form(varied, labels, x, by):
+    def options(selected, blank):
+        opts = [("", "the first that varies")] if blank else []
+        opts += [(p, labels.name(p)) for p in ["sigma_v_mpa", *varied]]
+        return "".join(f'<option value="{esc(v)}"{" selected" if v == (selected or "") else ""}'
+                       f'>{esc(t)}</option>' for v, t in opts)
+
+    return (f'<form class="axes" method="get"><label>x <select name="x">'
+            f'{options(x, False)}</select></label> <label>lines by <select name="by">'
+            f'{options(by, True)}</select></label> <button>Draw</button></form>')
+
+
+def _summary_table(rows, varied, flags=None, labels=None):
+    labels = labels or Labels()
     if not rows:
         return '<p class="na">This sweep has no jobs.</p>'
     flags = flags or {}
@@ -169,7 +234,7 @@ def _summary_table(rows, varied, flags=None):
     has_error = any(r.get("error") for r in rows)
     span = ' rowspan="2"' if groups else ""
     head1 = [f'<th{span} class="stick">Job</th>', f'<th{span}>State</th>']
-    head1 += [f'<th{span} class="param"><code>{esc(p)}</code></th>' for p in varied]
+    head1 += [_param_header(p, labels, span) for p in varied]
     head1 += [f'<th colspan="{len(keys)}" class="group">σ<sub>v</sub> = {esc(_mpa(tag))}</th>'
               for tag, keys in groups.items()]
     head1.append(f'<th{span} title="did not reach equilibrium, or has warnings">Flags</th>')
@@ -198,12 +263,12 @@ def _summary_table(rows, varied, flags=None):
             f'<thead>{head}</thead><tbody>{"".join(body)}</tbody></table></div>')
 
 
-def _aggregate_table(rows, varied, over):
+def _aggregate_table(rows, varied, over, labels=None):
+    labels = labels or Labels()
     keep = [p for p in varied if p != over]
     groups = _split_result_columns(rows)
-    head1 = [f'<th rowspan="2" class="param"><code>{esc(p)}</code></th>' for p in keep]
-    head1 += ['<th rowspan="2">Jobs</th>',
-              f'<th rowspan="2" class="param"><code>{esc(over)}</code></th>']
+    head1 = [_param_header(p, labels, ' rowspan="2"') for p in keep]
+    head1 += ['<th rowspan="2">Jobs</th>', _param_header(over, labels, ' rowspan="2"')]
     head1 += [f'<th colspan="{len(keys)}" class="group">σ<sub>v</sub> = {esc(_mpa(tag))}'
               f' <span class="unit">(mean ± 95 % CI half-width)</span></th>'
               for tag, keys in groups.items()]
@@ -236,29 +301,43 @@ def _plain(v):
     return "—" if v is None else str(v)
 
 
-def _trend_figures(sweep_id, rows, varied):
-    """The sweep's trend (and map) figures, from its tidy rows."""
+def _trend_figures(sweep_id, rows, varied, study=None, x="sigma_v_mpa", by=None):
+    """The sweep's trend (and map) figures, from its tidy rows, each with the caption
+    the figure's own numbers call for (engine.viz.sweep_plots.caption)."""
+    from urllib.parse import urlencode
+
     from engine.viz import sweep_plots
     from engine.viz.plots import DPI, FIGSIZES
 
-    names = [n for n in sweep_plots.plot_names(rows, varied)
+    reps = replicate_dims(study, varied)
+    display = (study or {}).get("display")
+    names = [n for n in sweep_plots.plot_names(rows, varied, replicates=reps)
              if n.startswith(("trend_", "map_"))]
     if not names:
         return '<p class="na">The trend figures appear here as the jobs succeed.</p>'
-    w, h = (round(x * DPI) for x in FIGSIZES["compression"])
+    w, h = (round(v * DPI) for v in FIGSIZES["compression"])
     q = esc(quote(sweep_id))
-    cards = []
+    query = {k: v for k, v in (("x", x), ("by", by)) if v and (k, v) != ("x", "sigma_v_mpa")}
+    tail = esc("?" + urlencode(query)) if query else ""
+    cards, more = [], []
     for n in names:
         src = f"/v1/sweeps/{q}/plots/{esc(quote(n))}"
-        metric = n.split("_", 1)[1]
-        what = ("mean ± 95 % CI half-width over replicates against σv"
-                if n.startswith("trend_") else "heat map of the replicate mean")
-        cards.append(f'<figure class="card"><a href="{src}.png"><img class="trend" '
-                     f'src="{src}.png" width="{w}" height="{h}" alt="{esc(n)}"></a>'
-                     f'<figcaption><code>{esc(metric)}</code>: {what} · '
-                     f'<a href="{src}.svg">SVG</a> · <a href="{src}.pdf">PDF</a>'
+        text = sweep_plots.caption(n, rows, varied, x=x, display=display, replicates=reps)
+        if not sweep_plots.primary(n):
+            more.append(f'<li><a href="{src}.png{tail}" title="{esc(text)}">'
+                        f'<code>{esc(n)}</code></a> ({esc(text.split(":", 1)[0])}) · '
+                        f'<a href="{src}.svg{tail}">SVG</a> · <a href="{src}.pdf{tail}">PDF'
+                        f'</a></li>')
+            continue
+        cards.append(f'<figure class="card"><a href="{src}.png{tail}"><img class="trend" '
+                     f'src="{src}.png{tail}" width="{w}" height="{h}" alt="{esc(n)}"></a>'
+                     f'<figcaption><code>{esc(n)}</code>: {esc(text)} · '
+                     f'<a href="{src}.svg{tail}">SVG</a> · <a href="{src}.pdf{tail}">PDF</a>'
                      f'</figcaption></figure>')
-    return f'<div class="figures" id="trends">{"".join(cards)}</div>'
+    others = (f'<details class="more"><summary>Every other metric against '
+              f'{esc(Labels(display).name(x))} ({len(more)} figures)</summary><ul>'
+              f'{"".join(more)}</ul></details>' if more else "")
+    return f'<div class="figures" id="trends">{"".join(cards)}</div>{others}'
 
 
 def _sweep_figures(jobs, varied):
