@@ -3,6 +3,7 @@
 import io
 
 import matplotlib.image as mpimg
+from matplotlib.collections import LineCollection
 import numpy as np
 import pytest
 
@@ -157,3 +158,39 @@ def test_jumps_drawn_on_compression(brk):
     assert np.abs(full - no_jumps).max() > 0.1
     # without wetting there are no per-wetting plots
     assert not any(n.startswith(("fabric_", "forces_")) for n in plots.plot_names(s))
+
+
+def test_gsd_starts_at_zero_below_the_smallest_grain(brk):
+    fig = plots.figure(brk, "gsd")
+    (ax,) = fig.axes
+    for line in ax.lines:
+        d, p = np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float)
+        assert p[0] == 0.0 and d[0] == d[1]      # the vertical step up at the smallest D
+        assert p[-1] == pytest.approx(100.0)
+    g = brk.analysis["initial"]["gsd"]
+    first = ax.lines[0]
+    assert list(first.get_ydata())[1:] == list(np.asarray(g["percent_finer_by_mass"], float))
+
+
+def test_wetting_figure_has_no_flat_particle_panel(lub, brk):
+    label = next(iter(lub.curves["wetting"]))
+    n = np.asarray(lub.curves["wetting"][label]["n_particles"])
+    assert np.all(n == n[0])
+    fig = plots.figure(lub, f"wetting_{label}")
+    (ax,) = fig.axes                      # e alone: nothing broke
+    assert f"{int(n[0])} particles throughout" in ax.get_title()
+    blabel = next(iter(brk.curves["wetting"]))
+    assert len(plots.figure(brk, f"wetting_{blabel}").axes) == 2   # particles change
+
+
+def test_force_chain_panels_share_one_scale(brk):
+    names = [n for n in plots.plot_names(brk) if n.startswith("forcechains_")]
+    assert len(names) >= 3
+    top = max(float(np.max(st["contacts"]["fn"])) for st in brk.states.values()
+              if len(st["contacts"]["fn"])) / 1e3
+    for n in names:
+        fig = plots.figure(brk, n)
+        (lines,) = [c for c in fig.axes[0].collections
+                    if isinstance(c, LineCollection) and c.get_array() is not None]
+        assert lines.get_clim() == pytest.approx((0.0, top), rel=1e-12)
+        assert f"0–{top:.2f} kN" in fig.axes[0].get_title()

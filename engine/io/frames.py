@@ -195,6 +195,17 @@ def fractal(results, label=None, side=None):
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
+def _state_order(label):
+    """initial first, then by stress, before ahead of after."""
+    if label == "initial":
+        return (0, 0.0, 0)
+    stress, _, side = label.rpartition("_")
+    try:
+        return (1, float(stress.removesuffix("MPa")), SIDES.index(side))
+    except ValueError:
+        return (2, 0.0, 0)
+
+
 def describe(results):
     """A readable one-look summary of a results file (Results.__repr__)."""
     spec, s = results.spec, results.summary
@@ -206,7 +217,7 @@ def describe(results):
     for w in s.get("wetting") or []:
         lines.append(f"  {w['sigma_v_mpa']:g} MPa: e {w.get('e_before', math.nan):.4g} → "
                      f"{w.get('e_after', math.nan):.4g} (Δe {w.get('delta_e', math.nan):+.4g}),"
-                     f" K0 {w.get('k0_before', math.nan):.3g} → "
-                     f"{w.get('k0_after', math.nan):.3g}")
-    lines.append(f"  states: {', '.join(results.states)}>")
+                     f" K0 {w.get('k0_before', math.nan):.3f} → "
+                     f"{w.get('k0_after', math.nan):.3f}")
+    lines.append(f"  states: {', '.join(sorted(results.states, key=_state_order))}>")
     return "\n".join(lines)

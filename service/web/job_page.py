@@ -197,7 +197,10 @@ def _job_results(summary):
     facts = []
     timing = summary.get("timing") or {}
     if timing.get("wall_seconds") is not None:
-        facts.append(f"<dt>Wall time</dt><dd>{fmt(timing['wall_seconds'], 3)} s, "
+        wall = timing["wall_seconds"]
+        human = (esc(duration(wall)) if isinstance(wall, (int, float)) and wall >= 60
+                 else f"{fmt(wall, 3)} s")    # 44 min 30 s, not 2.67×10³ s
+        facts.append(f"<dt>Wall time</dt><dd>{human}, "
                      f"{fmt(timing.get('steps'))} steps</dd>")
     qs = summary.get("quasi_static") or {}
     if qs:

@@ -21,6 +21,8 @@ def _gsd(results):
         g = results.analysis[state]["gsd"]
         d = np.asarray(g["diameter_mm"], float)
         p = np.asarray(g["percent_finer_by_mass"], float)
+        if d.size and p[0] > 0:   # nothing is finer than the smallest grain: from 0 %
+            d, p = np.concatenate([d[:1], d]), np.concatenate([[0.0], p])
         n = _n_particles(results, state)
         if state == "initial":
             lab, style = f"initial ({n} disks)", dict(color="k", ls="--", marker="s")

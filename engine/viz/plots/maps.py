@@ -117,21 +117,33 @@ def _forcechains(results, label):
     keep = fn > 0.0
     fn, i, j = fn[keep] / 1e3, i[keep], j[keep]
     fmax = float(fn.max()) if fn.size else 0.0
+    scale = max(job_fmax_kn(results), fmax)   # one scale for every state of the job
     lw_max = 3.0
     if fn.size:
         order = np.argsort(fn)  # strongest chains on top
         fn, i, j = fn[order], i[order], j[order]
         segs = np.stack([np.column_stack([x[i], y[i]]), np.column_stack([x[j], y[j]])],
                         axis=1)
-        lines = LineCollection(segs, linewidths=0.15 + lw_max * fn / fmax, cmap="inferno_r",
+        lines = LineCollection(segs, linewidths=0.15 + lw_max * fn / scale, cmap="inferno_r",
                                capstyle="round", zorder=3)
         lines.set_array(fn)
-        lines.set_clim(0.0, fmax)
+        lines.set_clim(0.0, scale)
         ax.add_collection(lines)
         fig.colorbar(lines, cax=cax, label="normal contact force Fn [kN]")
     else:
         cax.set_visible(False)
     ax.set_title(_state_title(results, label, "Force chains")
-                 + f"\n{fn.size} disk–disk contacts, line width ∝ Fn "
-                 f"(max {fmax:.2f} kN)", fontsize=9)
+                 + f"\n{fn.size} disk–disk contacts, line width ∝ Fn (max {fmax:.2f} kN; "
+                 f"the scale of every state of this job: 0–{scale:.2f} kN)", fontsize=9)
     return fig
+
+
+def job_fmax_kn(results):
+    """The largest normal contact force [kN] over every stored state of the job: the
+    force-chain panels share it, so that before and after compare."""
+    top = 0.0
+    for st in results.states.values():
+        fn = np.asarray((st.get("contacts", {}) or {}).get("fn", np.zeros(0)), float)
+        if fn.size:
+            top = max(top, float(fn.max()) / 1e3)
+    return top

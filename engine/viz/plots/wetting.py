@@ -30,7 +30,11 @@ def round_starts(s):
 
 
 def draw(fig, results, label):
+    """e (and, where it changes, the particle count) against the step."""
     s = series(results, label)
+    n = s.get("n_particles", np.zeros(0))
+    if n.size and np.all(n == n[0]):   # nothing broke: no flat particle panel
+        return _e_only(fig, results, label, s, int(n[0]))
     ax_e, ax_n = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     step = s.get("step", np.zeros(0))
     ms = 3 if len(step) <= 150 else 0  # a marker per check only while they stay apart
@@ -59,4 +63,21 @@ def draw(fig, results, label):
         ax.margins(y=0.1)
     if starts:
         ax_e.legend(fontsize=8, loc="best")
+    return fig
+
+
+def _e_only(fig, results, label, s, n):
+    ax = fig.subplots()
+    step = s.get("step", np.zeros(0))
+    ax.plot(step, s.get("e", np.zeros(0)), "-o", ms=3 if len(step) <= 150 else 0, lw=1.3,
+            color="tab:blue", label="void ratio e")
+    sv = label[:-3] if label.endswith("MPa") else label
+    kind = (((results.spec or {}).get("protocol", {}) or {}).get("wetting", {}) or {}
+            ).get("kind")
+    ax.set_title(f"Wetting at σv = {float(sv):g} MPa" + (f" ({kind})" if kind else "")
+                 + f": {n} particles throughout")
+    ax.set_ylabel("void ratio e [-]")
+    ax.set_xlabel("time step")
+    ax.grid(True, alpha=0.3)
+    ax.margins(y=0.1)
     return fig
