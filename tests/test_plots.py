@@ -194,3 +194,17 @@ def test_force_chain_panels_share_one_scale(brk):
                     if isinstance(c, LineCollection) and c.get_array() is not None]
         assert lines.get_clim() == pytest.approx((0.0, top), rel=1e-12)
         assert f"0–{top:.2f} kN" in fig.axes[0].get_title()
+
+
+def test_size_dpi_and_style_options(lub):
+    png = plots.render(lub, "compression", "png", size=(3.0, 2.0), dpi=100)
+    assert _decode(png).shape[:2] == (200, 300)
+    default = plots.render(lub, "compression", "png")
+    assert _decode(default).shape[:2] == (round(4.5 * plots.DPI), round(6.0 * plots.DPI))
+    talk = plots.figure(lub, "compression", style="talk")
+    assert talk.axes[0].xaxis.label.get_fontsize() > \
+        plots.figure(lub, "compression").axes[0].xaxis.label.get_fontsize()
+    for kw, word in (({"size": (0.5, 2.0)}, "size"), ({"dpi": 5}, "dpi"),
+                     ({"style": "neon"}, "style")):
+        with pytest.raises(ValueError, match=word):
+            plots.render(lub, "compression", "png", **kw)

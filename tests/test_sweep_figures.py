@@ -313,3 +313,25 @@ def test_wetdem_plot_draws_b_over_a_against_the_wet_friction(sweep, tmp_path):
     bad = wetdem("plot", s["id"], "--out", str(tmp_path), "--figure", "trend_b_over_a",
                  "--x", "material.friction")
     assert bad.returncode == 2 and "material.friction" in bad.stderr and MU in bad.stderr
+
+
+def test_figure_size_dpi_and_style_on_the_routes(sweep):
+    import io
+
+    import matplotlib.image as mpimg
+
+    svc, s, rows = sweep
+    jid = rows[0]["job_id"]
+    r = svc.get(f"/v1/jobs/{jid}/plots/compression.png",
+                params={"width": 3, "height": 2, "dpi": 100, "style": "paper"})
+    assert r.status_code == 200, r.text
+    assert mpimg.imread(io.BytesIO(r.content)).shape[:2] == (200, 300)
+    plain = svc.get(f"/v1/jobs/{jid}/plots/compression.png").content
+    assert mpimg.imread(io.BytesIO(plain)).shape[:2] == (495, 660) and plain != r.content
+    r = svc.get(f"/v1/sweeps/{s['id']}/plots/trend_b_over_a.png",
+                params={"x": MU, "width": 4, "height": 3, "dpi": 50})
+    assert r.status_code == 200 and mpimg.imread(io.BytesIO(r.content)).shape[:2] == (150, 200)
+    for params, field in (({"width": 3}, "height"), ({"dpi": 5000}, "dpi"),
+                          ({"style": "neon"}, "style")):
+        bad = svc.get(f"/v1/jobs/{jid}/plots/compression.png", params=params)
+        assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", field]

@@ -142,3 +142,18 @@ def test_helpers():
     assert replicate_dims(None, ["override", "specimen.seed"]) == ["specimen.seed"]
     assert replicate_dims({"replicates": ["override"]}, ["override", "specimen.seed"]) == \
         ["override"]
+
+
+def test_a_queued_sweep_has_null_rows_and_its_page_and_figures_answer(svc):
+    from service.sweeps.tidy import COLUMNS
+
+    s = svc.post("/v1/sweeps", {**BODY, "study": STUDY, "force": True}).json()
+    rows = svc.get(f"/v1/sweeps/{s['id']}/results").json()   # no worker: all queued
+    assert len(rows) == 4
+    for r in rows:
+        assert list(r) == ["job_id", "state", *BODY["grid"], *COLUMNS[2:]]
+        assert r["state"] == "queued" and all(r[c] is None for c in COLUMNS[2:])
+    page = svc.get(f"/sweeps/{s['id']}", headers={"Accept": "text/html"})
+    assert page.status_code == 200 and 'data-state="queued"' in page.text
+    assert "wet friction μw" in page.text
+    assert svc.get(f"/v1/sweeps/{s['id']}/plots").json()["plots"] == []

@@ -31,7 +31,7 @@ sweep/overlay.py, sweep/maps.py; this module names the figures and renders them.
 
 from pathlib import Path
 
-from .plots.figures import FORMATS, save
+from .plots.figures import FORMATS, check_options, save, styled
 from .sweep import maps, overlay, trend
 from .sweep.common import (DISPLAY, REPLICATE, X, AxisError, Labels, check_axes,
                            fold, metrics_of, records, replicate_dims)
@@ -86,9 +86,16 @@ def folded(rows, params, metric, x=X, replicates=None):
 
 
 def figure(name, rows, params, curves=None, *, x=X, by=None, display=None,
-           replicates=None):
-    """The named sweep figure as a matplotlib Figure (restyle it as you like); KeyError
-    for a name plot_names does not list, AxisError for an x or by the sweep cannot use."""
+           replicates=None, size=None, style=None):
+    """The named sweep figure as a matplotlib Figure (restyle it as you like; size (w, h)
+    [in] and style as engine.viz.plots.STYLES); KeyError for a name plot_names does not
+    list, AxisError for an x or by the sweep cannot use."""
+    check_options(size, None, style)
+    return styled(lambda: _figure(name, rows, params, curves, x, by, display, replicates),
+                  size, style)
+
+
+def _figure(name, rows, params, curves, x, by, display, replicates):
     rows = records(rows)
     check_axes(params, x, by)
     names = _names(rows, params, curves, replicates)
@@ -124,11 +131,13 @@ def caption(name, rows, params, *, x=X, display=None, replicates=None):
         rows, params, metric, x, reps, labels, (min(ns), max(ns)) if ns else None)
 
 
-def render(name, rows, params, fmt="png", curves=None, **options):
-    return save(figure(name, rows, params, curves, **options), fmt)
+def render(name, rows, params, fmt="png", curves=None, dpi=None, **options):
+    """The figure's bytes (PNG at dpi, default 110; SVG; PDF)."""
+    check_options(None, dpi, None)
+    return save(figure(name, rows, params, curves, **options), fmt, dpi)
 
 
-def write_all(out_dir, rows, params, curves=None, formats=FORMATS, **options):
+def write_all(out_dir, rows, params, curves=None, formats=FORMATS, dpi=None, **options):
     """Every sweep figure as <out_dir>/<name>.<fmt>; returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -137,6 +146,6 @@ def write_all(out_dir, rows, params, curves=None, formats=FORMATS, **options):
         fig = figure(name, rows, params, curves, **options)
         for fmt in formats:
             p = out / f"{name}.{fmt}"
-            p.write_bytes(save(fig, fmt))
+            p.write_bytes(save(fig, fmt, dpi))
             paths.append(p)
     return paths

@@ -142,7 +142,7 @@ def _sigterm_as_sigint():
         signal.signal(signal.SIGTERM, previous)
 
 
-def plot_local(results_file: Path, out: Path, formats=("png",)):
+def plot_local(results_file: Path, out: Path, formats=("png",), style=None):
     """`wetdem plot FILE`: the figures of a local results file."""
     from engine.io import results
     from engine.viz import plots
@@ -155,7 +155,7 @@ def plot_local(results_file: Path, out: Path, formats=("png",)):
     except (OSError, KeyError) as exc:
         typer.echo(f"error: {results_file} is not a wetdem results file ({exc})", err=True)
         raise typer.Exit(EXIT_BAD_INPUT)
-    for path in plots.write_all(res, out, formats):
+    for path in plots.write_all(res, out, formats, **(style or {})):
         typer.echo(str(path))
 
 

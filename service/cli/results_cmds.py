@@ -108,13 +108,13 @@ def _usable(name):
     return True
 
 
-def _fetch_plots(c, job_id, out: Path, formats=("png",)):
+def _fetch_plots(c, job_id, out: Path, formats=("png",), style=None):
     for name in c.plot_names(job_id):
         if not _usable(name):
             continue
         for fmt in formats:
             path = out / f"{name}.{fmt}"
-            write_atomic(path, c.plot(job_id, name, fmt))
+            write_atomic(path, c.plot(job_id, name, fmt, **(style or {})))
             typer.echo(str(path))
 
 
@@ -135,12 +135,13 @@ def _plain(v):
     return str(v)
 
 
-def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None):
+def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None, style=None):
+    style = style or {}
     sweep = c.sweep(sweep_id)  # 404 for an unknown sweep
     if only:   # one sweep figure, in the formats asked for
         for fmt in formats:
             path = out / f"{only}.{fmt}"
-            write_atomic(path, c.sweep_plot(sweep_id, only, fmt, x=x, by=by))
+            write_atomic(path, c.sweep_plot(sweep_id, only, fmt, x=x, by=by, **style))
             typer.echo(str(path))
         return
     varied = sweep["varied"]
@@ -156,7 +157,7 @@ def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None):
         if _usable(name):
             for fmt in FORMATS:
                 path = out / f"{name}.{fmt}"
-                write_atomic(path, c.sweep_plot(sweep_id, name, fmt, x=x, by=by))
+                write_atomic(path, c.sweep_plot(sweep_id, name, fmt, x=x, by=by, **style))
                 typer.echo(str(path))
     index = io.StringIO()
     w = csv.writer(index, lineterminator="\n")
@@ -164,7 +165,7 @@ def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None):
     for j in done:
         folder = job_folder(j["id"], j["params"], varied)
         w.writerow([folder, j["id"], *(_plain(j["params"].get(p)) for p in varied)])
-        _fetch_plots(c, j["id"], out / folder, formats)
+        _fetch_plots(c, j["id"], out / folder, formats, style)
     write_atomic(out / "index.csv", index.getvalue().encode())
     typer.echo(str(out / "index.csv"))
 
@@ -187,6 +188,12 @@ def plot(
     figure: Annotated[str | None, typer.Option(
         "--figure", help="a sweep: only this figure (e.g. trend_b_over_a), in --format's "
                          "formats")] = None,
+    size: Annotated[str | None, typer.Option(
+        "--size", help="every figure's size in inches, WIDTHxHEIGHT (e.g. 3.5x2.8)")] = None,
+    dpi: Annotated[int | None, typer.Option("--dpi", help="PNG resolution (default 110)")]
+    = None,
+    style: Annotated[str | None, typer.Option(
+        "--style", help="default, paper, talk or grayscale")] = None,
     url: UrlOption = None,
 ):
     """Draw the paper's kinds of figures into a directory.
@@ -200,18 +207,40 @@ def plot(
     --by sigma_v_mpa`.
     """
     fmts = _formats(formats)
+    opts = _style(size, dpi, style)
     if (x or by or figure) and not (looks_like_id(id_or_file) and kind(id_or_file) ==
                                     "sweep" and not Path(id_or_file).exists()):
         err("error: --x, --by and --figure are for a sweep ID")
         raise typer.Exit(EXIT_BAD_INPUT)
     if Path(id_or_file).exists() or not looks_like_id(id_or_file):
-        plot_local(Path(id_or_file), out, fmts)
+        plot_local(Path(id_or_file), out, fmts,
+                   {"size": (opts["width"], opts["height"]) if "width" in opts else None,
+                    "dpi": dpi, "style": style})
         return
     with connect(url) as c:
         if kind(id_or_file) == "job":
-            _fetch_plots(c, id_or_file, out, fmts)
+            _fetch_plots(c, id_or_file, out, fmts, opts)
             return
-        _plot_sweep(c, id_or_file, out, fmts, x, by, figure)
+        _plot_sweep(c, id_or_file, out, fmts, x, by, figure, opts)
+
+
+def _style(size, dpi, style):
+    """The figure style options as the routes take them (width, height, dpi, style)."""
+    from engine.viz.plots.figures import check_options
+
+    opts = {}
+    if size is not None:
+        try:
+            w, h = (float(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise typer.BadParameter(f"--size is WIDTHxHEIGHT in inches (e.g. 3.5x2.8); "
+                                     f"got {size!r}")
+        opts.update(width=w, height=h)
+    try:
+        check_options((opts["width"], opts["height"]) if opts else None, dpi, style)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc))
+    return {**opts, **({"dpi": dpi} if dpi else {}), **({"style": style} if style else {})}
 
 
 @app.command()

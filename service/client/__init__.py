@@ -254,10 +254,11 @@ class Client(ScriptingMixin):
         """The names of a sweep's figures (trend_<metric>, compression_overlay, map_…)."""
         return self._json("GET", f"/v1/sweeps/{sweep_id}/plots")["plots"]
 
-    def sweep_plot(self, sweep_id, name, fmt="png", x=None, by=None):
+    def sweep_plot(self, sweep_id, name, fmt="png", x=None, by=None, **style):
         """The bytes of one sweep figure (png, svg or pdf); x: its abscissa
-        (sigma_v_mpa or a varied path), by: the path whose values colour the lines."""
-        params = {k: v for k, v in (("x", x), ("by", by)) if v is not None}
+        (sigma_v_mpa or a varied path), by: the path whose values colour the lines;
+        style: width, height [in], dpi, style (default, paper, talk, grayscale)."""
+        params = {k: v for k, v in (("x", x), ("by", by), *style.items()) if v is not None}
         return self._send("GET", f"/v1/sweeps/{sweep_id}/plots/{quote(name)}.{fmt}",
                           params=params).content
 
@@ -269,9 +270,12 @@ class Client(ScriptingMixin):
         """The names of a job's figures."""
         return self._json("GET", f"/v1/jobs/{job_id}/plots")["plots"]
 
-    def plot(self, job_id, name, fmt="png"):
-        """The bytes of one plot (png, svg or pdf)."""
-        return self._send("GET", f"/v1/jobs/{job_id}/plots/{quote(name)}.{fmt}").content
+    def plot(self, job_id, name, fmt="png", **style):
+        """The bytes of one plot (png, svg or pdf); style: width, height [in], dpi,
+        style (default, paper, talk, grayscale)."""
+        params = {k: v for k, v in style.items() if v is not None}
+        return self._send("GET", f"/v1/jobs/{job_id}/plots/{quote(name)}.{fmt}",
+                          params=params).content
 
     def export(self, job_id, format="vtk", stage=None, sigma=None, timeout=3600.0,
                on_wait=None):

@@ -8,16 +8,35 @@ app.state.results (reads.ResultsReader: the HDF5 gate, a cache bounded in bytes)
 from contextlib import contextmanager
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, JSONResponse
 
 from ..models import JobState
 from ..reads import ResultsReader, get_job_or_404, num, result_file
 from ..contract.summary_check import stored
-from .common import db_of, store_cached
+from .common import db_of, store_cached, unprocessable
 
 INTEGER = ("step", "round", "n_particles")
 MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
+
+
+WIDTH = Query(None, ge=1.0, le=20.0, description="figure width [in] (with height)")
+HEIGHT = Query(None, ge=1.0, le=20.0, description="figure height [in] (with width)")
+DPI_Q = Query(None, ge=30, le=600, description="PNG resolution [dots per inch]; default 110")
+STYLE = Query(None, pattern="^(default|paper|talk|grayscale)$",
+              description="a figure style: default, paper, talk or grayscale")
+
+
+def figure_style(width, height, dpi, style):
+    """((w, h) or None, the cache name's suffix) of a figure request's style options; a
+    422 for a width without a height (or the other way round)."""
+    if (width is None) != (height is None):
+        raise unprocessable([(["query", "width" if width is None else "height"],
+                              "give the figure's width and height together [in]")])
+    size = None if width is None else (float(width), float(height))
+    if size is None and dpi is None and style is None:
+        return None, ""
+    return size, "-" + "-".join(str(v) for v in (*(size or ("auto",)), dpi, style))
 
 
 def router(app, settings):
@@ -133,19 +152,22 @@ def router(app, settings):
             return {"plots": plots.plot_names(res)}
 
     @r.get("/plots/{filename}")
-    def plot(job_id: str, filename: str):
+    def plot(job_id: str, filename: str, width: float | None = WIDTH,
+             height: float | None = HEIGHT, dpi: int | None = DPI_Q,
+             style: str | None = STYLE):
         from engine.viz import plots
 
         name, _, fmt = filename.rpartition(".")
         if fmt not in MEDIA or not name:
             raise HTTPException(404, f"no plot {filename!r}: ask for <name>.png, .svg or "
                                      f".pdf (names at /v1/jobs/{job_id}/plots)")
+        size, tail = figure_style(width, height, dpi, style)
         with loaded(job_id) as (job, res):
             if name not in plots.plot_names(res):
                 raise HTTPException(404, f"no plot {name!r} for job {job_id}")
-            cache = settings.plots_dir / job["result_checksum"] / f"{name}.{fmt}"
+            cache = settings.plots_dir / job["result_checksum"] / f"{name}{tail}.{fmt}"
             if not cache.exists():
-                store_cached(cache, plots.render(res, name, fmt))
+                store_cached(cache, plots.render(res, name, fmt, size, dpi, style))
         return FileResponse(cache, media_type=MEDIA[fmt])
 
     @r.get("/hdf5")

@@ -14,6 +14,7 @@ from ..reads import get_sweep_or_404, sweep_study
 from ..contract.study import replicate_dims
 from ..contract.summary_check import stored
 from .common import db_of, store_cached, unprocessable
+from .results import DPI_Q, HEIGHT, STYLE, WIDTH, figure_style
 
 MEDIA = {"png": "image/png", "svg": "image/svg+xml", "pdf": "application/pdf"}
 
@@ -143,7 +144,9 @@ def router(app, settings):
                    x: str = Query("sigma_v_mpa", max_length=200, description=(
                        "the abscissa of a trend figure: sigma_v_mpa or a varied path")),
                    by: str | None = Query(None, max_length=200, description=(
-                       "the path (or sigma_v_mpa) whose values colour the lines"))):
+                       "the path (or sigma_v_mpa) whose values colour the lines")),
+                   width: float | None = WIDTH, height: float | None = HEIGHT,
+                   dpi: int | None = DPI_Q, style: str | None = STYLE):
         from engine.viz import sweep_plots
 
         name, _, fmt = filename.rpartition(".")
@@ -154,8 +157,10 @@ def router(app, settings):
         mark = results_mark(sweep_id)
         varied, jobs, rows, study = for_figures(sweep_id, overlay, mark)
         options = figure_options(study, x, by, varied)
-        variant = hashlib.sha256(json.dumps([x, by], separators=(",", ":")).encode()
-                                 ).hexdigest()[:16]
+        size, _tail = figure_style(width, height, dpi, style)
+        options.update(size=size, style=style)
+        variant = hashlib.sha256(json.dumps([x, by, size, dpi, style],
+                                            separators=(",", ":")).encode()).hexdigest()[:16]
         cache = (settings.plots_dir / "sweeps" / sweep_id / "{}-{:.6f}".format(*mark)
                  / f"{name}-{variant}.{fmt}")
         if not cache.exists():
@@ -163,7 +168,7 @@ def router(app, settings):
             if name not in sweep_plots.plot_names(rows, varied, curves,
                                                   options["replicates"]):
                 raise HTTPException(404, f"no figure {name!r} for sweep {sweep_id}")
-            store_cached(cache, sweep_plots.render(name, rows, varied, fmt, curves,
+            store_cached(cache, sweep_plots.render(name, rows, varied, fmt, curves, dpi=dpi,
                                                    **options))
         return FileResponse(cache, media_type=MEDIA[fmt])
 

@@ -102,7 +102,7 @@ def rows(lean, varied):
     breakage-only metrics are null on a lubrication run."""
     names = ["job_id", "state", *varied, "sigma_v_mpa", *PICKED, "converged", *DERIVED,
              "n_warnings", "kind"]
-    empty = [None] * (len(PATHS) + len(DERIVED))
+    empty = [None] * (len(PATHS) + len(DERIVED) + 1)   # sigma_v_mpa … kind
     params = {}
     texts = {}
     for j in lean:

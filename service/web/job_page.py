@@ -295,7 +295,10 @@ def figure_caption(name):
     kind, _, label = name.partition("_")
     what = {"fabric": "Contact-angle fabric before and after wetting",
             "forces": "Mean contact forces before and after wetting, with the fits",
-            "specimen": "Specimen", "forcechains": "Force chains"}.get(kind)
+            "specimen": "Specimen",
+            "forcechains": "Force chains (one force scale for every state of the job)",
+            "wetting": "The collapse while wetting: e (and the particles, where they "
+                       "change) against the step, breakage rounds marked"}.get(kind)
     if what is None:
         return name
     return f"{what}, {_state_label(label)}"

@@ -37,14 +37,14 @@ from pathlib import Path
 
 from . import wetting as wetting_plots
 from .curves import _compression, _stress_path
-from .figures import DPI, FIGSIZES, FORMATS, _figure, save
+from .figures import DPI, FIGSIZES, FORMATS, STYLES, _figure, check_options, save, styled
 from .grains import _fractal, _gsd
 from .maps import _MAP_KINDS, _forcechains, _map_size, _specimen
 from .polar import _fabric, _forces
 from .states import _broken_after_labels, _has_breakage, _state_order, _wetting
 
-__all__ = ["DPI", "FIGSIZES", "FORMATS", "figure", "plot_names", "render", "save", "size_px",
-           "write_all"]
+__all__ = ["DPI", "FIGSIZES", "FORMATS", "STYLES", "check_options", "figure", "plot_names",
+           "render", "save", "size_px", "write_all"]
 
 
 def _registry(results):
@@ -98,30 +98,35 @@ def _unknown(name, reg):
             + ", ".join(reg))
 
 
-def figure(results, name):
-    """The named plot as a matplotlib Figure (its artists hold the plotted data)."""
+def figure(results, name, size=None, style=None):
+    """The named plot as a matplotlib Figure to restyle as you like (its artists hold the
+    plotted data); size (w, h) [in] and style (STYLES: default, paper, talk, grayscale)
+    optional."""
     reg = _registry(results)
     if name not in reg:
         raise KeyError(_unknown(name, reg))
-    return reg[name][1]()
+    check_options(size, None, style)
+    return styled(reg[name][1], size, style)
 
 
-def render(results, name, fmt="png"):
+def render(results, name, fmt="png", size=None, dpi=None, style=None):
     """Bytes of the named plot as PNG, SVG or PDF; KeyError for a name plot_names does
-    not list."""
-    return save(figure(results, name), fmt)
+    not list, ValueError for an unusable size, dpi or style."""
+    check_options(size, dpi, style)
+    return save(figure(results, name, size, style), fmt, dpi)
 
 
-def write_all(results, out_dir, formats=("png",)):
+def write_all(results, out_dir, formats=("png",), size=None, dpi=None, style=None):
     """Write every plot as <out_dir>/<name>.<fmt> for each format (out_dir created if
     missing); returns the paths in plot_names order."""
+    check_options(size, dpi, style)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, (_kind, draw) in _registry(results).items():
-        fig = draw()
+        fig = styled(draw, size, style)
         for fmt in formats:
             p = out / f"{name}.{fmt}"
-            p.write_bytes(save(fig, fmt))
+            p.write_bytes(save(fig, fmt, dpi))
             paths.append(p)
     return paths

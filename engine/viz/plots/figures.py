@@ -32,17 +32,46 @@ def _figure(kind, size=None):
 
 
 FORMATS = ("png", "svg", "pdf")
+# style options of every figure: a name → a matplotlib style; the size [in] and dpi bounds
+STYLES = {"default": "default", "paper": "seaborn-v0_8-paper",
+          "talk": "seaborn-v0_8-talk", "grayscale": "grayscale"}
+SIZE_IN = (1.0, 20.0)
+DPI_RANGE = (30, 600)
+
+
+def check_options(size=None, dpi=None, style=None):
+    """ValueError naming the option unless size (w, h) [in], dpi and style are usable."""
+    if size is not None:
+        w, h = size
+        if not all(SIZE_IN[0] <= v <= SIZE_IN[1] for v in (w, h)):
+            raise ValueError(f"size {w:g}x{h:g} in: each side must be {SIZE_IN[0]:g} to "
+                             f"{SIZE_IN[1]:g} inches")
+    if dpi is not None and not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
+        raise ValueError(f"dpi {dpi}: must be {DPI_RANGE[0]} to {DPI_RANGE[1]}")
+    if style is not None and style not in STYLES:
+        raise ValueError(f"style {style!r}: use one of {', '.join(STYLES)}")
+
+
+def styled(draw, size=None, style=None):
+    """draw() under a style (STYLES), resized to size (w, h) [in] if given."""
+    import matplotlib.style
+
+    with matplotlib.style.context(STYLES[style or "default"]):
+        fig = draw()
+    if size is not None:
+        fig.set_size_inches(*size)
+    return fig
 _NO_DATE = {"svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
 
 
-def save(fig, fmt="png"):
-    """The figure's bytes as PNG (DPI), SVG or PDF (without a date, so the same data
-    give the same bytes)."""
+def save(fig, fmt="png", dpi=None):
+    """The figure's bytes as PNG (dpi, default DPI), SVG or PDF (without a date, so the
+    same data give the same bytes)."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown figure format {fmt!r}; use one of {', '.join(FORMATS)}")
     buf = io.BytesIO()
     with matplotlib.rc_context({"svg.hashsalt": "wetdem"}):  # stable SVG element ids
-        fig.savefig(buf, format=fmt, dpi=DPI, metadata=_NO_DATE.get(fmt))
+        fig.savefig(buf, format=fmt, dpi=dpi or DPI, metadata=_NO_DATE.get(fmt))
     return buf.getvalue()
 
 
