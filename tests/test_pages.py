@@ -166,11 +166,12 @@ def test_sweep_page_shows_the_summary_and_figures(live):
     assert page.locator(f'#summary a[href="/jobs/{sweep["job_ids"][1]}"]').count() == 1
     shot(page, "sweep")
     # the mean over the seeds
-    page.click("text=mean over")
+    page.click("p.links a:has-text('mean over')")   # the view link, not a caption
     page.wait_for_selector("#summary.aggregate")
     assert page.locator("#summary tbody tr").count() == 1
     assert "±" in page.inner_text("#summary tbody")
     assert "mean ± 95 % CI half-width" in page.inner_text("#summary thead")
+    assert_images_loaded(page, at_least=2)   # its figures too, before the page closes
     page.close()
     watch.assert_clean()
 

@@ -565,9 +565,15 @@ def test_plot_a_sweep_into_folders(sweep, tmp_path):
                     "--format", "png,svg", "--url", svc.url], capture_output=True, text=True,
                    check=True)
     names = get(svc, f"/v1/sweeps/{s['id']}/plots").json()["plots"]
+    main = get(svc, f"/v1/sweeps/{s['id']}/plots").json()["main"]   # --all-metrics: all
+    assert main == sweep_plots.main_names(get(svc, f"/v1/sweeps/{s['id']}/results").json(),
+                                          VARIED, {"x": 1})
+    assert "trend_b_over_a" in main and "trend_a_kn" not in main
     for n in names:
         for fmt in ("png", "svg", "pdf"):
-            assert (out / f"{n}.{fmt}").stat().st_size > 0
+            assert (out / f"{n}.{fmt}").exists() == (n in main)
+            if n in main:
+                assert (out / f"{n}.{fmt}").stat().st_size > 0
     index = list(csv.DictReader(io.StringIO((out / "index.csv").read_text())))
     assert [r["job_id"] for r in index] == s["job_ids"]
     for r in index:

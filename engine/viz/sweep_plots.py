@@ -34,7 +34,7 @@ from pathlib import Path
 from .plots.figures import FORMATS, check_options, save, styled
 from .sweep import maps, overlay, trend
 from .sweep.common import (DISPLAY, REPLICATE, X, AxisError, Labels, check_axes,
-                           fold, metrics_of, records, replicate_dims)
+                           fold, is_number, metrics_of, records, replicate_dims)
 
 __all__ = ["AxisError", "DISPLAY", "FORMATS", "REPLICATE", "caption", "figure", "folded",
            "plot_names", "render", "replicate_of", "write_all"]
@@ -76,6 +76,16 @@ def _names(rows, params, curves, replicates):
 def primary(name):
     """Whether a page shows this figure at once (else it links to it)."""
     return name == "compression_overlay" or name.split("_", 1)[-1] in PRIMARY
+
+
+def main_names(rows, params, curves=None, replicates=None):
+    """The figures a page shows at once (and `wetdem plot` writes): the PRIMARY metrics'
+    trends and maps, the particle count and B only where grains broke, the overlay."""
+    rows_ = records(rows)
+    broke = any(is_number(r.get("n_breakage_events")) and r["n_breakage_events"] > 0
+                for r in rows_)
+    return [n for n in _names(rows_, params, curves, replicates) if primary(n) and
+            (broke or n.split("_", 1)[-1] not in ("n_particles_after", "fractal_B"))]
 
 
 def folded(rows, params, metric, x=X, replicates=None):

@@ -135,7 +135,8 @@ def _plain(v):
     return str(v)
 
 
-def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None, style=None):
+def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None, style=None,
+                every=False):
     style = style or {}
     sweep = c.sweep(sweep_id)  # 404 for an unknown sweep
     if only:   # one sweep figure, in the formats asked for
@@ -153,8 +154,10 @@ def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None, sty
     if not done:
         err(f"error: sweep {sweep_id} has no succeeded jobs")
         raise typer.Exit(EXIT_FAILED)
-    for name in c.sweep_plot_names(sweep_id):  # the sweep's figures, at the top
-        if _usable(name):
+    index = c.sweep_plot_index(sweep_id)
+    main = set(index.get("main", index["plots"]))
+    for name in index["plots"]:  # the sweep's figures, at the top
+        if _usable(name) and (every or name in main):
             for fmt in FORMATS:
                 path = out / f"{name}.{fmt}"
                 write_atomic(path, c.sweep_plot(sweep_id, name, fmt, x=x, by=by, **style))
@@ -194,13 +197,17 @@ def plot(
     = None,
     style: Annotated[str | None, typer.Option(
         "--style", help="default, paper, talk or grayscale")] = None,
+    every: Annotated[bool, typer.Option(
+        "--all-metrics", help="a sweep: the trend of every tidy metric, not only the "
+                              "page's main figures")] = False,
     url: UrlOption = None,
 ):
     """Draw the paper's kinds of figures into a directory.
 
     ID_OR_FILE is a local HDF5 results file of `wetdem run`, or a job ID (the service's
-    plots of it), or a sweep ID: the sweep's figures (trend_*, compression_overlay,
-    map_*; PNG, SVG and PDF) at the top of OUT, each succeeded job's figures in
+    plots of it), or a sweep ID: the sweep's main figures (the trends and maps of Δe,
+    vertical strain, K0, particles, B and b/a, compression_overlay; with --all-metrics
+    the trend of every tidy metric; PNG, SVG and PDF) at the top of OUT, each succeeded job's figures in
     OUT/<job_id>_<parameters>/, and OUT/index.csv mapping the folders to the parameters.
     With --figure only that sweep figure; --x and --by choose a trend's axes, e.g.
     `wetdem plot SWEEP --out figs --figure trend_b_over_a --x protocol.wetting.friction
@@ -221,7 +228,7 @@ def plot(
         if kind(id_or_file) == "job":
             _fetch_plots(c, id_or_file, out, fmts, opts)
             return
-        _plot_sweep(c, id_or_file, out, fmts, x, by, figure, opts)
+        _plot_sweep(c, id_or_file, out, fmts, x, by, figure, opts, every)
 
 
 def _style(size, dpi, style):

@@ -250,6 +250,10 @@ class Client(ScriptingMixin):
         params = {"format": "csv", **({"aggregate": aggregate} if aggregate else {})}
         return self._send("GET", f"/v1/sweeps/{sweep_id}/results", params=params).text
 
+    def sweep_plot_index(self, sweep_id):
+        """{"plots": every figure's name, "main": those the sweep page shows at once}."""
+        return self._json("GET", f"/v1/sweeps/{sweep_id}/plots")
+
     def sweep_plot_names(self, sweep_id):
         """The names of a sweep's figures (trend_<metric>, compression_overlay, map_…)."""
         return self._json("GET", f"/v1/sweeps/{sweep_id}/plots")["plots"]

@@ -135,8 +135,9 @@ def router(app, settings):
         from engine.viz import sweep_plots
 
         varied, jobs, rows, study = for_figures(sweep_id, overlay=False)
-        return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs),
-                                                replicate_dims(study, varied)),
+        reps = replicate_dims(study, varied)
+        return {"plots": sweep_plots.plot_names(rows, varied, with_results(jobs), reps),
+                "main": sweep_plots.main_names(rows, varied, with_results(jobs), reps),
                 "varied": varied, "replicates": replicate_dims(study, varied)}
 
     @r.get("/plots/{filename}")

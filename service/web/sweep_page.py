@@ -313,6 +313,7 @@ def _trend_figures(sweep_id, rows, varied, study=None, x="sigma_v_mpa", by=None)
     display = (study or {}).get("display")
     names = [n for n in sweep_plots.plot_names(rows, varied, replicates=reps)
              if n.startswith(("trend_", "map_"))]
+    main = set(sweep_plots.main_names(rows, varied, replicates=reps))
     if not names:
         return '<p class="na">The trend figures appear here as the jobs succeed.</p>'
     w, h = (round(v * DPI) for v in FIGSIZES["compression"])
@@ -323,7 +324,7 @@ def _trend_figures(sweep_id, rows, varied, study=None, x="sigma_v_mpa", by=None)
     for n in names:
         src = f"/v1/sweeps/{q}/plots/{esc(quote(n))}"
         text = sweep_plots.caption(n, rows, varied, x=x, display=display, replicates=reps)
-        if not sweep_plots.primary(n):
+        if n not in main:
             more.append(f'<li><a href="{src}.png{tail}" title="{esc(text)}">'
                         f'<code>{esc(n)}</code></a> ({esc(text.split(":", 1)[0])}) · '
                         f'<a href="{src}.svg{tail}">SVG</a> · <a href="{src}.pdf{tail}">PDF'
