@@ -2,11 +2,17 @@
 two workers computing (their job processes niced: WETDEM_WORKER_NICE, default 10), and the
 delay from submission to claim; then the worker protocol: 50 simulated workers
 heartbeating every second over HTTP while 4 client threads read jobs (p50/p99 of both),
-and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s).
+and the end-to-end throughput of 500 tiny jobs on 2 real workers (jobs/s); first, the
+claim latency p50/p99 with 100,000 finished + 10,000 queued jobs (--only-claims: that
+alone; the tidy routes of a 10,000-job sweep are bench/sweep_results.py's). With
+--replicas, only: GET /v1/jobs/{id} p50/p99 under the simulated workers with one service
+replica, then two on one PostgreSQL database (workers and readers spread over them).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
                                  [--sim-workers 50] [--tiny-jobs 500]
+                                 [--claim-finished 100000] [--claim-queued 10000]
+                                 [--claim-samples 300] [--only-claims] [--replicas]
 
 For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
 (SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
@@ -92,9 +98,20 @@ def main():
                     help="tiny jobs run end to end on 2 workers (0: skip)")
     ap.add_argument("--skip-classic", action="store_true",
                     help="only the worker-protocol measurements")
+    ap.add_argument("--only-claims", action="store_true",
+                    help="only the claim latency at scale")
+    ap.add_argument("--claim-finished", type=int, default=100_000,
+                    help="finished jobs in the table for the claim latency (0: skip)")
+    ap.add_argument("--claim-queued", type=int, default=10_000)
+    ap.add_argument("--claim-samples", type=int, default=300)
     ap.add_argument("--backends", nargs="+", default=["sqlite", "postgresql"],
                     choices=["sqlite", "postgresql"])
+    ap.add_argument("--replicas", action="store_true",
+                    help="only: GET /v1/jobs/{id} with one service replica, then two, on "
+                         "one PostgreSQL database, under --sim-workers simulated workers")
     args = ap.parse_args()
+    if args.replicas:
+        return replicas(args)
     for backend in args.backends:
         with tempfile.TemporaryDirectory() as tmp:
             if backend == "sqlite":
@@ -107,6 +124,10 @@ def main():
 
 
 def bench(tmp, database_url, backend, args):
+    if args.claim_finished:
+        claim_scale(Path(tmp) / "claims", database_url, backend, args)
+    if args.only_claims:
+        return
     env = {} if args.worker_nice is None else {"WETDEM_WORKER_NICE": str(args.worker_nice)}
     if not args.skip_classic:
         svc = Service(Path(tmp) / "classic", env=env, database_url=database_url)
@@ -123,6 +144,79 @@ def bench(tmp, database_url, backend, args):
             worker_protocol(Path(tmp) / "protocol", url, backend, args)
     else:
         worker_protocol(Path(tmp) / "protocol", None, backend, args)
+
+
+def fill_queue(url, finished, queued):
+    """`finished` succeeded and `queued` queued jobs (priorities 0–4), inserted by one
+    statement each (ids f…, q…), as a long-lived service's table holds them."""
+    import engine
+    from sqlalchemy import text
+
+    from service import queue
+    from service.db import Database
+
+    db = Database(url)
+    pg = db.url.startswith("postgresql")
+    with db.write() as conn:
+        queue.store_experiments(conn, [("bench", "{}")])
+        for prefix, n, state in (("f", finished, "succeeded"), ("q", queued, "queued")):
+            series = ("SELECT n FROM generate_series(1, :n) AS g(n)" if pg else
+                      "WITH RECURSIVE g(n) AS (SELECT 1 UNION ALL SELECT n + 1 FROM g "
+                      "WHERE n < :n) SELECT n FROM g")
+            params = "CAST('{}' AS JSON)" if pg else "'{}'"
+            conn.execute(text(
+                "INSERT INTO jobs (id, spec_hash, engine_version, state, priority, attempts, "
+                "max_attempts, progress, params, seq, created_at, finished_at, force, "
+                "events_dropped, suspect) "
+                f"SELECT '{prefix}' || s.n, 'bench', :v, :st, s.n % 5, 0, 3, 0.0, {params}, "
+                f"s.n, s.n, NULL, :f, 0, :f FROM ({series}) s"),
+                {"n": n, "v": engine.ENGINE_IDENTITY, "st": state, "f": False})
+    with db.write() as conn:
+        conn.exec_driver_sql("ANALYZE" if not pg else "ANALYZE jobs")
+    db.dispose()
+
+
+def claim_scale(data, database_url, backend, args):
+    """POST /v1/worker/claim latency with --claim-finished finished and --claim-queued
+    queued jobs (target ≤ 10 ms p50), and an idle claim (an engine no job needs)."""
+    import engine
+
+    data.mkdir()
+    if database_url:
+        from conftest import postgres_database
+
+        ctx = postgres_database()
+        database_url = ctx.__enter__()
+    svc = Service(data, env={"WETDEM_LEASE_SECONDS": "600"},
+                  database_url=database_url).start()
+    try:
+        url = database_url or f"sqlite:///{(data / 'wetdem.db').resolve()}"
+        t0 = time.perf_counter()
+        fill_queue(url, args.claim_finished, args.claim_queued)
+        fill = time.perf_counter() - t0
+        busy, idle = [], []
+        with httpx.Client(base_url=svc.url, timeout=60) as c:
+            for k in range(args.claim_samples):
+                t = time.perf_counter()
+                r = c.post("/v1/worker/claim", json={"worker": f"b{k}",
+                                                     "engine": engine.ENGINE_IDENTITY})
+                busy.append(time.perf_counter() - t)
+                assert r.json()["job"] is not None, r.text
+            for k in range(min(50, args.claim_samples)):
+                t = time.perf_counter()
+                r = c.post("/v1/worker/claim", json={"worker": "idle", "engine": "none"})
+                idle.append(time.perf_counter() - t)
+                assert r.json()["job"] is None
+        print(f"[{backend}] claim with {args.claim_finished:,} finished + "
+              f"{args.claim_queued:,} queued jobs (filled in {fill:.1f} s): "
+              f"p50 {1e3 * statistics.median(busy):.1f} ms, p99 "
+              f"{1e3 * percentile(busy, 99):.1f} ms over {len(busy)} claims "
+              f"(target p50 ≤ 10 ms); an idle claim (no job for its engine): "
+              f"p50 {1e3 * statistics.median(idle):.1f} ms")
+    finally:
+        svc.stop()
+        if database_url:
+            ctx.__exit__(None, None, None)
 
 
 def worker_protocol(data, database_url, backend, args):
@@ -252,6 +346,89 @@ def run(svc, args, backend):
     print(f"[{backend}] submission to claim, idle workers (poll 0.2 s): "
           f"median {1e3 * statistics.median(delays):.0f} ms, "
           f"max {1e3 * max(delays):.0f} ms over {len(delays)} jobs")
+
+
+def replicas(args):
+    """GET /v1/jobs/{id} p50/p99 (args.threads client threads, spread over the replicas)
+    while args.sim_workers simulated workers heartbeat every second (spread likewise):
+    one replica, then two on the same fresh PostgreSQL database and data directory."""
+    from conftest import postgres_database
+    from engine.identity import ENGINE_IDENTITY
+    from service.client.worker import WorkerClient
+
+    n = max(args.sim_workers, 1)
+    for count in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp, postgres_database() as url:
+            env = {"WETDEM_LEASE_SECONDS": "20", "WETDEM_HEARTBEAT_SECONDS": "1"}
+            svcs = []
+            try:
+                for k in range(count):
+                    svcs.append(Service(tmp, env={**env, "WETDEM_REPLICA_ID": f"r{k}"},
+                                        database_url=url).start())
+                body = {"name": "replicas", "base": tiny_spec(1, count=20),
+                        "grid": {"specimen.seed": list(range(30_001, 30_001 + n))}}
+                ids = svcs[0].post("/v1/sweeps", body, timeout=300).json()["job_ids"]
+                clients = [WorkerClient(svcs[k % count].url, None, f"sim-{k}",
+                                        ENGINE_IDENTITY) for k in range(n)]
+                held = [c.claim()["job"] for c in clients]
+                assert all(h is not None for h in held), "a simulated worker got no job"
+                reads, beats, wall = _replica_load(svcs, ids, clients, held, args)
+                for c in clients:
+                    c.close()
+            finally:
+                for svc in svcs:
+                    svc.stop()
+        print(f"[PostgreSQL, {count} replica(s)] {n} simulated workers heartbeating every "
+              f"1 s, {args.threads} client threads for {wall:.1f} s: GET /v1/jobs/{{id}} "
+              f"{len(reads) / wall:.0f} requests/s, p50 {1e3 * statistics.median(reads):.1f}"
+              f" ms, p99 {1e3 * percentile(reads, 99):.1f} ms; heartbeat p99 "
+              f"{1e3 * percentile(beats, 99):.1f} ms")
+
+
+def _replica_load(svcs, ids, clients, held, args):
+    """Heartbeats of the simulated workers and reads of client thread k from replica
+    k mod len(svcs), for args.seconds; (read latencies, heartbeat latencies, wall)."""
+    beats, reads, lock, stop = [], [], threading.Lock(), threading.Event()
+    n = len(clients)
+
+    def beat(k):
+        local, nxt = [], time.perf_counter() + k / n
+        while not stop.is_set():
+            time.sleep(max(0.0, nxt - time.perf_counter()))
+            t = time.perf_counter()
+            clients[k].heartbeat(held[k]["id"], held[k]["lease_token"], 0.5, "sim", None)
+            local.append(time.perf_counter() - t)
+            nxt += 1.0
+        with lock:
+            beats.extend(local)
+
+    def read(k):
+        local, end = [], time.perf_counter() + args.seconds
+        with httpx.Client(base_url=svcs[k % len(svcs)].url, timeout=30) as c:
+            i = k
+            while time.perf_counter() < end:
+                t = time.perf_counter()
+                assert c.get(f"/v1/jobs/{ids[i % len(ids)]}").status_code == 200
+                local.append(time.perf_counter() - t)
+                i += args.threads
+        with lock:
+            reads.extend(local)
+
+    beaters = [threading.Thread(target=beat, args=(k,)) for k in range(n)]
+    for t in beaters:
+        t.start()
+    time.sleep(2.0)
+    readers = [threading.Thread(target=read, args=(k,)) for k in range(args.threads)]
+    t0 = time.perf_counter()
+    for t in readers:
+        t.start()
+    for t in readers:
+        t.join()
+    wall = time.perf_counter() - t0
+    stop.set()
+    for t in beaters:
+        t.join()
+    return reads, beats, wall
 
 
 if __name__ == "__main__":

@@ -2,10 +2,12 @@
 compare the same way in SQLite and PostgreSQL."""
 
 from sqlalchemy import (JSON, BigInteger, Boolean, Float, ForeignKey, Index, Integer,
-                        String, Text, UniqueConstraint)
+                        String, Text, UniqueConstraint, text)
+from sqlalchemy import Column as sa_Column
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 from .contract.states import FINISHED, JobState  # noqa: F401  (the job states, re-exported)
+from .contract.tidy_columns import PICKED
 
 
 class Base(DeclarativeBase):
@@ -65,9 +67,20 @@ class Job(Base):
     events_dropped: Mapped[int] = mapped_column(Integer, default=0)  # worker events not kept
     # a stage it used (or computed) failed verification: its results are in doubt
     suspect: Mapped[bool] = mapped_column(Boolean, default=False)
+    claim_key: Mapped[str | None] = mapped_column(String(200), nullable=True)  # idempotency
 
     __table_args__ = (
-        Index("ix_jobs_claim", "state", "priority", "created_at"),
+        # the claim's order over claimable rows only (migration 0011)
+        Index("ix_jobs_claimable", "engine_version", text("priority DESC"), "created_at",
+              "seq", "id", postgresql_where=text("state = 'queued' AND reused_from IS NULL"),
+              sqlite_where=text("state = 'queued' AND reused_from IS NULL")),
+        Index("ix_jobs_running_lease", "lease_expires_at",
+              postgresql_where=text("state = 'running'"),
+              sqlite_where=text("state = 'running'")),
+        Index("ix_jobs_claim_key", "claim_key"),
+        Index("ix_jobs_attached", "reused_from",
+              postgresql_where=text("state = 'queued' AND reused_from IS NOT NULL"),
+              sqlite_where=text("state = 'queued' AND reused_from IS NOT NULL")),
         Index("ix_jobs_sweep", "sweep_id"),
         Index("ix_jobs_reuse", "spec_hash", "engine_version", "state"),
     )
@@ -244,3 +257,25 @@ class LoginFailure(Base):
     address: Mapped[str] = mapped_column(String(100), primary_key=True)
     window_start: Mapped[float] = mapped_column(Float, index=True)
     failures: Mapped[int] = mapped_column(Integer)
+
+
+class JobResult(Base):
+    """The results table: one typed row per (job, wetting entry of its summary), the
+    tidy columns (service/contract/tidy_columns.py), written when the job's summary is
+    stored (finish, a reused or attached result; migrations 0012 and 0013 backfill) and
+    read by the tidy routes instead of the summaries. int_mask: bit i set when picked
+    metric i is an integer in the summary, bit len(PICKED) for sigma_v_mpa (so the tidy
+    rows read back exactly as written)."""
+
+    __tablename__ = "job_results"
+    job_id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    k: Mapped[int] = mapped_column(Integer, primary_key=True)   # the entry's index
+    sigma_v_mpa: Mapped[float | None] = mapped_column(Float, nullable=True)
+    int_mask: Mapped[int] = mapped_column(Integer, default=0)
+    converged: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
+    kind: Mapped[str | None] = mapped_column(Text, nullable=True)
+    n_warnings: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+
+for _m in PICKED:   # one float column per picked metric, in the tidy order
+    JobResult.__table__.append_column(sa_Column(_m, Float, nullable=True))

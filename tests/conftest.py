@@ -3,7 +3,7 @@ import pytest
 
 import engine
 
-# the paper's Table 1 (physics.md §0), friction as needed
+# the paper's Table 1 (docs/model.md §2), friction as needed
 PAPER = dict(kn=3e8, kt=1e8, density=2.7e6, damping=5.0)
 
 
@@ -89,3 +89,10 @@ def module_database_url(request):
     else:
         with postgres_database() as url:
             yield url
+
+
+def pytest_report_header(config):
+    from service_harness import TIMEOUT_SCALE
+
+    return (f"deadlines x{TIMEOUT_SCALE:.1f} (WETDEM_TEST_TIMEOUT_SCALE, else 2 x the load "
+            f"per core)")

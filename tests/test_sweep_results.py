@@ -494,6 +494,7 @@ def parse_screen(text):
 
 @pytest.mark.parametrize("cols", [60, 80, 120])
 def test_terminal_tables_never_cut_a_number(sweep, cols):
+    from service.cli.headers import display
     from service.cli.tables import cell, number
 
     svc, s = sweep
@@ -501,10 +502,11 @@ def test_terminal_tables_never_cut_a_number(sweep, cols):
     agg = get(svc, f"/v1/sweeps/{s['id']}/results", aggregate="specimen.seed").json()
     wide = get(svc, f"/v1/sweeps/{s['id']}/summary").json()["rows"]
     url = ["--url", svc.url]
-    cases = [(["results", s["id"], "--tidy"], tidy_rows,
-              {k: k for k in tidy_rows[0]}, ["delta_e"]),
-             (["results", s["id"]], wide, {k: k for k in wide[0]},
-              ["delta_e@0.1MPa", "delta_e@0.2MPa"])]
+    # on a terminal the headers are the short display names (service/cli/headers.py)
+    tidy_names = dict(zip(display(list(tidy_rows[0])), tidy_rows[0]))
+    wide_names = dict(zip(display(list(wide[0])), wide[0]))
+    cases = [(["results", s["id"], "--tidy"], tidy_rows, tidy_names, ["Δe"]),
+             (["results", s["id"]], wide, wide_names, ["Δe@0.1MPa", "Δe@0.2MPa"])]
     for argv, truth, names, de_cols in cases:
         text = in_pty(argv + url, cols)
         body = [ln for ln in text.split("\n") if not ln.startswith(("(", "  "))]
@@ -516,14 +518,14 @@ def test_terminal_tables_never_cut_a_number(sweep, cols):
             for head, value in got.items():
                 assert value == cell(want[names[head]]), (head, value, text)
             for c in de_cols:
-                assert float(got[c]) == pytest.approx(want[c], rel=5e-3)
+                assert float(got[c]) == pytest.approx(want[names[c]], rel=5e-3)
     # the aggregate: mean ± 95 % CI half-width, said in the header
     text = in_pty(["results", s["id"], "--tidy", "--aggregate", "specimen.seed"] + url, cols)
     assert "95 % CI" in text
     shown = parse_screen(text)
     assert len(shown) == len(agg)
     for got, want in zip(shown, agg):
-        v = got["delta_e (± 95% CI)"]
+        v = got["Δe (± 95% CI)"]
         mean, half = (float(x) for x in v.split(" ± "))
         assert v == f"{number(want['delta_e_mean'])} ± " \
                     f"{number(want['delta_e_ci95_high'] - want['delta_e_mean'])}"

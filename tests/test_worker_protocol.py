@@ -21,18 +21,11 @@ from engine.io.state_io import save_atomic
 from service.http.security import InsecureBind, check_tokens
 from service.settings import Settings
 from service.client.worker import LeaseLost, WorkerClient
-from service_harness import ROOT, Service, medium_spec, tiny_spec
+from service_harness import ROOT, Service, medium_spec, tiny_spec, wait_for
 from test_service import job_children
 
 WORKER_TOKEN = "worker-secret-" + "x" * 20
 API_TOKEN = "api-secret-" + "y" * 20
-
-
-def wait_for(cond, timeout, what):
-    deadline = time.time() + timeout
-    while not cond():
-        assert time.time() < deadline, what
-        time.sleep(0.05)
 
 
 def without_timing(summary):
@@ -59,7 +52,7 @@ def client_of(svc, engine_id=engine.ENGINE_IDENTITY, token=WORKER_TOKEN, name="t
 
 
 def test_the_worker_package_imports_only_engine_the_client_and_the_settings():
-    # design.md: the worker imports engine, service.client and service.settings only
+    # the layout's rule: the worker imports engine, service.client and service.settings only
     code = ("import sys, worker, worker.supervisor, worker.child, worker.__main__, "
             "worker.stages\n"
             "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in "

@@ -1,5 +1,6 @@
 """The scripting API: advance a scene in time and read its contacts, wall loads, energy."""
 
+import contextlib
 import math
 
 import numpy as np
@@ -9,8 +10,9 @@ from .kernels.forces import elastic_energy
 from .kernels.stepper import compute_forces, rebuild, run_steps
 from .material import Material, Servo
 from .scene import ContactState, Scene, validate
+from . import threads as thr
 
-DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), physics.md §3
+DEFAULT_DT_SAFETY = 0.2   # Δt = 0.2·√(m_min/kn), docs/model.md §2
 MAX_DT_FACTOR = 0.5       # an explicit Δt above 0.5·√(m_min/kn) is unstable
 OK = nb.OK
 
@@ -29,7 +31,7 @@ def critical_dt(scene, material):
 
 
 def safe_dt(scene, material, safety=DEFAULT_DT_SAFETY):
-    """The automatic step Δt = safety·√(m_min/kn) [s] (physics.md §3)."""
+    """The automatic step Δt = safety·√(m_min/kn) [s] (docs/model.md §2)."""
     return safety * critical_dt(scene, material)
 
 
@@ -82,8 +84,9 @@ def _rebuild(scene, st):
     box = scene.box_array()
     while True:
         code = rebuild(scene.x, scene.y, scene.r, st.skin, box, st.row_start, st.pair_i,
-                       st.pair_j, st.pair_ft, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp,
-                       st.wc_p, st.wc_w, st.x_build, st.y_build, st.box_build, st.counters)
+                       st.pair_j, st.pair_ft, st.pair_mr, st.row_tmp, st.pi_tmp, st.pj_tmp,
+                       st.ft_tmp, st.mr_tmp, st.wc_p, st.wc_w, st.x_build, st.y_build,
+                       st.box_build, st.counters, True)
         if code == OK:
             break
         if st.counters[0] > st.pair_j.shape[0]:
@@ -96,10 +99,11 @@ def _rebuild(scene, st):
 
 def _forces(scene, material, st, dt_slip, clear=True):
     compute_forces(scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r, st.row_start,
-                   st.pair_j, st.pair_ft, st.wc_p, st.wc_w, st.wall_ft, scene.box_array(),
-                   material.kn, material.kt, material.friction, material.wall_friction,
-                   dt_slip, scene.fx, scene.fy, scene.torque, st.wall_fn, st.wall_nc,
-                   st.counters, st.energy, clear)
+                   st.pair_j, st.pair_ft, st.pair_mr, st.wc_p, st.wc_w, st.wall_ft,
+                   st.wall_mr, scene.box_array(), material.kn, material.kt,
+                   material.friction, material.wall_friction, material.platen,
+                   material.rolling_friction, dt_slip, scene.fx, scene.fy, scene.torque,
+                   st.wall_fn, st.wall_nc, st.counters, st.energy, clear)
 
 
 # what the forces stored in a scene were computed from (and the forces themselves)
@@ -147,7 +151,7 @@ def _prepare(scene, material):
 
 
 def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
-            rebuild_every=0):
+            rebuild_every=0, *, threads=None):
     """Advance `scene` in place by `steps` steps and return it.
 
     dt [s]: None picks safe_dt(); above 0.5·√(m_min/kn) raises ValueError.
@@ -158,11 +162,15 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     """
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+    threads = thr.count(threads)
     if servo is not None and not isinstance(servo, Servo):
         raise TypeError(f"servo must be an engine.Servo, got {type(servo).__name__}")
     if servo is not None and scene.box is None:
         raise ValueError("a servo needs a box: the top wall is the platen")
     st = _prepare(scene, material)
+    if material.rolling_friction == 0.0 and (st.pair_mr.any() or st.wall_mr.any()):
+        st.pair_mr[:] = 0.0  # no rolling spring: no moments kept (rebuilds skip them)
+        st.wall_mr[:] = 0.0
     dt = _resolve_dt(scene, material, dt)
     mass, inertia = masses(scene.r, material)
     box = scene.box_array()
@@ -172,23 +180,31 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
     vmax = 0.0
     if servo_on:
         vmax = servo.max_speed if servo.max_speed is not None else \
-            1e-3 * float(scene.r.min()) / dt
+            servo.speed_cap * float(scene.r.min()) / dt
     done = 0
-    while done < steps:
-        k, code = run_steps(
-            steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega, scene.r,
-            mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy, scene.torque, st.row_start, st.pair_i,
-            st.pair_j, st.pair_ft, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp, st.wc_p,
-            st.wc_w, st.wall_ft, box, st.box_build, st.x_build, st.y_build, st.wall_fn,
-            st.wall_nc, st.counters, st.energy, material.kn, material.kt,
-            material.friction, material.wall_friction, 0.0, -material.gravity,
-            material.damping, dt, st.skin, servo_on, target, gain, vmax, track_energy,
-            rebuild_every)
-        done += k
-        if code != OK:  # a rebuild ran out of room mid-step: grow, finish that step
-            _rebuild(scene, st)
-            _forces(scene, material, st, dt, clear=False)
-            done += 1
+    # rolling resistance has no parallel step: one thread, the same numbers
+    parallel = threads > 1 and material.rolling_friction == 0.0
+    with thr.numba_threads(threads) if parallel else contextlib.nullcontext():
+        while done < steps:
+            args = (steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega,
+                    scene.r, mass, inertia, 1.0 / mass, 1.0 / inertia, scene.fx, scene.fy,
+                    scene.torque, st.row_start, st.pair_i, st.pair_j, st.pair_ft,
+                    st.pair_mr, st.row_tmp, st.pi_tmp, st.pj_tmp, st.ft_tmp, st.mr_tmp,
+                    st.wc_p, st.wc_w, st.wall_ft, st.wall_mr, box, st.box_build,
+                    st.x_build, st.y_build, st.wall_fn, st.wall_nc, st.counters, st.energy,
+                    material.kn, material.kt, material.friction, material.wall_friction,
+                    material.platen, material.rolling_friction, 0.0, -material.gravity,
+                    material.damping, dt, st.skin, servo_on, target, gain, vmax,
+                    track_energy, rebuild_every)
+            if parallel:
+                k, code = thr.run_steps(threads, st, args)
+            else:
+                k, code = run_steps(*args)
+            done += k
+            if code != OK:  # a rebuild ran out of room mid-step: grow, finish that step
+                _rebuild(scene, st)
+                _forces(scene, material, st, dt, clear=False)
+                done += 1
     scene.t += steps * dt
     scene.steps += steps
     st.dt = dt
@@ -255,8 +271,9 @@ def energy(scene, material):
     w = a * scene.omega + h / c * scene.torque / inertia
     box = scene.box_array()
     elastic = elastic_energy(scene.x, scene.y, scene.r, st.pair_i, st.pair_j, st.pair_ft,
-                             st.counters[0], st.wc_p, st.wc_w, st.counters[1], st.wall_ft,
-                             box, material.kn, material.kt)
+                             st.pair_mr, st.counters[0], st.wc_p, st.wc_w, st.counters[1],
+                             st.wall_ft, st.wall_mr, box, material.kn, material.kt,
+                             material.rolling_friction > 0.0)
     return {
         "kinetic": float(0.5 * np.sum(m * (vx * vx + vy * vy))),
         "rotational": float(0.5 * np.sum(inertia * w * w)),

@@ -4,31 +4,32 @@ commands (httpx against --url, default WETDEM_URL or http://127.0.0.1:8000):
 client_cmds.py (`submit`, `ls`, `show`, `wait`), results_cmds.py (`results`, `plot ID`,
 `download`), control_cmds.py (`cancel`, `retry`); schedules.py
 (`schedule …`), viz.py (`export`, `movie`), slurm.py (`slurm submit|ls|cancel`: workers
-as a Slurm job array); tables.py and progress.py render, common.py holds the shared
-options, the service connection and the exit statuses.
+as a Slurm job array), autoscale.py (`slurm autoscale`, deciding by autoscale_plan.py);
+tables.py and progress.py render, common.py holds the shared options, the service
+connection and the exit statuses.
 
 Progress and logs go to stderr, results to stdout (a table on a terminal, tab-separated
 lines when piped, JSON with --json); the exit status (HTTPie's ExitStatus, gh's
 `run watch`):
   0 ok, 1 the job/sweep failed or was cancelled (or the service refused: 409),
   2 bad input (a bad file or option, or the service answered 422), 3 cannot reach the
-  service, 4 not found, 5 the service failed (5xx or an unexpected answer),
-  124 `wait --timeout` ran out, 130 interrupted.
+  service, 4 not found, 5 the service failed (5xx or an unexpected answer), 6 the
+  service wants a token (401/403: set WETDEM_API_TOKEN), 124 `wait --timeout` ran out,
+  130 interrupted (service/cli/exits.py lists them once).
 """
 
 from typing import Annotated
 
 import typer
 
-from . import client_cmds, control_cmds, local, results_cmds, schedules, server, slurm, viz
+from . import (autoscale, client_cmds, control_cmds, exits, local, results_cmds, schedules,
+               server, slurm, viz)
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="wetdem: 2D DEM of wetting-induced collapse in an oedometer.",
-                  epilog="Exit status: 0 ok, 1 job/sweep failed or cancelled (or refused), "
-                         "2 bad input, 3 cannot reach the service, 4 not found, "
-                         "5 service error, 124 wait timed out.")
+                  epilog=exits.epilog())
 
 
 def _print_version(value: bool):
@@ -62,4 +63,14 @@ app.add_typer(slurm.app, name="slurm")
 
 
 def main():
-    app()
+    try:
+        app()
+    except ModuleNotFoundError as exc:     # an extra this installation lacks
+        from .common import EXIT_BAD_INPUT, err
+        from .extras import explain
+
+        message = explain(exc)
+        if message is None:
+            raise
+        err(message)
+        raise SystemExit(EXIT_BAD_INPUT) from None

@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 
 from .common import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_TIMEOUT,
-                     JsonOption, UrlOption, connect, err, kind, load_file, print_json)
+                     JsonOption, UrlOption, check_locally, connect, err, kind, load_file,
+                     print_json)
 from .progress import Watch
 from .tables import (describe, pct, phase_key, show_job, show_sweep, sweep_done, sweep_ok,
                      sweep_progress, table, when)
@@ -30,8 +31,12 @@ def submit(
     url: UrlOption = None,
     as_json: JsonOption = False,
 ):
-    """Submit an experiment (a job) or a sweep to the service; print the new ID."""
+    """Submit an experiment (a job) or a sweep to the service; print the new ID.
+
+    The spec or sweep is validated here first (every expanded job, against the work
+    budget of the WETDEM_* settings): a bad one is reported and nothing is sent."""
     data = load_file(file)
+    check_locally(data)
     with connect(url) as c:
         if "base" in data:
             body = dict(data)
@@ -156,10 +161,13 @@ def wait(
         try:
             with Watch() as watch:
                 while True:
+                    ended = sweep_done(obj) if k == "sweep" else obj["state"] in FINISHED
                     watch.update(phase_key(k, obj), describe(k, obj),
                                  sweep_progress(obj) if k == "sweep" else obj["progress"],
-                                 obj.get("eta_seconds"))
-                    if sweep_done(obj) if k == "sweep" else obj["state"] in FINISHED:
+                                 obj.get("eta_seconds"),
+                                 obj["state"] if ended and obj["state"] != "succeeded"
+                                 else None)
+                    if ended:
                         break
                     if deadline is not None and time.monotonic() >= deadline:
                         err(f"timed out after {timeout:g} s: {describe(k, obj)}")
@@ -185,7 +193,12 @@ def wait(
         if k == "job" and obj.get("error"):
             err(f"error: {obj['error'].strip().splitlines()[0]}  "
                 f"(`wetdem show {id_}` for more)")
-        elif k == "sweep":
+        elif k == "sweep" and obj["counts"].get("failed", 0):
             err(f"{describe(k, obj)}; `wetdem ls --sweep {id_} --state failed` "
                 f"lists the failed jobs")
+        elif k == "sweep":
+            c = obj["counts"]
+            ran = c.get("succeeded", 0) + c.get("failed", 0)
+            err(f"{describe(k, obj)}; {ran} of {obj['n_jobs']} jobs ran to an end before "
+                f"it was cancelled")
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)

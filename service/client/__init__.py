@@ -23,55 +23,14 @@ from urllib.parse import quote
 
 import httpx
 
+from .errors import (APIError, BadURL, ClientError, StillRendering,  # noqa: F401
+                     Unreachable, loc_text)
 from .frames import ScriptingMixin, read_file
 
 TIMEOUT = httpx.Timeout(60.0, connect=5.0)  # plots are rendered on first request
 # the connection dropped after the request may have been sent: safe to repeat with the
 # same Idempotency-Key (a refused connection is not in this list: nothing was sent)
 DROPPED = (httpx.RemoteProtocolError, httpx.ReadError, httpx.WriteError)
-
-
-class ClientError(Exception):
-    pass
-
-
-class Unreachable(ClientError):
-    """Nothing (or nothing that answers HTTP) at the URL (.url)."""
-
-    def __init__(self, url, reason):
-        self.url, self.reason = url, reason
-        super().__init__(f"cannot reach the wetdem service at {url}: {reason}")
-
-
-class BadURL(ClientError):
-    pass
-
-
-class StillRendering(ClientError):
-    """An export or movie was still being written when the caller's timeout passed."""
-
-
-class APIError(ClientError):
-    """The service answered with an error. `detail` is FastAPI's: a string, or for 422 a
-    list of {loc, msg, type}."""
-
-    def __init__(self, status, detail):
-        self.status, self.detail = status, detail
-        super().__init__(f"HTTP {status}: {detail}")
-
-    @property
-    def errors(self):
-        """(dotted loc, msg) pairs of a validation error, else one ('', detail) pair."""
-        if isinstance(self.detail, list):
-            out = []
-            for e in self.detail:
-                if isinstance(e, dict):
-                    out.append((".".join(str(p) for p in e.get("loc", [])),
-                                str(e.get("msg", e))))
-                else:
-                    out.append(("", str(e)))
-            return out
-        return [("", str(self.detail))]
 
 
 def kind_of(id_):
@@ -138,6 +97,12 @@ class Client(ScriptingMixin):
     def health(self):
         """GET /healthz: the service's health and version."""
         return self._json("GET", "/healthz")
+
+    def work_waiting(self, engine):
+        """GET /v1/worker/queue (with the worker token): {"engine", "queued", "running",
+        "verifications", "other_engines"} of engine identity `engine`."""
+        return self._json("GET", "/v1/worker/queue", params={"engine": engine},
+                          retry_dropped=True)
 
     def _submit(self, path, body, key):
         key = key or str(uuid.uuid4())

@@ -2,7 +2,8 @@
 
 A worker needs only the service's URL and WETDEM_WORKER_TOKEN. Every call returns the
 decoded answer or raises `LeaseLost` (409, or 404: the job is not this lease's any more;
-stop working on it) or `ServiceDown` (no answer, a 5xx, any other refusal: log it and
+stop working on it), `Refused` (413 or 422: the request itself is refused, sending it
+again cannot help) or `ServiceDown` (no answer, a 5xx, any other refusal: log it and
 try again later). A 429 (too many uploads at once) is waited out as its Retry-After
 says, for up to `busy_wait_s` in all, then raised as `Busy` (a ServiceDown that says
 when to send again). Files are streamed from and to disk with their SHA-256; a
@@ -12,6 +13,7 @@ downloaded checkpoint passes the HDF5 gate (engine.io.h5gate) before it is used.
 import hashlib
 import json
 import os
+import secrets
 import time
 from pathlib import Path
 
@@ -22,6 +24,7 @@ SHA_HEADER = "x-wetdem-sha256"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 JOB_HEADER = "x-wetdem-job"
 TIMEOUT = httpx.Timeout(30.0, connect=5.0)
+CLAIM_WAIT_S = 10.0   # a long-running worker's long-poll (the service may cap it lower)
 BLOCK = 1 << 20
 
 
@@ -31,6 +34,15 @@ class LeaseLost(Exception):
 
 class ServiceDown(Exception):
     """No usable answer now; try again later."""
+
+
+class Refused(ServiceDown):
+    """413 or 422: the service refuses the request itself (too large, or its body or
+    file breaks the contract); the same request will be refused again."""
+
+    def __init__(self, message, status):
+        super().__init__(message)
+        self.status = status
 
 
 class Busy(ServiceDown):
@@ -106,6 +118,7 @@ class WorkerClient:
             headers["authorization"] = f"Bearer {token}"
         self.worker, self.engine = worker, engine
         self.busy_wait_s = busy_wait_s
+        self.claim_key = None    # the key of a claim not answered yet: sent again
         self.http = httpx.Client(base_url=url.rstrip("/"), headers=headers,
                                  timeout=timeout, transport=transport)
 
@@ -144,6 +157,8 @@ class WorkerClient:
             detail = resp.text[:300]
         if fenced and resp.status_code in (404, 409):
             raise LeaseLost(str(detail))
+        if resp.status_code in (413, 422):
+            raise Refused(f"HTTP {resp.status_code}: {detail}", resp.status_code)
         if resp.status_code == 429:
             raise Busy(f"HTTP 429: {detail}", retry_after(resp))
         raise ServiceDown(f"HTTP {resp.status_code}: {detail}")
@@ -156,10 +171,21 @@ class WorkerClient:
             raise ServiceDown(f"the answer to {method} {path} is not JSON") from None
 
     # -- the protocol
-    def claim(self):
-        """{"job": {...} | None, "idle": why, "lease_seconds", "heartbeat_seconds"}."""
-        return self._json("POST", "/v1/worker/claim",
-                          json={"worker": self.worker, "engine": self.engine})
+    def claim(self, wait_s=0.0, long_poll=False):
+        """{"job": {...} | None, "idle": why, "lease_seconds", "heartbeat_seconds"}.
+        wait_s: a long-poll, the service answers when a job came or after that long
+        (long_poll: CLAIM_WAIT_S). A claim that got no answer is sent again with the
+        same Idempotency-Key by the next call, which then gets the same job."""
+        wait_s = CLAIM_WAIT_S if long_poll else float(wait_s)
+        body = {"worker": self.worker, "engine": self.engine}
+        if wait_s > 0:
+            body["wait_s"] = wait_s
+        self.claim_key = self.claim_key or secrets.token_hex(16)
+        answer = self._json("POST", "/v1/worker/claim", json=body,
+                            headers={"Idempotency-Key": self.claim_key},
+                            timeout=httpx.Timeout(TIMEOUT.read + wait_s, connect=5.0))
+        self.claim_key = None
+        return answer
 
     def heartbeat(self, job_id, token, progress=None, phase=None, message=None,
                   events=()):
@@ -228,9 +254,14 @@ class WorkerClient:
                          "content-type": "application/octet-stream"},
                 body=lambda: _blocks(_rewound(f), head))
 
-    def fail(self, job_id, token, error):
-        return self._json("POST", f"/v1/worker/jobs/{job_id}/fail", token,
-                          json={"worker": self.worker, "error": error[-100_000:]})
+    def fail(self, job_id, token, error, retry=False):
+        """retry: the failure is not the job's (its process was killed): queue it again,
+        the attempt counted, while attempts remain. Answers {"state": "failed" |
+        "queued"}."""
+        body = {"worker": self.worker, "error": error[-100_000:]}
+        if retry:
+            body["retry"] = True
+        return self._json("POST", f"/v1/worker/jobs/{job_id}/fail", token, json=body)
 
     def release(self, job_id, token, reason):
         return self._json("POST", f"/v1/worker/jobs/{job_id}/release", token,

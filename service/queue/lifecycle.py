@@ -1,15 +1,15 @@
-"""The job lifecycle: submitting (enqueue), a worker's claim, heartbeat, finish, fail,
+"""The job lifecycle: submitting (enqueue), a worker's heartbeat, finish, fail,
 release, child_ended and events, all fenced by the lease token; users' cancel, retry,
 cancel_sweep and delete_sweep."""
 
 import json
-import secrets
 
 from sqlalchemy import text
 
 from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now, new_id
+from .results_table import copy_results, drop_results, store_results
 from .reuse import inflight_jobs, reusable_results
-from .spec_store import expand, store_experiments
+from .spec_store import store_experiments
 
 
 # ------------------------------------------------------------------ submitting
@@ -61,51 +61,12 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
         ":result_checksum, :summary_json, :reused_from, :force)"), rows)
     conn.execute(text("INSERT INTO job_events (job_id, at, actor, event, detail) "
                       "VALUES (:j, :at, :actor, :event, :detail)"), events)
+    copy_results(conn, [(r["id"], r["reused_from"]) for r in rows
+                        if r["state"] == SUCCEEDED and r["reused_from"]])
     return rows
 
 
 # ------------------------------------------------------------------ workers
-
-
-def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
-          take_expired=True, detail=None):
-    """Take the most urgent queued job of engine identity `engine` whose last lease is
-    void (cleared or expired), or (take_expired) a running one whose lease expired.
-    Returns the job (with its new lease_token and spec_json) or None."""
-    now = db_now(conn) if now is None else now
-    token = secrets.token_hex(16)
-    args = {"w": worker, "tok": token, "now": now, "exp": now + lease_seconds, "v": engine}
-    expired = "OR (state = 'running' AND lease_expires_at < :now)" if take_expired else ""
-    pick = ("SELECT id FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
-            "OR lease_expires_at IS NULL OR lease_expires_at < :now)) "
-            f"{expired}) AND attempts < max_attempts AND engine_version = :v "
-            "AND reused_from IS NULL "
-            "ORDER BY priority DESC, created_at, seq, id LIMIT 1")
-    sets = ("state = 'running', lease_owner = :w, lease_token = :tok, "
-            "lease_expires_at = :exp, heartbeat_at = :now, attempts = attempts + 1, "
-            "started_at = COALESCE(started_at, :now), error = NULL")
-    if conn.dialect.name == "postgresql":
-        sql = (f"WITH c AS ({pick} FOR UPDATE SKIP LOCKED) UPDATE jobs SET {sets} "
-               f"FROM c WHERE jobs.id = c.id RETURNING jobs.id, jobs.attempts, "
-               f"jobs.spec_hash")
-    else:
-        sql = f"UPDATE jobs SET {sets} WHERE id = ({pick}) RETURNING id, attempts, spec_hash"
-    r = conn.execute(text(sql), args).fetchone()
-    if r is None:
-        return None
-    spec = expand(conn, conn.execute(text(
-        "SELECT spec_json FROM experiments WHERE spec_hash = :h"),
-        {"h": r.spec_hash}).scalar_one())
-    _event(conn, r.id, worker, "claimed", {"attempt": r.attempts, **(detail or {})}, at=now)
-    return {"id": r.id, "attempts": r.attempts, "spec_hash": r.spec_hash,
-            "spec_json": spec, "lease_token": token}
-
-
-def waiting_by_engine(conn):
-    """engine identity → number of queued jobs (why a worker of another one is idle)."""
-    return dict(conn.execute(text(
-        "SELECT engine_version, COUNT(*) FROM jobs WHERE state = 'queued' "
-        "GROUP BY engine_version")).fetchall())
 
 
 def holds_lease(conn, job_id, token):
@@ -132,7 +93,9 @@ def heartbeat(conn, job_id, token, lease_seconds, progress=None, phase=None, mes
     return r is not None
 
 
-def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now=None):
+def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now=None,
+           results=None):
+    """results: the job's rows of the results table (service/sweeps/result_rows.py)."""
     now = db_now(conn) if now is None else now
     r = conn.execute(text(
         "UPDATE jobs SET state = 'succeeded', progress = 1.0, phase = 'done', "
@@ -143,13 +106,29 @@ def finish(conn, job_id, token, worker, result_path, checksum, summary_json, now
          "id": job_id, "tok": token}).fetchone()
     if r is not None:
         _event(conn, job_id, worker, "succeeded", {"checksum": checksum}, at=now)
+        if results is not None:
+            store_results(conn, job_id, results)
     return r is not None
 
 
-def fail(conn, job_id, token, worker, error, now=None):
+def fail(conn, job_id, token, worker, error, now=None, retry=False):
     """The engine raised: the job fails with that error (a deterministic failure is not
-    retried; use retry after fixing the cause)."""
+    retried; use retry after fixing the cause). retry: the failure is not the job's (its
+    process was killed by a signal): it is queued again, the attempt counted, with the
+    reason as its message and in a `requeued` event, or fails once its attempts are used
+    up. Returns the job's state now ("failed" or "queued"), None if the lease is lost."""
     now = db_now(conn) if now is None else now
+    if retry:
+        r = conn.execute(text(
+            "UPDATE jobs SET state = 'queued', message = :err, lease_owner = NULL, "
+            "lease_token = NULL, lease_expires_at = NULL "
+            "WHERE id = :id AND lease_token = :tok AND state = 'running' "
+            "AND attempts < max_attempts RETURNING attempts"),
+            {"err": error[:2000], "id": job_id, "tok": token}).fetchone()
+        if r is not None:
+            _event(conn, job_id, worker, "requeued", {"reason": error[-2000:],
+                                                      "attempt": r.attempts}, at=now)
+            return "queued"
     r = conn.execute(text(
         "UPDATE jobs SET state = 'failed', error = :err, finished_at = :now, "
         "lease_token = NULL, lease_expires_at = NULL "
@@ -157,7 +136,7 @@ def fail(conn, job_id, token, worker, error, now=None):
         {"err": error, "now": now, "id": job_id, "tok": token}).fetchone()
     if r is not None:
         _event(conn, job_id, worker, "failed", {"error": error[-2000:]}, at=now)
-    return r is not None
+    return "failed" if r is not None else None
 
 
 def release(conn, job_id, token, worker, reason="worker stopping"):
@@ -193,16 +172,6 @@ def record_event(conn, job_id, token, worker, event, detail=None, at=None):
     if held is not None:
         _event(conn, job_id, worker, event, detail, at=at)
     return held is not None
-
-
-def claimable(conn, now=None):
-    """True if a claim would find a job now (reads only; the same condition as claim)."""
-    now = db_now(conn) if now is None else now
-    return conn.execute(text(
-        "SELECT 1 FROM jobs WHERE ((state = 'queued' AND (lease_token IS NULL "
-        "OR lease_expires_at IS NULL OR lease_expires_at < :now)) OR (state = 'running' "
-        "AND lease_expires_at < :now)) AND attempts < max_attempts "
-        "AND reused_from IS NULL LIMIT 1"), {"now": now}).fetchone() is not None
 
 
 # ------------------------------------------------------------------ users
@@ -260,6 +229,7 @@ def retry(conn, job_id, actor, engine=ENGINE_VERSION, served=()):
                                 "f": False}).fetchone() is None:
         return False, conn.execute(text("SELECT state FROM jobs WHERE id = :id"),
                                    {"id": job_id}).scalar()
+    drop_results(conn, job_id=job_id)     # its result, if it had one, is cleared
     detail = None
     if pin != row.engine_version:
         detail = {"repinned": {"from": row.engine_version, "to": pin},
@@ -297,6 +267,7 @@ def delete_sweep(conn, sweep_id):
         "AND result_path IS NOT NULL"), {"s": sweep_id}).all()
     conn.execute(text("DELETE FROM job_events WHERE job_id IN "
                       "(SELECT id FROM jobs WHERE sweep_id = :s)"), {"s": sweep_id})
+    drop_results(conn, sweep_id=sweep_id)
     conn.execute(text("DELETE FROM jobs WHERE sweep_id = :s"), {"s": sweep_id})
     conn.execute(text("DELETE FROM sweeps WHERE id = :s"), {"s": sweep_id})
     still = conn.execute(text(

@@ -51,14 +51,32 @@ def list_sweeps(conn, limit=200):
 
 
 def sweep_counts(conn, sweep_id):
+    """(jobs by state, the work done in jobs): a job that ran to an end (succeeded or
+    failed) counts 1, a cancelled one 0, a queued or running one its progress."""
     rows = conn.execute(text("SELECT state, COUNT(*) AS n, SUM(progress) AS p FROM jobs "
                              "WHERE sweep_id = :s GROUP BY state"), {"s": sweep_id})
     counts = {s.value: 0 for s in JobState}
     progress = 0.0
     for r in rows:
         counts[r.state] = r.n
+        if r.state == JobState.cancelled.value:
+            continue
         progress += float(r.p or 0.0) if r.state not in FINISHED else float(r.n)
     return counts, progress
+
+
+def sweep_timing(conn, sweep_id):
+    """What a sweep's ETA is made of: (its running jobs' (message, heartbeat_at,
+    started_at), the wall seconds of its jobs that succeeded by computing)."""
+    running = conn.execute(text(
+        "SELECT message, heartbeat_at, started_at FROM jobs WHERE sweep_id = :s AND "
+        "state = 'running'"), {"s": sweep_id}).fetchall()
+    took = conn.execute(text(
+        "SELECT finished_at - started_at AS d FROM jobs WHERE sweep_id = :s AND "
+        "state = 'succeeded' AND reused_from IS NULL AND started_at IS NOT NULL AND "
+        "finished_at IS NOT NULL"), {"s": sweep_id}).fetchall()
+    return ([(r.message, r.heartbeat_at, r.started_at) for r in running],
+            [float(r.d) for r in took if r.d is not None and r.d > 0])
 
 
 
@@ -134,3 +152,37 @@ def sweep_results_mark(conn, sweep_id):
                           "WHERE sweep_id = :s AND state = 'succeeded'"),
                      {"s": sweep_id}).one()
     return int(r.n_done), float(r.last_done or 0.0)
+
+
+def demand(conn, engine):
+    """The work waiting for and held by workers of engine identity `engine` (what
+    `wetdem slurm autoscale` sizes its fleet by): {"queued": jobs a claim could take
+    (not attached to a twin, attempts left), "running": jobs running,
+    "verifications": stage verifications queued or running, "other_engines":
+    {identity: queued jobs} of the others}."""
+    jobs = conn.execute(text(
+        "SELECT engine_version, state, COUNT(*) FROM jobs WHERE (state = 'running' OR "
+        "(state = 'queued' AND attempts < max_attempts AND reused_from IS NULL)) "
+        "GROUP BY engine_version, state")).fetchall()
+    checks = conn.execute(text(
+        "SELECT COUNT(*) FROM stage_verifications WHERE engine = :e AND state IN "
+        "('queued', 'running')"), {"e": engine}).scalar()
+    out = {"queued": 0, "running": 0, "verifications": int(checks or 0),
+           "other_engines": {}}
+    for identity, state, n in jobs:
+        if identity == engine:
+            out[state] += int(n)
+        elif state == "queued":
+            out["other_engines"][identity] = int(n)
+    return out
+
+
+def engines_heard(conn, seconds, now=None):
+    """Engine identities of the jobs claimed or heartbeated in the last `seconds` (on
+    the database's clock): workers that served any replica of the database lately."""
+    from .common import db_now
+
+    now = db_now(conn) if now is None else now
+    return {r[0] for r in conn.execute(text(
+        "SELECT DISTINCT engine_version FROM jobs WHERE heartbeat_at > :since"),
+        {"since": now - seconds})}

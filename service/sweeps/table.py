@@ -3,6 +3,7 @@ every wetting stress; and the aggregate over replicate seeds (mean, std, n, 95 %
 
 import csv
 import io
+import json
 import math
 from collections import OrderedDict
 
@@ -40,8 +41,7 @@ def job_row(job, summary, varied):
             fit = w.get("fabric_fit_after") or {}
             for k in ("a_kn", "b_kn", "c_kn", "c_abs_kn"):
                 row[f"{k}@{tag}"] = _finite(fit.get(k))
-            a, b = row[f"a_kn@{tag}"], row[f"b_kn@{tag}"]
-            row[f"b_over_a@{tag}"] = b / a if a and b is not None else None
+            row[f"b_over_a@{tag}"] = _ratio(row[f"b_kn@{tag}"], row[f"a_kn@{tag}"])
     return row
 
 
@@ -55,6 +55,45 @@ def _finite(v):
 def sweep_rows(jobs, varied):
     """One row per job, in the sweep's own order (seq)."""
     return [job_row(j, j["summary_json"], varied) for j in sorted(jobs, key=lambda j: j["seq"])]
+
+
+def table_sweep_rows(table, varied):
+    """sweep_rows from the results table (queue.sweep_table_rows, with the jobs' error),
+    not the summaries: the same rows."""
+    from ..contract.tidy_columns import PICKED
+
+    out = OrderedDict()
+    for r in table:
+        row = out.get(r.id)
+        if row is None:
+            params = json.loads(r.params) if isinstance(r.params, str) else r.params
+            params = params if isinstance(params, dict) else {}
+            row = out[r.id] = OrderedDict(job_id=r.id, state=r.state, error=r.error)
+            for p in varied:
+                row[p] = params.get(p)
+        if r.k is None or r.sigma_v_mpa is None:
+            continue
+        m, mask = r._mapping, r.int_mask or 0
+        lubrication = r.kind == "lubrication"
+
+        def value(k):
+            i = PICKED.index(k)
+            return None if m[k] is None else int(m[k]) if mask >> i & 1 else m[k]
+
+        sigma = int(r.sigma_v_mpa) if mask >> len(PICKED) & 1 else r.sigma_v_mpa
+        tag = f"{sigma:g}MPa"
+        for k in KEYS:
+            row[f"{k}@{tag}"] = None if lubrication and k in BREAKAGE_ONLY else value(k)
+        row[f"fractal_B@{tag}"] = None if lubrication else value("fractal_B")
+        for k in ("a_kn", "b_kn", "c_kn", "c_abs_kn"):
+            row[f"{k}@{tag}"] = value(k)
+        row[f"b_over_a@{tag}"] = _ratio(row[f"b_kn@{tag}"], row[f"a_kn@{tag}"])
+    return list(out.values())
+
+
+def _ratio(b, a):
+    """b / a, null when either is or the quotient is not finite (tidy's b_over_a)."""
+    return b / a if a and b is not None and math.isfinite(b / a) else None
 
 
 def aggregate(rows, over, varied):

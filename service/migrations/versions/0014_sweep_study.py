@@ -2,14 +2,14 @@
 sweeps.study_json, never part of a spec
 
 Revision ID: 0014
-Revises: 0010
+Revises: 0013
 """
 
 import sqlalchemy as sa
 from alembic import op
 
 revision = "0014"
-down_revision = "0010"
+down_revision = "0013"
 branch_labels = None
 depends_on = None
 
@@ -19,5 +19,6 @@ def upgrade():
 
 
 def downgrade():
-    with op.batch_alter_table("sweeps") as batch:
-        batch.drop_column("study_json")
+    # a plain DROP COLUMN (SQLite ≥ 3.35): a batch copy would drop sweeps, which jobs
+    # reference
+    op.drop_column("sweeps", "study_json")
