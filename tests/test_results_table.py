@@ -1,9 +1,9 @@
 """The results table (job_results): written at finish, copied for reused results,
-backfilled by migration 0012; the tidy, CSV and aggregate routes read it and answer the
-same bytes as the summaries' path (tidy.rows over queue.sweep_result_rows) did, and so
-does /summary (table.sweep_rows over the jobs' summaries). A real
-sweep (lubrication and breakage × two seeds, two wetting stresses) on a real worker,
-SQLite and PostgreSQL."""
+backfilled by migrations 0012 and 0013 (the later columns); the tidy, CSV and aggregate
+routes read it and answer the same bytes as the summaries' path (tidy.rows over
+queue.sweep_result_rows) did, and so does /summary (table.sweep_rows over the jobs'
+summaries). A real sweep (lubrication and breakage × two seeds, two wetting stresses) on
+a real worker, SQLite and PostgreSQL."""
 
 import json
 
@@ -26,6 +26,9 @@ OVERRIDES = [
      "protocol": {"wetting": {"kind": "breakage", "ref_strength_mpa": 0.5}}},
 ]
 VARIED = ["override", "specimen.seed"]
+ADDED = ("c_abs_kn", "k0_eq10_abs_after", "mean_fn_before_kn", "mean_fn_after_kn",
+         "mean_abs_ft_before_kn", "mean_abs_ft_after_kn", "coordination_before",
+         "coordination_after")     # migration 0013's columns
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +101,19 @@ def test_the_routes_read_the_table_and_answer_the_same_bytes(sweep):
         rows = json.loads(got[0])
         assert len(rows) == 8 and all(isinstance(r["n_particles_before"], int)
                                       for r in rows)
+        # the added columns, from the table: each summary's numbers, b_over_a derived
+        for r in rows:
+            assert list(r)[-3:] == ["converged", "n_warnings", "kind"]
+            assert r["kind"] == ("breakage" if r["override"] == "breakage"
+                                 else "lubrication")
+            for c in ADDED:
+                assert r[c] is None or isinstance(r[c], float), (c, r[c])
+            a, b = r["a_kn"], r["b_kn"]
+            assert r["b_over_a"] == (b / a if a and b is not None else None)
+        for c in ADDED:     # each filled on some row
+            assert any(isinstance(r[c], float) for r in rows), c
+        assert any(r["b_over_a"] is not None for r in rows)
+        assert max(r["coordination_after"] or 0 for r in rows) > 1
 
 
 def test_the_routes_use_the_table_not_the_summaries(sweep):
@@ -114,20 +130,42 @@ def test_the_routes_use_the_table_not_the_summaries(sweep):
             conn.execute(text("DELETE FROM job_results"))
 
 
-def test_the_migration_backfills_the_table_from_the_summaries(sweep):
-    svc, db, ids = sweep
+def downgrade(db, revision):
     cfg = Config()
     cfg.set_main_option("script_location", str(MIGRATIONS))
     cfg.set_main_option("sqlalchemy.url", db.url.replace("%", "%%"))
     with db.engine.connect() as conn:
         conn.info["immediate"] = db.is_sqlite   # the write lock up front (service.db)
         cfg.attributes["connection"] = conn
-        command.downgrade(cfg, "0011")
+        command.downgrade(cfg, revision)
         conn.commit()
         conn.info["immediate"] = False
+
+
+def test_the_migration_backfills_the_table_from_the_summaries(sweep):
+    svc, db, ids = sweep
+    downgrade(db, "0011")
     with db.read() as conn:
         assert "job_results" not in conn.dialect.get_table_names(conn)
     db.upgrade()        # as the service starts: to the head, 0012 backfilling
+    for sid in ids:
+        assert table_count(db, sid) == 8
+        assert answers(svc, sid) == expected(db, sid)
+
+
+def test_migration_0013_backfills_the_added_columns(sweep):
+    svc, db, ids = sweep
+    downgrade(db, "0012")       # the table as 0012 made it: the first 17 metrics
+    with db.read() as conn:
+        cols = {c["name"] for c in conn.dialect.get_columns(conn, "job_results")}
+        assert not cols & set(ADDED) and "delta_e" in cols
+        masks = {m for (m,) in conn.execute(text("SELECT int_mask FROM job_results"))}
+    assert masks and all(m < 1 << 18 for m in masks)      # 0012's bits
+    db.upgrade()        # 0013 fills the columns from the summaries, 0014 after it
+    with db.read() as conn:
+        n = conn.execute(text("SELECT COUNT(*) FROM job_results WHERE coordination_after "
+                              "IS NULL OR c_abs_kn IS NULL")).scalar()
+    assert n == 0
     for sid in ids:
         assert table_count(db, sid) == 8
         assert answers(svc, sid) == expected(db, sid)
