@@ -7,7 +7,7 @@ from sqlalchemy import Column as sa_Column
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
 from .contract.states import FINISHED, JobState  # noqa: F401  (the job states, re-exported)
-from .contract.tidy_columns import METRICS
+from .contract.tidy_columns import PICKED
 
 
 class Base(DeclarativeBase):
@@ -33,6 +33,7 @@ class Sweep(Base):
     cancelled: Mapped[bool] = mapped_column(Boolean, default=False)
     schedule_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
     created_at: Mapped[float] = mapped_column(Float)
+    study_json: Mapped[str | None] = mapped_column(Text, nullable=True)  # never in a spec
 
 
 class Job(Base):
@@ -261,10 +262,10 @@ class LoginFailure(Base):
 class JobResult(Base):
     """The results table: one typed row per (job, wetting entry of its summary), the
     tidy columns (service/contract/tidy_columns.py), written when the job's summary is
-    stored (finish, a reused or attached result; migration 0012 backfills) and read by
-    the tidy routes instead of the summaries. int_mask: bit i set when metric i is an
-    integer in the summary, bit len(METRICS) for sigma_v_mpa (so the tidy rows read
-    back exactly as written)."""
+    stored (finish, a reused or attached result; migrations 0012 and 0013 backfill) and
+    read by the tidy routes instead of the summaries. int_mask: bit i set when picked
+    metric i is an integer in the summary, bit len(PICKED) for sigma_v_mpa (so the tidy
+    rows read back exactly as written)."""
 
     __tablename__ = "job_results"
     job_id: Mapped[str] = mapped_column(String(32), primary_key=True)
@@ -276,5 +277,5 @@ class JobResult(Base):
     n_warnings: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
-for _m in METRICS:   # one float column per metric, in the tidy order
+for _m in PICKED:   # one float column per picked metric, in the tidy order
     JobResult.__table__.append_column(sa_Column(_m, Float, nullable=True))

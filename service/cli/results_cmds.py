@@ -108,13 +108,13 @@ def _usable(name):
     return True
 
 
-def _fetch_plots(c, job_id, out: Path, formats=("png",)):
+def _fetch_plots(c, job_id, out: Path, formats=("png",), style=None):
     for name in c.plot_names(job_id):
         if not _usable(name):
             continue
         for fmt in formats:
             path = out / f"{name}.{fmt}"
-            write_atomic(path, c.plot(job_id, name, fmt))
+            write_atomic(path, c.plot(job_id, name, fmt, **(style or {})))
             typer.echo(str(path))
 
 
@@ -135,8 +135,16 @@ def _plain(v):
     return str(v)
 
 
-def _plot_sweep(c, sweep_id, out: Path, formats):
+def _plot_sweep(c, sweep_id, out: Path, formats, x=None, by=None, only=None, style=None,
+                every=False):
+    style = style or {}
     sweep = c.sweep(sweep_id)  # 404 for an unknown sweep
+    if only:   # one sweep figure, in the formats asked for
+        for fmt in formats:
+            path = out / f"{only}.{fmt}"
+            write_atomic(path, c.sweep_plot(sweep_id, only, fmt, x=x, by=by, **style))
+            typer.echo(str(path))
+        return
     varied = sweep["varied"]
     jobs = sorted(c.jobs(sweep=sweep_id, limit=100_000), key=lambda j: j["seq"])
     done = [j for j in jobs if j["state"] == "succeeded"]
@@ -146,11 +154,13 @@ def _plot_sweep(c, sweep_id, out: Path, formats):
     if not done:
         err(f"error: sweep {sweep_id} has no succeeded jobs")
         raise typer.Exit(EXIT_FAILED)
-    for name in c.sweep_plot_names(sweep_id):  # the sweep's figures, at the top
-        if _usable(name):
+    index = c.sweep_plot_index(sweep_id)
+    main = set(index.get("main", index["plots"]))
+    for name in index["plots"]:  # the sweep's figures, at the top
+        if _usable(name) and (every or name in main):
             for fmt in FORMATS:
                 path = out / f"{name}.{fmt}"
-                write_atomic(path, c.sweep_plot(sweep_id, name, fmt))
+                write_atomic(path, c.sweep_plot(sweep_id, name, fmt, x=x, by=by, **style))
                 typer.echo(str(path))
     index = io.StringIO()
     w = csv.writer(index, lineterminator="\n")
@@ -158,7 +168,7 @@ def _plot_sweep(c, sweep_id, out: Path, formats):
     for j in done:
         folder = job_folder(j["id"], j["params"], varied)
         w.writerow([folder, j["id"], *(_plain(j["params"].get(p)) for p in varied)])
-        _fetch_plots(c, j["id"], out / folder, formats)
+        _fetch_plots(c, j["id"], out / folder, formats, style)
     write_atomic(out / "index.csv", index.getvalue().encode())
     typer.echo(str(out / "index.csv"))
 
@@ -172,24 +182,72 @@ def plot(
     formats: Annotated[str, typer.Option(
         "--format", help="the job figures' formats, comma-separated: png, svg, pdf")]
     = "png",
+    x: Annotated[str | None, typer.Option(
+        "--x", help="a sweep's trend figures against this varied path (default: "
+                    "sigma_v_mpa)")] = None,
+    by: Annotated[str | None, typer.Option(
+        "--by", help="a sweep's trend lines coloured by this varied path (or "
+                     "sigma_v_mpa)")] = None,
+    figure: Annotated[str | None, typer.Option(
+        "--figure", help="a sweep: only this figure (e.g. trend_b_over_a), in --format's "
+                         "formats")] = None,
+    size: Annotated[str | None, typer.Option(
+        "--size", help="every figure's size in inches, WIDTHxHEIGHT (e.g. 3.5x2.8)")] = None,
+    dpi: Annotated[int | None, typer.Option("--dpi", help="PNG resolution (default 110)")]
+    = None,
+    style: Annotated[str | None, typer.Option(
+        "--style", help="default, paper, talk or grayscale")] = None,
+    every: Annotated[bool, typer.Option(
+        "--all-metrics", help="a sweep: the trend of every tidy metric, not only the "
+                              "page's main figures")] = False,
     url: UrlOption = None,
 ):
     """Draw the paper's kinds of figures into a directory.
 
     ID_OR_FILE is a local HDF5 results file of `wetdem run`, or a job ID (the service's
-    plots of it), or a sweep ID: the sweep's figures (trend_*, compression_overlay,
-    map_*; PNG, SVG and PDF) at the top of OUT, each succeeded job's figures in
+    plots of it), or a sweep ID: the sweep's main figures (the trends and maps of Δe,
+    vertical strain, K0, particles, B and b/a, compression_overlay; with --all-metrics
+    the trend of every tidy metric; PNG, SVG and PDF) at the top of OUT, each succeeded job's figures in
     OUT/<job_id>_<parameters>/, and OUT/index.csv mapping the folders to the parameters.
+    With --figure only that sweep figure; --x and --by choose a trend's axes, e.g.
+    `wetdem plot SWEEP --out figs --figure trend_b_over_a --x protocol.wetting.friction
+    --by sigma_v_mpa`.
     """
     fmts = _formats(formats)
+    opts = _style(size, dpi, style)
+    if (x or by or figure) and not (looks_like_id(id_or_file) and kind(id_or_file) ==
+                                    "sweep" and not Path(id_or_file).exists()):
+        err("error: --x, --by and --figure are for a sweep ID")
+        raise typer.Exit(EXIT_BAD_INPUT)
     if Path(id_or_file).exists() or not looks_like_id(id_or_file):
-        plot_local(Path(id_or_file), out, fmts)
+        plot_local(Path(id_or_file), out, fmts,
+                   {"size": (opts["width"], opts["height"]) if "width" in opts else None,
+                    "dpi": dpi, "style": style})
         return
     with connect(url) as c:
         if kind(id_or_file) == "job":
-            _fetch_plots(c, id_or_file, out, fmts)
+            _fetch_plots(c, id_or_file, out, fmts, opts)
             return
-        _plot_sweep(c, id_or_file, out, fmts)
+        _plot_sweep(c, id_or_file, out, fmts, x, by, figure, opts, every)
+
+
+def _style(size, dpi, style):
+    """The figure style options as the routes take them (width, height, dpi, style)."""
+    from engine.viz.plots.figures import check_options
+
+    opts = {}
+    if size is not None:
+        try:
+            w, h = (float(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise typer.BadParameter(f"--size is WIDTHxHEIGHT in inches (e.g. 3.5x2.8); "
+                                     f"got {size!r}")
+        opts.update(width=w, height=h)
+    try:
+        check_options((opts["width"], opts["height"]) if opts else None, dpi, style)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc))
+    return {**opts, **({"dpi": dpi} if dpi else {}), **({"style": style} if style else {})}
 
 
 @app.command()

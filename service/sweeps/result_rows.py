@@ -2,10 +2,10 @@
 one per wetting entry that is an object, the values the tidy columns pick from it
 (tidy.PATHS) with their types (a number or null, converged a boolean, kind a string),
 as the summary has them (the tidy rows null the breakage-only ones of a lubrication
-run when they are read). Also used by migration 0012."""
+run and derive b_over_a when they are read). Also used by migrations 0012 and 0013."""
 
 from ..contract.summary_check import stored
-from ..contract.tidy_columns import METRICS
+from ..contract.tidy_columns import PICKED
 from .tidy import PATHS, _number, _pick
 
 
@@ -24,13 +24,13 @@ def result_rows(summary):
                "converged": conv if isinstance(conv, bool) else None,
                "kind": kind if isinstance(kind, str) else None}
         mask = 0
-        for i, m in enumerate(METRICS):
+        for i, m in enumerate(PICKED):
             x = _number(vals[i + 1])
             if isinstance(x, int):
                 mask |= 1 << i
             row[m] = None if x is None else float(x)
         if isinstance(row["sigma_v_mpa"], int):
-            mask |= 1 << len(METRICS)
+            mask |= 1 << len(PICKED)
             row["sigma_v_mpa"] = float(row["sigma_v_mpa"])
         row["int_mask"] = mask
         out.append(row)

@@ -11,7 +11,10 @@ from ..contract.summary_check import wetting_of
 
 KEYS = ("delta_e", "e_before", "e_after", "k0_before", "k0_after", "sigma_h_before_mpa",
         "sigma_h_after_mpa", "n_particles_before", "n_particles_after",
-        "n_breakage_events", "vertical_strain", "k0_eq10_after")
+        "n_breakage_events", "vertical_strain", "k0_eq10_after", "k0_eq10_abs_after",
+        "mean_fn_before_kn", "mean_fn_after_kn", "mean_abs_ft_before_kn",
+        "mean_abs_ft_after_kn", "coordination_before", "coordination_after")
+BREAKAGE_ONLY = ("n_breakage_events",)   # null (not 0) on a lubrication run, as tidy
 
 def t95(df):
     """t(0.975, df) from scipy.stats, the quantile the tidy route uses too."""
@@ -29,14 +32,24 @@ def job_row(job, summary, varied):
     if summary:
         for w in wetting_of(summary)[0]:
             tag = f"{w['sigma_v_mpa']:g}MPa"
+            lubrication = w.get("kind") == "lubrication"
             for k in KEYS:
-                row[f"{k}@{tag}"] = w.get(k)
-            row[f"fractal_B@{tag}"] = (None if w.get("kind") == "lubrication" else
-                                       (w.get("fractal_after") or {}).get("B"))
+                row[f"{k}@{tag}"] = None if lubrication and k in BREAKAGE_ONLY else \
+                    _finite(w.get(k))
+            row[f"fractal_B@{tag}"] = (None if lubrication else
+                                       _finite((w.get("fractal_after") or {}).get("B")))
             fit = w.get("fabric_fit_after") or {}
-            for k in ("a_kn", "b_kn", "c_kn"):
-                row[f"{k}@{tag}"] = fit.get(k)
+            for k in ("a_kn", "b_kn", "c_kn", "c_abs_kn"):
+                row[f"{k}@{tag}"] = _finite(fit.get(k))
+            row[f"b_over_a@{tag}"] = _ratio(row[f"b_kn@{tag}"], row[f"a_kn@{tag}"])
     return row
+
+
+def _finite(v):
+    """A number as stored; null for anything else (NaN, a string, a table)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    return v if math.isfinite(v) else None
 
 
 def sweep_rows(jobs, varied):
@@ -47,7 +60,7 @@ def sweep_rows(jobs, varied):
 def table_sweep_rows(table, varied):
     """sweep_rows from the results table (queue.sweep_table_rows, with the jobs' error),
     not the summaries: the same rows."""
-    from ..contract.tidy_columns import METRICS
+    from ..contract.tidy_columns import PICKED
 
     out = OrderedDict()
     for r in table:
@@ -61,19 +74,26 @@ def table_sweep_rows(table, varied):
         if r.k is None or r.sigma_v_mpa is None:
             continue
         m, mask = r._mapping, r.int_mask or 0
+        lubrication = r.kind == "lubrication"
 
         def value(k):
-            i = METRICS.index(k)
+            i = PICKED.index(k)
             return None if m[k] is None else int(m[k]) if mask >> i & 1 else m[k]
 
-        sigma = int(r.sigma_v_mpa) if mask >> len(METRICS) & 1 else r.sigma_v_mpa
+        sigma = int(r.sigma_v_mpa) if mask >> len(PICKED) & 1 else r.sigma_v_mpa
         tag = f"{sigma:g}MPa"
         for k in KEYS:
+            row[f"{k}@{tag}"] = None if lubrication and k in BREAKAGE_ONLY else value(k)
+        row[f"fractal_B@{tag}"] = None if lubrication else value("fractal_B")
+        for k in ("a_kn", "b_kn", "c_kn", "c_abs_kn"):
             row[f"{k}@{tag}"] = value(k)
-        row[f"fractal_B@{tag}"] = None if r.kind == "lubrication" else value("fractal_B")
-        for k in ("a_kn", "b_kn", "c_kn"):
-            row[f"{k}@{tag}"] = value(k)
+        row[f"b_over_a@{tag}"] = _ratio(row[f"b_kn@{tag}"], row[f"a_kn@{tag}"])
     return list(out.values())
+
+
+def _ratio(b, a):
+    """b / a, null when either is or the quotient is not finite (tidy's b_over_a)."""
+    return b / a if a and b is not None and math.isfinite(b / a) else None
 
 
 def aggregate(rows, over, varied):

@@ -1,7 +1,7 @@
 """Tidy sweep results: one row per (job, wetting stress), the varied parameters under
-their dotted paths, then the summary's own names (README "Tidy sweep results"), and the
-fold over replicates (engine.analysis.replicates: mean, std, n, 95 % CI with scipy's t
-quantile).
+their dotted paths, then the summary's own names (docs/results.md, "The tidy rows"), and
+the fold over replicates (engine.analysis.replicates: mean, std, n, 95 % CI with scipy's
+t quantile).
 """
 
 import csv
@@ -14,9 +14,11 @@ from engine.analysis.replicates import aggregate as fold
 
 from ..contract.summary_check import stored
 
-from ..contract.tidy_columns import BREAKAGE_ONLY, FLAGS, METRICS  # noqa: F401
+from ..contract.tidy_columns import (BREAKAGE_ONLY, DERIVED, FLAGS,  # noqa: F401
+                                     METRICS, PICKED)
 
-COLUMNS = ("job_id", "state", "sigma_v_mpa") + METRICS + FLAGS  # + varied, after state
+# + the varied paths after state; kind (lubrication, breakage, none) last
+COLUMNS = ("job_id", "state", "sigma_v_mpa") + METRICS + FLAGS + ("kind",)
 NUMERIC = METRICS + ("n_warnings",)
 REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when varied
 
@@ -25,9 +27,10 @@ REPLICATE = "specimen.seed"  # the replicate axis of the trend figures, when var
 # order of the tidy columns from sigma_v_mpa to converged, then kind
 _PATH = {"fractal_B": "fractal_after.B", "fractal_r2": "fractal_after.r2",
          "a_kn": "fabric_fit_after.a_kn", "b_kn": "fabric_fit_after.b_kn",
-         "c_kn": "fabric_fit_after.c_kn"}
-PATHS = ("sigma_v_mpa", *(_PATH.get(m, m) for m in METRICS), "converged", "kind")
-_LUBRICATION_NULL = tuple(METRICS.index(m) + 1 for m in BREAKAGE_ONLY)
+         "c_kn": "fabric_fit_after.c_kn", "c_abs_kn": "fabric_fit_after.c_abs_kn"}
+PATHS = ("sigma_v_mpa", *(_PATH.get(m, m) for m in PICKED), "converged", "kind")
+_LUBRICATION_NULL = tuple(PICKED.index(m) + 1 for m in BREAKAGE_ONLY)
+_A, _B = PICKED.index("a_kn") + 1, PICKED.index("b_kn") + 1
 
 
 def read(conn, sweep_id, varied, compression=False):
@@ -45,12 +48,13 @@ def read(conn, sweep_id, varied, compression=False):
 
 def from_table(table, varied):
     """(lean job rows, tidy rows) of results-table rows (queue.sweep_table_rows), the
-    same as rows() gives from the summaries: `vals` of a lean row is True for a stored
-    wetting entry."""
-    names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
-    nm = len(METRICS)
-    empty = [None] * (len(PATHS) - 1)
-    breakage = [METRICS.index(m) for m in BREAKAGE_ONLY]
+    same as rows() gives from the summaries (b_over_a derived here): `vals` of a lean
+    row is True for a stored wetting entry."""
+    names = ["job_id", "state", *varied, *COLUMNS[2:]]
+    nm = len(PICKED)
+    empty = [None] * (len(COLUMNS) - 2)
+    breakage = [PICKED.index(m) for m in BREAKAGE_ONLY]
+    ia, ib = _A - 1, _B - 1
     texts = {r.id: r.params for r in table if isinstance(r.params, str)}
     params = {r.id: r.params or {} for r in table if not isinstance(r.params, str)}
     params.update(zip(texts, _all_json(texts.values())))
@@ -58,7 +62,7 @@ def from_table(table, varied):
     lean, out, done, head_of = [], [], set(), (None, None)
     for k, r in enumerate(table):
         # sweep_table_rows' columns: id, state, params, seq, result_checksum, error,
-        # k, sigma_v_mpa, int_mask, converged, kind, n_warnings, the metrics
+        # k, sigma_v_mpa, int_mask, converged, kind, n_warnings, the picked metrics
         jid = r[0]
         lean.append(SimpleNamespace(id=jid, state=r[1], vals=r[6] is not None))
         if head_of[0] != jid:
@@ -78,12 +82,14 @@ def from_table(table, varied):
             if r[10] == "lubrication":
                 for i in breakage:
                     vals[i] = None
+            a, b = vals[ia], vals[ib]
+            ratio = b / a if a and b is not None and math.isfinite(b / a) else None
             sigma = int(r[7]) if mask >> nm & 1 else r[7]
             conv = None if r[9] is None else bool(r[9])
-            out.append(dict(zip(names, [*head, sigma, *vals, conv, r[11]])))
+            out.append(dict(zip(names, [*head, sigma, *vals, ratio, conv, r[11], r[10]])))
             done.add(jid)
         elif jid not in done and (k + 1 == len(table) or table[k + 1][0] != jid):
-            out.append(dict(zip(names, [*head, *empty, None])))
+            out.append(dict(zip(names, [*head, *empty])))
     return lean, out
 
 
@@ -137,8 +143,9 @@ def rows(lean, varied):
     """Tidy rows of lean rows (queue.sweep_result_rows), in the sweep's order. A job
     without results (queued, running, failed) has one row with null metrics;
     breakage-only metrics are null on a lubrication run."""
-    names = ["job_id", "state", *varied, "sigma_v_mpa", *METRICS, "converged", "n_warnings"]
-    empty = [None] * (len(PATHS) - 1)
+    names = ["job_id", "state", *varied, "sigma_v_mpa", *PICKED, "converged", *DERIVED,
+             "n_warnings", "kind"]
+    empty = [None] * (len(PATHS) + len(DERIVED) + 1)   # sigma_v_mpa … kind
     params = {}
     texts = {}
     for j in lean:
@@ -157,14 +164,23 @@ def rows(lean, varied):
             if v[-1] == "lubrication":
                 for i in _LUBRICATION_NULL:
                     v[i] = None
-            out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
-                                        *v[:-1], _number(j.n_warnings)])))
+            a, b = v[_A], v[_B]
+            ratio = b / a if a and b is not None and math.isfinite(b / a) else None
+            out.append(_ordered(dict(zip(names, [
+                j.id, j.state, *(pv.get(p) for p in varied), *v[:-1], ratio,
+                _number(j.n_warnings), v[-1]])), varied))
             done.add(j.id)
         elif j.id not in done and (k + 1 == len(lean) or lean[k + 1].id != j.id):
             # no (usable) wetting entry: one row of nulls for the job
-            out.append(dict(zip(names, [j.id, j.state, *(pv.get(p) for p in varied),
-                                        *empty, None])))
+            out.append(_ordered(dict(zip(names, [j.id, j.state,
+                                                 *(pv.get(p) for p in varied), *empty])),
+                                varied))
     return out
+
+
+def _ordered(row, varied):
+    """A tidy row in the column order: job_id, state, varied, then COLUMNS[2:]."""
+    return {c: row[c] for c in ("job_id", "state", *varied, *COLUMNS[2:])}
 
 
 def aggregate(tidy, over, varied):

@@ -200,7 +200,10 @@ def _job_results(summary):
     facts = []
     timing = summary.get("timing") or {}
     if timing.get("wall_seconds") is not None:
-        facts.append(f"<dt>Wall time</dt><dd>{fmt(timing['wall_seconds'], 3)} s, "
+        wall = timing["wall_seconds"]
+        human = (esc(duration(wall)) if isinstance(wall, (int, float)) and wall >= 60
+                 else f"{fmt(wall, 3)} s")    # 44 min 30 s, not 2.67×10³ s
+        facts.append(f"<dt>Wall time</dt><dd>{human}, "
                      f"{fmt(timing.get('steps'))} steps</dd>")
     qs = summary.get("quasi_static") or {}
     if qs:
@@ -295,7 +298,10 @@ def figure_caption(name):
     kind, _, label = name.partition("_")
     what = {"fabric": "Contact-angle fabric before and after wetting",
             "forces": "Mean contact forces before and after wetting, with the fits",
-            "specimen": "Specimen", "forcechains": "Force chains"}.get(kind)
+            "specimen": "Specimen",
+            "forcechains": "Force chains (one force scale for every state of the job)",
+            "wetting": "The collapse while wetting: e (and the particles, where they "
+                       "change) against the step, breakage rounds marked"}.get(kind)
     if what is None:
         return name
     return f"{what}, {_state_label(label)}"

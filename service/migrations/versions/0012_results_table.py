@@ -34,6 +34,7 @@ def upgrade():
     )
     from service.sweeps.result_rows import result_rows
 
+    own = set(table.c.keys())   # the builder's later columns come with 0013
     conn = op.get_bind()
     last = ""
     while True:
@@ -42,7 +43,8 @@ def upgrade():
             "ORDER BY id LIMIT :n"), {"l": last, "n": BATCH}).fetchall()
         if not jobs:
             break
-        rows = [{**r, "job_id": j.id} for j in jobs for r in result_rows(j.summary_json)]
+        rows = [{c: v for c, v in r.items() if c in own} | {"job_id": j.id}
+                for j in jobs for r in result_rows(j.summary_json)]
         if rows:
             op.bulk_insert(table, rows)
         last = jobs[-1].id
