@@ -77,7 +77,8 @@ def test_public_bind_with_token_guards_every_route_but_healthz(tmp_path):
         ls = subprocess.run([sys.executable, "-m", "service.cli", "ls", "--url", url],
                             cwd=ROOT, env=no_token, capture_output=True, text=True,
                             timeout=60)
-        assert ls.returncode == 2 and "401" in ls.stderr
+        assert ls.returncode == 6 and "401" in ls.stderr      # EXIT_AUTH
+        assert "WETDEM_API_TOKEN" in ls.stderr
     finally:
         proc.terminate()
         proc.wait(15)
