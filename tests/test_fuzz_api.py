@@ -56,7 +56,9 @@ def service(tmp_path_factory):
     # the scheduler must not fire a fuzzed schedule while row counts are compared
     svc = Service(data, env={"WETDEM_SCHEDULER_SECONDS": "100000",
                              "WETDEM_MAX_SWEEP_JOBS": "50", "WETDEM_API_TOKEN": API_TOKEN,
-                             "WETDEM_WORKER_TOKEN": WORKER_TOKEN}).start()
+                             "WETDEM_WORKER_TOKEN": WORKER_TOKEN,
+                             # a fuzzed long-poll claim answers well inside a call's timeout
+                             "WETDEM_MAX_CLAIM_WAIT_S": "2"}).start()
     svc.client.headers["authorization"] = f"Bearer {API_TOKEN}"
     yield svc
     svc.stop()

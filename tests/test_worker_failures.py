@@ -121,6 +121,12 @@ def test_a_burst_worker_waits_out_a_dead_workers_lease_and_runs_its_job(make_ser
     os.killpg(a.pid, signal.SIGKILL)           # the worker and its child, no goodbye
     a.wait()
     assert service.get(f"/v1/jobs/{jid}").json()["state"] == "running"
+    # the service sees the lease lapsing once the heartbeats have stopped a while
+    # (3 heartbeat periods); a burst worker started before then rightly finds nothing
+    from engine import ENGINE_IDENTITY
+    wait_for(lambda: service.post("/v1/worker/claim", {"worker": "probe", "engine":
+                                                       ENGINE_IDENTITY}).json()["lapsing"] == 1,
+             30, "the dead worker's lease never showed as lapsing")
     b = service.start_worker(concurrency=1, burst=True)
     assert b.wait(300) == 0
     job = service.get(f"/v1/jobs/{jid}").json()
