@@ -28,8 +28,9 @@ SCENE = ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque")
 MAT = dict(kn=3e8, kt=1e8, density=2.7e6, damping=5.0)
 
 
-def digest(scene, material):
-    """SHA-256 of the scene's arrays, its active contact table, wall loads and energy."""
+def digest(scene, material, rolling=False):
+    """SHA-256 of the scene's arrays, its active contact table, wall loads and energy
+    (and, if `rolling`, the rolling moments)."""
     h = hashlib.sha256()
     for name in SCENE:
         h.update(np.ascontiguousarray(getattr(scene, name), np.float64).tobytes())
@@ -43,6 +44,9 @@ def digest(scene, material):
     h.update(st.wall_fn.tobytes())
     h.update(st.wall_nc.astype(np.int64).tobytes())
     h.update(st.energy.tobytes())
+    if rolling:
+        h.update(st.pair_mr[:n].tobytes())
+        h.update(np.ascontiguousarray(st.wall_mr).tobytes())
     c = engine.contacts(scene, material)
     for k in ("i", "j", "fn", "ft", "nx", "ny"):
         h.update(np.asarray(c[k]).tobytes())
@@ -84,6 +88,19 @@ def dense(threads=None):
     s.vx += 0.05 * np.sin(s.y * 300.0)
     _advance(s, mat, 3000, threads, servo=engine.Servo(1.2e6), track_energy=True)
     return digest(s, mat)
+
+
+def rolling(threads=None):
+    """The dense packing of dense() with rolling resistance (μr = 0.2), its disks set
+    spinning, held by the servo; forced rebuilds carry the rolling moments over. Its
+    digest was recorded by the one-thread engine before the parallel step had rolling
+    resistance."""
+    mat = engine.Material(friction=0.5, rolling_friction=0.2, **MAT)
+    s = packing(1500, 0.25, 7, 1.2e6, 0.2)
+    s.omega[:] = 50.0 * np.sin(np.arange(s.n))
+    _advance(s, mat, 2000, threads, servo=engine.Servo(1.2e6), track_energy=True,
+             rebuild_every=250)
+    return digest(s, mat, rolling=True)
 
 
 def free_fall(threads=None):
@@ -160,7 +177,7 @@ def breakage(threads=None):
 
 
 RUNS = {"core": core, "dense": dense, "free_fall": free_fall, "overflow": overflow,
-        "breakage": breakage}
+        "breakage": breakage, "rolling": rolling}
 
 
 def compute(threads=None, names=None):

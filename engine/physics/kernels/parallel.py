@@ -20,11 +20,12 @@ from .stepper import E_DAMPING, E_FRICTION, E_WALL_WORK, N_WALL, rebuild, servo_
 
 @pjit
 def rows_parallel(n_ranges, bounds, hlims, counts, x, y, vx, vy, w, r, row_start, pair_j,
-                  pair_ft, kn, kt, mu, dt, fx, fy, tq, pair_fx, pair_fy, row_def, slide):
+                  pair_ft, pair_mr, kn, kt, mu, dt, fx, fy, tq, pair_fx, pair_fy, row_def,
+                  slide):
     """disk_disk_rows over each range of rows [bounds[c], bounds[c + 1]) at once."""
     for c in prange(n_ranges):
-        counts[c] = disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt,
-                                   mu, dt, fx, fy, tq, bounds[c], bounds[c + 1], hlims[c],
+        counts[c] = disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr,
+                                   kn, kt, mu, dt, fx, fy, tq, bounds[c], bounds[c + 1], hlims[c],
                                    pair_fx, pair_fy, row_def, slide)
 
 
@@ -56,7 +57,7 @@ def forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p,
     resistance (dynamics.advance runs the one-thread step when it is on)."""
     if n_ranges > 1:
         rows_parallel(n_ranges, bounds, hlims, counts, x, y, vx, vy, w, r, row_start,
-                      pair_j, pair_ft, kn, kt, mu, dt_slip, fx, fy, tq, pair_fx, pair_fy,
+                      pair_j, pair_ft, pair_mr, kn, kt, mu, dt_slip, fx, fy, tq, pair_fx, pair_fy,
                       row_def, slide)
         for c in range(1, n_ranges):
             replay_deferred(r, row_start, pair_j, pair_ft, bounds[c], bounds[c + 1],

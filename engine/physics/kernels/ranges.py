@@ -9,7 +9,7 @@ forces.disk_disk_forces, whatever the number of ranges.
 import numpy as np
 
 from .._jit import jit
-from .contact_law import linear_contact
+from .contact_law import pair_law
 
 
 @jit
@@ -44,19 +44,18 @@ def plan_ranges(row_start, pair_j, n_ranges, bounds, hlims):
 
 
 @jit
-def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, dt,
+def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, kn, kt, mu, dt,
                    fx, fy, tq, a, b, hlim, pair_fx, pair_fy, row_def, slide):
-    """Add the pair forces of CSR rows [a, b) of the half list; update shear history.
+    """Add the pair forces of CSR rows [a, b) of the half list (contact_law.pair_law);
+    update shear history.
 
     The force on i is summed in registers over its row, the force on j added as the row
-    goes; the slip increment is the relative tangential velocity at the contact point
-    times dt (velocities of the half step that moved the positions). Every disk's force
-    is therefore the sum of its contributions in pair order: from the rows before its
-    own, then its own row's sum. Additions to disks ≤ hlim (the disks an earlier range
-    of rows also reaches, when ranges run in parallel) are kept instead — pair forces in
-    pair_fx/pair_fy, row sums in row_def — for replay_deferred() to add in that order.
-    The friction dissipation of sliding contacts [J] goes to slide[row_start[a]:], in
-    pair order; returns how many.
+    goes, as in forces.disk_disk_forces. Every disk's force is therefore the sum of its
+    contributions in pair order: from the rows before its own, then its own row's sum.
+    Additions to disks ≤ hlim (the disks an earlier range of rows also reaches, when
+    ranges run in parallel) are kept instead — pair forces in pair_fx/pair_fy, row sums
+    in row_def — for replay_deferred() to add in that order. The friction dissipation of
+    sliding contacts [J] goes to slide[row_start[a]:], in pair order; returns how many.
     """
     n_slide = 0
     s0 = row_start[a]
@@ -66,39 +65,24 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
         ri = r[i]
         vxi = vx[i]
         vyi = vy[i]
-        wri = w[i] * ri
+        wi = w[i]
+        wri = wi * ri
         fxi = 0.0
         fyi = 0.0
         tqi = 0.0
         for k in range(row_start[i], row_start[i + 1]):
             j = pair_j[k]
-            dx = x[j] - xi
-            dy = y[j] - yi
-            rs = ri + r[j]
-            d2 = dx * dx + dy * dy
-            if d2 >= rs * rs:
-                pair_ft[k] = 0.0
+            touching, fxj, fyj, rj, ft, mr, dis, dis_roll = pair_law(
+                k, j, xi, yi, ri, vxi, vyi, wi, wri, x, y, vx, vy, w, r, pair_ft, pair_mr,
+                kn, kt, mu, 0.0, dt)
+            if not touching:
                 if np.int64(j) <= hlim:  # adds nothing when replayed (x + -0.0 = x)
                     pair_fx[k] = -0.0
                     pair_fy[k] = -0.0
                 continue
-            d = np.sqrt(d2)
-            if d > 0.0:
-                inv = 1.0 / d
-                nx = dx * inv
-                ny = dy * inv
-            else:
-                nx = 1.0
-                ny = 0.0
-            rj = r[j]
-            vt = (vx[j] - vxi) * (-ny) + (vy[j] - vyi) * nx - wri - w[j] * rj
-            fn, ft, dis = linear_contact(rs - d, vt * dt, pair_ft[k], kn, kt, mu)
-            pair_ft[k] = ft
             if dis != 0.0:  # the sum of all dis ≥ 0 in pair order skips the zeros
                 slide[s0 + n_slide] = dis
                 n_slide += 1
-            fxj = fn * nx - ft * ny
-            fyj = fn * ny + ft * nx
             if np.int64(j) <= hlim:
                 pair_fx[k] = fxj
                 pair_fy[k] = fyj
