@@ -79,3 +79,35 @@ def test_a_jobs_spec_is_described_by_the_models_that_validate_it(tmp_path):
     text = json.dumps(schemas)
     for ref in set(re.findall(r'"#/components/schemas/([^"]+)"', text)):
         assert ref in schemas, ref
+
+
+def test_a_405_allows_every_method_the_document_lists_for_its_path(tmp_path):
+    # the document is the independent truth; Starlette's own 405 named only the first
+    # route of a path (`Allow: POST` on /v1/jobs, which takes GET too)
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    app = create_app(Settings(data_dir=str(tmp_path / "d")))
+    doc = app.openapi()
+    verbs = {"get", "post", "put", "patch", "delete"}
+    checked = 0
+    with TestClient(app, base_url="http://127.0.0.1") as client:
+        for path, item in doc["paths"].items():
+            listed = {m.upper() for m in item if m in verbs}
+            unlisted = sorted(verbs - {m.lower() for m in listed})
+            url = re.sub(r"\{ext\}", "mp4", re.sub(r"\{[a-z_]+\}", "x1", path))
+            r = client.request(unlisted[0].upper(), url)
+            assert r.status_code == 405, (path, unlisted[0], r.status_code)
+            allow = {m.strip() for m in r.headers["allow"].split(",")}
+            assert listed <= allow <= listed | {"HEAD"}, (path, listed, allow)
+            checked += 1
+    assert checked >= 25
+    assert {m.strip() for m in _allow(app, "DELETE", "/v1/jobs")} == {"GET", "POST"}
+
+
+def _allow(app, method, url):
+    from fastapi.testclient import TestClient
+    with TestClient(app, base_url="http://127.0.0.1") as client:
+        return client.request(method, url).headers["allow"].split(",")

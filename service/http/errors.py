@@ -1,4 +1,5 @@
-"""Exception handlers: one 422 shape that never echoes the input, and 507 on a full disk.
+"""Exception handlers: one 422 shape that never echoes the input, 507 on a full disk, and
+a 405 whose `Allow` lists every method the path takes.
 
 A 422 is `detail: [{loc, msg, type}]` — FastAPI's shape without `input` and `ctx`, so a
 NaN or a megabyte string in the request cannot break or bloat the answer. A write that
@@ -9,9 +10,12 @@ for /healthz; any other database or OS error stays a 500.
 import errno
 import time
 
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DBAPIError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 PG_DISK_FULL = "53100"
@@ -47,8 +51,27 @@ def is_disk_full(exc) -> bool:
     return False
 
 
+METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS")
+
+
+def allowed_methods(app, scope):
+    """Every method some route takes on this path (Starlette's own 405 names only the
+    first matching route's: `POST` on /v1/jobs, which takes GET too)."""
+    return [m for m in METHODS
+            if any(route.matches({**scope, "method": m})[0] == Match.FULL
+                   for route in app.router.routes)]
+
+
 def install(app):
     app.state.disk_full_at = None
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request, exc):
+        if exc.status_code == 405:
+            allowed = allowed_methods(app, request.scope)
+            if allowed:
+                exc.headers = {**(exc.headers or {}), "Allow": ", ".join(allowed)}
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(RequestValidationError)
     async def unprocessable(request, exc):
