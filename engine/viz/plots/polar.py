@@ -72,56 +72,54 @@ def _fabric(results, label):
     return fig
 
 
+def _force_panel(fig, position, theta_deg, values, fit, symbol, fit_txt, caption, color):
+    """One rose of bin-mean forces [kN] with its fit curve over `fine` (or None); the
+    panel's radial extent (the larger of the bins and the fit), or 0 if nothing is
+    finite."""
+    ax = _polar_axes(fig, 2, 2, position)
+    _rose(ax, theta_deg, values, color)
+    top = 0.0
+    if fit is not None:
+        ax.plot(FINE, fit, "-", color="k", lw=1.2)
+        top = float(np.max(fit))
+    ax.set_title(f"{symbol} [kN], {caption}\n{fit_txt}", fontsize=8, pad=10)
+    ax.set_xlabel("θ [°]", fontsize=7, labelpad=1)
+    if np.isfinite(values).any():
+        top = max(top, float(np.nanmax(values)))
+    return ax, top
+
+
+FINE = np.linspace(0.0, 2.0 * np.pi, 361)
+
+
 def _forces(results, label):
     fig = _figure("forces")
     letters = _letters(results)
     sv = float(label[:-3])
-    fine = np.linspace(0.0, 2.0 * np.pi, 361)
-    lims = {}  # radial limit [kN] per panel (each panel on its own scale)
-    axes = {}
+    panels = []   # (axes, radial extent [kN]): each panel on its own scale
     for row, when in enumerate(("before", "after")):
         state = f"{label}_{when}"
         an = results.analysis[state]
         fab = an["fabric"]
         a, b, c = (float(an.get(k, np.nan)) / 1e3 for k in ("a", "b", "c"))
         color = "tab:blue" if when == "before" else "tab:orange"
-        letter = letters.get(state, "")
+        caption = f"{when} ({letters.get(state, '')})"
         # normal force + eq. (5) ellipse
-        ax = _polar_axes(fig, 2, 2, 2 * row + 1)
         fn = np.asarray(fab["mean_fn"], float) / 1e3
-        _rose(ax, fab["theta_deg"], fn, color)
-        if _finite(a, b):
-            fit = np.sqrt(a * a * np.cos(fine) ** 2 + b * b * np.sin(fine) ** 2)
-            ax.plot(fine, fit, "-", color="k", lw=1.2)
-            lims[(row, "fn")] = max(lims.get((row, "fn"), 0.0), float(np.max(fit)))
-            fit_txt = f"a = {a:.2f}, b = {b:.2f} kN"
-        else:
-            fit_txt = "no fit"
-        ax.set_title(f"$\\bar F_n$ [kN], {when} ({letter})\n{fit_txt}", fontsize=8,
-                     pad=10)
-        ax.set_xlabel("θ [°]", fontsize=7, labelpad=1)
-        if np.isfinite(fn).any():
-            lims[(row, "fn")] = max(lims.get((row, "fn"), 0.0), float(np.nanmax(fn)))
-        axes[(row, "fn")] = ax
+        ellipse = (np.sqrt(a * a * np.cos(FINE) ** 2 + b * b * np.sin(FINE) ** 2)
+                   if _finite(a, b) else None)
+        panels.append(_force_panel(
+            fig, 2 * row + 1, fab["theta_deg"], fn, ellipse, "$\\bar F_n$",
+            f"a = {a:.2f}, b = {b:.2f} kN" if ellipse is not None else "no fit",
+            caption, color))
         # tangential force magnitude + eq. (6) rose
-        ax = _polar_axes(fig, 2, 2, 2 * row + 2)
         ft = np.abs(np.asarray(fab["mean_ft"], float)) / 1e3
-        _rose(ax, fab["theta_deg"], ft, color)
-        if _finite(c):
-            fit = np.abs(c * np.sin(2.0 * fine))
-            ax.plot(fine, fit, "-", color="k", lw=1.2)
-            lims[(row, "ft")] = max(lims.get((row, "ft"), 0.0), float(np.max(fit)))
-            fit_txt = f"c = {c:.3f} kN"
-        else:
-            fit_txt = "no fit"
-        ax.set_title(f"$|\\bar F_t|$ [kN], {when} ({letter})\n{fit_txt}", fontsize=8,
-                     pad=10)
-        ax.set_xlabel("θ [°]", fontsize=7, labelpad=1)
-        if np.isfinite(ft).any():
-            lims[(row, "ft")] = max(lims.get((row, "ft"), 0.0), float(np.nanmax(ft)))
-        axes[(row, "ft")] = ax
-    for (row, q), ax in axes.items():
-        top = lims.get((row, q), 0.0) * 1.08
+        rose = np.abs(c * np.sin(2.0 * FINE)) if _finite(c) else None
+        panels.append(_force_panel(
+            fig, 2 * row + 2, fab["theta_deg"], ft, rose, "$|\\bar F_t|$",
+            f"c = {c:.3f} kN" if rose is not None else "no fit", caption, color))
+    for ax, top in panels:
+        top *= 1.08
         ax.set_ylim(0.0, top if top > 0 else 1.0)
     fig.legend(handles=[Line2D([], [], color="0.5", lw=6, alpha=0.55),
                         Line2D([], [], color="k", lw=1.2)],
