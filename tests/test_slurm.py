@@ -45,13 +45,18 @@ def slurm_state():
     return None
 
 
-@pytest.fixture(scope="module")
-def slurm():
+def require_slurm():
+    """Skip (fail under WETDEM_REQUIRE_SLURM=1) unless a usable cluster answers."""
     why = slurm_state()
     if why is not None:
         if os.environ.get("WETDEM_REQUIRE_SLURM") == "1":
             pytest.fail(f"WETDEM_REQUIRE_SLURM=1 but {why}")
         pytest.skip(f"{why} (scripts/slurm-single-node.sh starts one, as root)")
+
+
+@pytest.fixture(scope="module")
+def slurm():
+    require_slurm()
     yield
     subprocess.run(["scancel", f"--name={NAME}"], capture_output=True)
 

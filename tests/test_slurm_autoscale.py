@@ -19,7 +19,7 @@ from engine.identity import ENGINE_IDENTITY
 from service.cli.autoscale_plan import decide
 from service.cli.slurm_script import autoscale_comment, autoscale_tag
 from service_harness import ROOT, Service, tiny_spec
-from test_slurm import API_TOKEN, SHELL_SECRETS, TOKEN, slurm_state
+from test_slurm import API_TOKEN, SHELL_SECRETS, TOKEN, require_slurm
 
 NAME = f"wetdem-as-{os.getpid()}"    # this session's tasks only
 ACTIVE = ("PENDING", "RUNNING", "CONFIGURING", "COMPLETING")
@@ -96,11 +96,7 @@ def test_the_tag_in_the_comment_round_trips_and_names_nothing_else():
 
 @pytest.fixture(scope="module")
 def slurm():
-    why = slurm_state()
-    if why is not None:
-        if os.environ.get("WETDEM_REQUIRE_SLURM") == "1":
-            pytest.fail(f"WETDEM_REQUIRE_SLURM=1 but {why}")
-        pytest.skip(f"{why} (scripts/slurm-single-node.sh starts one, as root)")
+    require_slurm()
     yield
     subprocess.run(["scancel", f"--name={NAME}"], capture_output=True)
 
