@@ -119,8 +119,9 @@ def _known(json_dir):
     return out
 
 
-def run(sweep_files, json_dir, data_dir, workers=2, poll=30.0):
-    """Bring every sweep's JSON up to date, running only the jobs no JSON holds yet.
+def run(sweep_files, json_dir, data_dir, workers=2, poll=30.0, only=None):
+    """Bring every sweep's JSON up to date, running only the jobs no JSON holds yet
+    (and, with `only` = "lubrication" or "breakage", only that experiment's).
     Sweeps are submitted at once, the first file's jobs first (priority), breakage jobs
     before lubrication jobs within a file (the longest first)."""
     json_dir, data_dir = Path(json_dir), Path(data_dir)
@@ -140,6 +141,8 @@ def run(sweep_files, json_dir, data_dir, workers=2, poll=30.0):
             rec = have.get(digest) or known.get(digest)
             if rec is not None:
                 doc["jobs"].append({**rec, "params": params})
+            elif only is not None and spec["protocol"]["wetting"]["kind"] != only:
+                continue
             else:
                 todo.append((path, body, params, spec, digest,
                              (len(sweep_files) - k) * 10 +

@@ -38,9 +38,14 @@ DATA_DIR = Path("/work/campaign-data/convergence")
 
 
 def _get(tree, path):
+    """The value at a dotted path of a spec; a field left out of the canonical JSON at
+    its default (engine.io.spec.OPTIONAL_DEFAULTS, e.g. the servo's) reads as that."""
+    from engine.io.spec import OPTIONAL_DEFAULTS
+
+    node = tree
     for k in path.split("."):
-        tree = tree.get(k) if isinstance(tree, dict) else None
-    return tree
+        node = node.get(k) if isinstance(node, dict) else None
+    return OPTIONAL_DEFAULTS.get(tuple(path.split(".")), None) if node is None else node
 
 
 def _harmonic_quantities(states, label):
@@ -69,6 +74,10 @@ def seed_values(rec):
             q[f"k0_lw_{when}"] = (states.get(f"{label}_{when}") or {}).get("k0_lw")
             for k, v in _harmonic_quantities(states, f"{label}_{when}").items():
                 q[f"{k}_{when}"] = v
+        w = next((w for w in s["wetting"] if round(w["sigma_v_mpa"], 6) == sig), {})
+        if w.get("e_relaxed") is not None:  # protocol.equilibrium.relax_steps
+            q["de_relaxed"] = w["e_relaxed"] - w["e_after"]
+            q["dk0_relaxed"] = w["k0_relaxed"] - w["k0_after"]
         for k in ("a2", "a4", "a2v", "a4c", "k0_lw"):
             b, a = q.get(f"{k}_before"), q.get(f"{k}_after")
             q[f"d{k}"] = a - b if a is not None and b is not None else None
@@ -234,6 +243,36 @@ def _costs(doc):
     return out
 
 
+def relaxation_rows(doc):
+    """[(key, margin, stats.equivalence dict)]: per quantity of the study's margins, the
+    per-seed change (relaxed − equilibrium state, the same job) against ±margin."""
+    out = []
+    for key, margin in doc["study"]["margins"].items():
+        kind = key.split(".")[0]
+        vals = []
+        for rec in doc["jobs"]:
+            if rec.get("state") == "succeeded" and \
+                    rec["spec"]["protocol"]["wetting"]["kind"] == kind:
+                v = quantity(seed_values(rec), key)
+                if v is not None and math.isfinite(v):
+                    vals.append(v)
+        out.append((key, margin, stats.equivalence(vals, margin)))
+    return out
+
+
+def relaxation_report(doc):
+    steps = doc["study"]["settings"][-1]
+    lines = [f"### relaxation: {steps:,} steps past equilibrium", "",
+             "| quantity | margin | relaxed − equilibrium, mean [90 % CI] (n) | verdict |",
+             "| --- | --- | --- | --- |"]
+    for key, margin, e in relaxation_rows(doc):
+        v = {stats.EQUIVALENT: "converged (the state stays)",
+             stats.DIFFERENT: "not converged (the state drifts)"}.get(
+            e["verdict"], f"inconclusive at n = {e['n']}")
+        lines.append(f"| {key} | {margin:g} | {_effect(e, margin)} ({e['n']}) | {v} |")
+    return "\n".join(lines)
+
+
 def trend_rows(study, groups):
     """Post hoc (not part of the declared test): per quantity, each seed's least-squares
     slope of the value against log10 of the setting over every setting it ran at, and
@@ -326,17 +365,24 @@ def main():
     ap.add_argument("--json-dir", default=str(ROOT / "bench" / "campaigns"))
     ap.add_argument("--data-dir", default=str(DATA_DIR))
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--only", choices=("lubrication", "breakage"), default=None,
+                    help="run only this experiment's jobs (the tables show every record)")
     ap.add_argument("--from-json", action="store_true",
                     help="print the tables from the campaign JSON files; run nothing")
     args = ap.parse_args()
     files = [Path(f).resolve() for f in args.files] if args.files else FILES
     if not args.from_json:
         os.environ.setdefault("WETDEM_WORKER_NICE", "19")
-        campaign.run(files, args.json_dir, args.data_dir, workers=args.workers)
+        campaign.run(files, args.json_dir, args.data_dir, workers=args.workers,
+                     only=args.only)
     for f in files:
         doc = campaign.load(Path(args.json_dir) / f"{f.stem}.json")
         if not doc.get("study"):
             print(f"{f.stem}: no campaign JSON yet\n")
+            continue
+        if doc["study"].get("kind") == "relaxation":
+            print(relaxation_report(doc))
+            print()
             continue
         print(report(doc, f.stem.removeprefix("convergence_")))
         print()
