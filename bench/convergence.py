@@ -38,10 +38,9 @@ DATA_DIR = Path("/work/campaign-data/convergence")
 
 
 def _get(tree, path):
-    """The value at a dotted path of a spec; a field left out of the canonical JSON at
-    its default (engine.io.spec.OPTIONAL_DEFAULTS, e.g. the servo's) reads as that."""
+    """The value at a dotted path of a spec (a field left out at its default,
+    engine.io.spec.OPTIONAL_DEFAULTS, reads as that)."""
     from engine.io.spec import OPTIONAL_DEFAULTS
-
     node = tree
     for k in path.split("."):
         node = node.get(k) if isinstance(node, dict) else None
@@ -251,11 +250,9 @@ def relaxation_rows(doc):
         kind = key.split(".")[0]
         vals = []
         for rec in doc["jobs"]:
-            if rec.get("state") == "succeeded" and \
-                    rec["spec"]["protocol"]["wetting"]["kind"] == kind:
-                v = quantity(seed_values(rec), key)
-                if v is not None and math.isfinite(v):
-                    vals.append(v)
+            v = quantity(seed_values(rec), key) if rec.get("state") == "succeeded" and \
+                rec["spec"]["protocol"]["wetting"]["kind"] == kind else None
+            vals += [v] if v is not None and math.isfinite(v) else []
         out.append((key, margin, stats.equivalence(vals, margin)))
     return out
 
@@ -266,9 +263,8 @@ def relaxation_report(doc):
              "| quantity | margin | relaxed − equilibrium, mean [90 % CI] (n) | verdict |",
              "| --- | --- | --- | --- |"]
     for key, margin, e in relaxation_rows(doc):
-        v = {stats.EQUIVALENT: "converged (the state stays)",
-             stats.DIFFERENT: "not converged (the state drifts)"}.get(
-            e["verdict"], f"inconclusive at n = {e['n']}")
+        v = {stats.EQUIVALENT: "converged (the state stays)", stats.DIFFERENT:
+             "not converged (it drifts)"}.get(e["verdict"], f"inconclusive at n = {e['n']}")
         lines.append(f"| {key} | {margin:g} | {_effect(e, margin)} ({e['n']}) | {v} |")
     return "\n".join(lines)
 

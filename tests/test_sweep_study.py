@@ -127,7 +127,8 @@ def test_the_cli_submits_a_toml_sweep_with_its_study(svc, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["convergence_damping", "convergence_density",
-                                  "convergence_tolerance"])
+                                  "convergence_tolerance", "convergence_loading",
+                                  "convergence_relaxation"])
 def test_the_convergence_sweeps_study_tables_validate(name):
     study = tomllib.loads((ROOT / "examples" / f"{name}.toml").read_text())["study"]
     got = StudyIn.model_validate(study).stored()
