@@ -119,9 +119,10 @@ def _known(json_dir):
     return out
 
 
-def run(sweep_files, json_dir, data_dir, workers=2, poll=30.0, only=None):
+def run(sweep_files, json_dir, data_dir, workers=2, poll=30.0, only=None, where=None):
     """Bring every sweep's JSON up to date, running only the jobs no JSON holds yet
-    (and, with `only` = "lubrication" or "breakage", only that experiment's).
+    (and, with `only` = "lubrication" or "breakage", only that experiment's; with
+    `where` = a predicate of the spec dict, only the jobs it accepts).
     Sweeps are submitted at once, the first file's jobs first (priority), breakage jobs
     before lubrication jobs within a file (the longest first)."""
     json_dir, data_dir = Path(json_dir), Path(data_dir)
@@ -142,6 +143,8 @@ def run(sweep_files, json_dir, data_dir, workers=2, poll=30.0, only=None):
             if rec is not None:
                 doc["jobs"].append({**rec, "params": params})
             elif only is not None and spec["protocol"]["wetting"]["kind"] != only:
+                continue
+            elif where is not None and not where(spec):
                 continue
             else:
                 todo.append((path, body, params, spec, digest,

@@ -38,8 +38,7 @@ DATA_DIR = Path("/work/campaign-data/convergence")
 
 
 def _get(tree, path):
-    """The value at a dotted path of a spec (a field left out at its default,
-    engine.io.spec.OPTIONAL_DEFAULTS, reads as that)."""
+    """A spec's value at a dotted path (left out at its default: that default)."""
     from engine.io.spec import OPTIONAL_DEFAULTS
     node = tree
     for k in path.split("."):
@@ -259,9 +258,8 @@ def relaxation_rows(doc):
 
 def relaxation_report(doc):
     steps = doc["study"]["settings"][-1]
-    lines = [f"### relaxation: {steps:,} steps past equilibrium", "",
-             "| quantity | margin | relaxed − equilibrium, mean [90 % CI] (n) | verdict |",
-             "| --- | --- | --- | --- |"]
+    lines = [f"### relaxation: {steps:,} steps past equilibrium", "", "| quantity | margin "
+             "| relaxed − equilibrium, mean [90 % CI] (n) | verdict |", "|---|---|---|---|"]
     for key, margin, e in relaxation_rows(doc):
         v = {stats.EQUIVALENT: "converged (the state stays)", stats.DIFFERENT:
              "not converged (it drifts)"}.get(e["verdict"], f"inconclusive at n = {e['n']}")
@@ -363,14 +361,18 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", choices=("lubrication", "breakage"), default=None,
                     help="run only this experiment's jobs (the tables show every record)")
+    ap.add_argument("--only-setting", type=float, help="only the jobs at this setting")
     ap.add_argument("--from-json", action="store_true",
                     help="print the tables from the campaign JSON files; run nothing")
     args = ap.parse_args()
     files = [Path(f).resolve() for f in args.files] if args.files else FILES
     if not args.from_json:
         os.environ.setdefault("WETDEM_WORKER_NICE", "19")
+        param = campaign.expand_file(files[0])[1]["parameter"]
+        where = None if args.only_setting is None else lambda sp: _get(sp, param) == \
+            args.only_setting
         campaign.run(files, args.json_dir, args.data_dir, workers=args.workers,
-                     only=args.only)
+                     only=args.only, where=where)
     for f in files:
         doc = campaign.load(Path(args.json_dir) / f"{f.stem}.json")
         if not doc.get("study"):
