@@ -85,12 +85,12 @@ def get_sweep_or_404(conn, sweep_id):
 
 
 def result_file(settings, path):
-    """A job's results file: recorded relative to the service's data directory (where
-    the worker routes store it), or absolute (older rows)."""
-    from pathlib import Path
+    """A job's results file on this machine: recorded relative to the service's data
+    directory (the storage key, service/storage/), or absolute (older rows); with object
+    storage, a local copy fetched once and checked against the object's SHA-256."""
+    from .storage import of
 
-    p = Path(path)
-    return str(p if p.is_absolute() else (settings.data_dir / p).resolve())
+    return of(settings).local_file(path)
 
 
 class BytesLRU:

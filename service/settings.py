@@ -36,6 +36,20 @@ class Settings(BaseSettings):
                            description="holds the SQLite database, results and checkpoints")
     database_url: str | None = Field(None, description="any SQLAlchemy URL; default SQLite "
                                                         "in the data directory")
+    storage_url: str | None = Field(None, description="s3://bucket[/prefix]: results and "
+                                    "checkpoints in S3-compatible object storage (endpoint "
+                                    "and credentials from the AWS_* variables); default the "
+                                    "data directory")
+
+    @field_validator("storage_url")
+    @classmethod
+    def _storage_url(cls, v):
+        if not v:
+            return None
+        if v is not None and not re.match(r"^s3://[a-z0-9][a-z0-9.-]{1,61}[a-z0-9](/.*)?$", v):
+            raise ValueError("WETDEM_STORAGE_URL: s3://bucket[/prefix] (a bucket name of "
+                             "3 to 63 lowercase letters, digits, dots and hyphens)")
+        return v
     host: str = "127.0.0.1"
     port: int = 8000
     workers: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=1,

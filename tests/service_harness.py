@@ -134,9 +134,11 @@ class Service:
 
     def worker_env(self, k, env=None):
         """What a remote worker has: the service's URL and worker token (if the service
-        has one), its own data directory; no database URL."""
+        has one), its own data directory; no database URL, no storage URL or AWS_*
+        credential."""
         out = {key: v for key, v in self.env.items()
-               if key not in ("WETDEM_DATABASE_URL", "WETDEM_API_TOKEN")}
+               if key not in ("WETDEM_DATABASE_URL", "WETDEM_API_TOKEN",
+                              "WETDEM_STORAGE_URL") and not key.startswith("AWS_")}
         out.update(WETDEM_URL=self.url, WETDEM_DATA_DIR=str(self.worker_dir(k)))
         out.update(env or {})
         return out

@@ -7,7 +7,10 @@ again cannot help) or `ServiceDown` (no answer, a 5xx, any other refusal: log it
 try again later). A 429 (too many uploads at once) is waited out as its Retry-After
 says, for up to `busy_wait_s` in all, then raised as `Busy` (a ServiceDown that says
 when to send again). Files are streamed from and to disk with their SHA-256; a
-downloaded checkpoint passes the HDF5 gate (engine.io.h5gate) before it is used.
+downloaded checkpoint passes the HDF5 gate (engine.io.h5gate) before it is used. When
+the service keeps files in object storage, uploads and downloads go there by the
+presigned POSTs and GETs it grants (service/client/objects.py); the service reads and
+checks an upload before it records it.
 """
 
 import hashlib
@@ -19,10 +22,13 @@ from pathlib import Path
 
 import httpx
 
+from .objects import post_file, stream_get
+
 LEASE_HEADER = "x-wetdem-lease"
 SHA_HEADER = "x-wetdem-sha256"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 JOB_HEADER = "x-wetdem-job"
+OBJECT_HEADER = "x-wetdem-object"
 TIMEOUT = httpx.Timeout(30.0, connect=5.0)
 CLAIM_WAIT_S = 10.0   # a long-running worker's long-poll (the service may cap it lower)
 BLOCK = 1 << 20
@@ -101,6 +107,15 @@ def _gate(tmp, dest, max_dataset_bytes, max_total_bytes):
                                f"({exc}); set aside as {aside}") from None
 
 
+def _save(resp, tmp):
+    h = hashlib.sha256()
+    with open(tmp, "wb") as f:
+        for block in resp.iter_bytes(BLOCK):
+            f.write(block)
+            h.update(block)
+    return h
+
+
 def _blocks(f, head=b""):
     if head:
         yield head
@@ -119,6 +134,7 @@ class WorkerClient:
         self.worker, self.engine = worker, engine
         self.busy_wait_s = busy_wait_s
         self.claim_key = None    # the key of a claim not answered yet: sent again
+        self.streams = False     # the service said: stream uploads to it (no grants)
         self.http = httpx.Client(base_url=url.rstrip("/"), headers=headers,
                                  timeout=timeout, transport=transport)
 
@@ -194,12 +210,44 @@ class WorkerClient:
                 "events": [{"event": e, "detail": d} for e, d in events]}
         return self._json("POST", f"/v1/worker/jobs/{job_id}/heartbeat", token, json=body)
 
+    def _object(self, job_id, token, what, f, digest, size):
+        """The grant's object name once `f` is uploaded by a presigned POST, or None when
+        the service takes uploads streamed to it (remembered)."""
+        if self.streams:
+            return None
+        try:
+            grant = self._json("POST", f"/v1/worker/jobs/{job_id}/upload-url", token,
+                               json={"what": what, "sha256": digest, "bytes": size})
+        except LeaseLost as exc:
+            if str(exc) != "Not Found":     # a service without the route: it streams
+                raise
+            grant = {"method": "stream"}
+        if grant.get("method") != "post":
+            self.streams = True
+            return None
+        try:
+            bad = post_file(grant, _rewound(f), f"{what}-{job_id}")
+        except httpx.TransportError as exc:
+            raise ServiceDown(f"object storage: {type(exc).__name__}: {exc}") from None
+        if bad is not None and bad[0] == 400:     # the policy (too large, say)
+            raise Refused(f"object storage refused the {what} upload: HTTP 400: "
+                          f"{bad[1]}", 400)
+        if bad is not None:     # an expired grant, storage down: again later
+            raise ServiceDown(f"object storage: HTTP {bad[0]}: {bad[1]}")
+        return grant["object"]
+
     def put_checkpoint(self, job_id, token, path):
         """Upload the checkpoint file as it is now (the engine replaces it by rename, so
         the open file stays whole). Returns its SHA-256."""
         with open(path, "rb") as f:
             digest = sha256_of(f)
             size = os.fstat(f.fileno()).st_size
+            obj = self._object(job_id, token, "checkpoint", f, digest, size)
+            if obj is not None:
+                self._send("PUT", f"/v1/worker/jobs/{job_id}/checkpoint", token,
+                           headers={SHA_HEADER: digest, OBJECT_HEADER: obj},
+                           content=b"")
+                return digest
             self._send("PUT", f"/v1/worker/jobs/{job_id}/checkpoint", token,
                        headers={SHA_HEADER: digest, "content-length": str(size),
                                 "content-type": "application/octet-stream"},
@@ -224,11 +272,14 @@ class WorkerClient:
                     resp.read()
                     self._check(resp, True)
                 want = resp.headers.get(SHA_HEADER)
-                h = hashlib.sha256()
-                with open(tmp, "wb") as f:
-                    for block in resp.iter_bytes(BLOCK):
-                        f.write(block)
-                        h.update(block)
+                if resp.status_code == 307:    # a presigned GET of object storage
+                    with stream_get(resp.headers["location"]) as got:
+                        if got.status_code != 200:
+                            raise ServiceDown(f"object storage: HTTP {got.status_code} "
+                                              f"on the checkpoint download")
+                        h = _save(got, tmp)
+                else:
+                    h = _save(resp, tmp)
             if h.hexdigest() != want:
                 raise ServiceDown(f"the checkpoint download's SHA-256 {h.hexdigest()} is "
                                   f"not the service's {want}")
@@ -246,6 +297,14 @@ class WorkerClient:
         with open(path, "rb") as f:
             digest = sha256_of(f)
             size = os.fstat(f.fileno()).st_size
+            obj = self._object(job_id, token, "results", f, digest, size)
+            if obj is not None:
+                return self._json(
+                    "POST", f"/v1/worker/jobs/{job_id}/finish", token,
+                    headers={SHA_HEADER: digest, SUMMARY_HEADER: str(len(head)),
+                             OBJECT_HEADER: obj, "x-wetdem-worker": self.worker,
+                             "content-type": "application/octet-stream"},
+                    content=head)
             return self._json(
                 "POST", f"/v1/worker/jobs/{job_id}/finish", token,
                 headers={SHA_HEADER: digest, SUMMARY_HEADER: str(len(head)),

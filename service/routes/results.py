@@ -9,8 +9,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Query
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse
 
+from .. import storage
 from ..models import JobState
 from ..reads import ResultsReader, get_job_or_404, num, result_file
 from ..contract.summary_check import stored
@@ -172,6 +173,17 @@ def router(app, settings):
 
     @r.get("/hdf5")
     def hdf5(job_id: str):
+        """The results file; with object storage a 307 to a presigned GET of it."""
+        store = storage.of(settings)
+        if store.presigned:
+            with db_of(app).read() as conn:
+                job = get_job_or_404(conn, job_id)
+            finished(job_id)
+            if not store.exists(job["result_path"]):
+                raise HTTPException(410, f"the results file of job {job_id} is gone")
+            return RedirectResponse(store.presign_get(job["result_path"], f"{job_id}.h5"),
+                                    status_code=307,
+                                    headers={"ETag": f'"{job["result_checksum"]}"'})
         job = finished(job_id)
         if not Path(job["result_path"]).exists():
             raise HTTPException(410, f"the results file of job {job_id} is gone")

@@ -4,15 +4,14 @@ the wide summary."""
 import json
 import shutil
 import time
-from pathlib import Path
 
 from fastapi import APIRouter, Header, HTTPException, Query
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from .. import queue, reads
+from .. import queue, reads, storage
 from ..http import idempotency
 from ..sweeps import table
-from ..reads import get_sweep_or_404, result_file, sweep_out
+from ..reads import get_sweep_or_404, sweep_out
 from ..contract.schemas import SweepCreated, SweepIn, SweepOut
 from ..sweeps.budget_check import budget_of
 from ..sweeps.expansion import SweepError, body_json, expand, varied_paths
@@ -99,10 +98,7 @@ def router(app, settings):
             raise HTTPException(409, f"sweep {sweep_id} still has queued or running jobs; "
                                      f"cancel it first")
         orphans, gone = deleted
-        for p in orphans:
-            Path(result_file(settings, p)).unlink(missing_ok=True)
-        for jid in ids:
-            (settings.checkpoints_dir / f"{jid}.ckpt").unlink(missing_ok=True)
+        storage.of(settings).delete_files(orphans, ids)   # results, checkpoints, uploads
         # the figures, exports and movies drawn from files no job has any more
         for checksum in gone:
             for cache in ("plots", "exports", "movies"):

@@ -17,15 +17,12 @@ verification of stored stages in service/routes/verify.py.
 """
 
 import json
-import os
-import threading
 import time
-from collections import OrderedDict
 from pathlib import Path
 
 from fastapi import APIRouter, Header, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue
@@ -37,11 +34,13 @@ from ..http.provenance import check_checkpoint
 from ..http.uploads import (SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha,
                             file_sha256)
 from .common import db_of
+from .worker_objects import OBJECT_HEADER, Objects
+from .worker_objects import router as objects_router
+from .workers_seen import SEEN_SECONDS, WorkersSeen  # noqa: F401 - public here too
 
 LEASE_HEADER = "x-wetdem-lease"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 MAX_SUMMARY_BYTES = 64 * 1024 * 1024
-SEEN_SECONDS = 300.0   # /metrics counts the workers heard from this recently
 MAX_WAIT_S = 3600.0   # a claim's wait_s above it is a 422; above the setting, capped
 CLOSE = {"Connection": "close"}   # an answer before the body is read ends the connection
 
@@ -91,48 +90,32 @@ def lease_lost(job_id, headers=None):
                          headers=headers)
 
 
-class WorkersSeen:
-    """(worker, engine identity) → when the service last heard from it (claims and
-    heartbeats), and why it was idle; in memory, per service process, the most recent
-    MAX_TRACKED pairs (names are the workers' own: /metrics labels only the 200 most
-    recent, service/routes/metrics.py)."""
-
-    MAX_TRACKED = 10_000
-
-    def __init__(self):
-        self.last = OrderedDict()     # (worker, engine) → (time, idle), oldest first
-        self.lock = threading.Lock()
-
-    def heard(self, worker, engine, idle=None):
-        with self.lock:
-            self.last[(worker, engine)] = (time.time(), idle)
-            self.last.move_to_end((worker, engine))
-            while len(self.last) > self.MAX_TRACKED:
-                self.last.popitem(last=False)
-
-    def recent(self, now=None):
-        """[(worker, engine, age s, idle)] heard from in the last SEEN_SECONDS, most
-        recent first."""
-        now = time.time() if now is None else now
-        with self.lock:
-            items = list(self.last.items())
-        out = []
-        for (w, e), (t, idle) in reversed(items):
-            if now - t > SEEN_SECONDS:
-                break
-            out.append((w, e, now - t, idle))
-        return out
-
-
 def router(app, settings):
     r = APIRouter(prefix="/v1/worker", tags=["worker"])
     app.state.workers = WorkersSeen()
-    data_dir = settings.data_dir
+    objects = Objects(settings)     # where files go: the data directory or object storage
     timing = {"lease_seconds": settings.lease_seconds,
               "heartbeat_seconds": settings.heartbeat_seconds}
 
+    def checkpoint_key(job_id):
+        return f"checkpoints/{job_id}.ckpt"
+
     def checkpoint_file(job_id):
-        return settings.checkpoints_dir / f"{job_id}.ckpt"
+        return objects.store.local_path(checkpoint_key(job_id))
+
+    def stored_checkpoint(job_id):
+        """{"sha256", "bytes"} of the job's stored checkpoint (with "url", a presigned GET,
+        in object storage), or None."""
+        if objects.presigned:
+            got = objects.store.head(checkpoint_key(job_id))
+            if got is None or not got[1]:
+                return None
+            return {"sha256": got[1], "bytes": got[0],
+                    "url": objects.store.presign_get(checkpoint_key(job_id))}
+        ckpt = checkpoint_file(job_id)
+        if not ckpt.exists():
+            return None
+        return {"sha256": file_sha256(ckpt), "bytes": ckpt.stat().st_size}
 
     def write(fn):
         with db_of(app).write() as conn:
@@ -191,15 +174,11 @@ def router(app, settings):
                 return None
             job["force"] = queue.job_force(conn, job["id"])   # bypasses the stage cache
             job["waiting"] = queue.claimable(conn)              # others wait: no branches
-            ckpt = checkpoint_file(job["id"])
-            if ckpt.exists():
-                job["checkpoint"] = {"sha256": file_sha256(ckpt),
-                                     "bytes": ckpt.stat().st_size}
-                if not job.get("again"):
-                    queue.record_event(conn, job["id"], job["lease_token"], body.worker,
-                                       "resuming", job["checkpoint"])
-            else:
-                job["checkpoint"] = None
+            job["checkpoint"] = stored_checkpoint(job["id"])
+            if job["checkpoint"] and not job.get("again"):
+                queue.record_event(conn, job["id"], job["lease_token"], body.worker,
+                                   "resuming", {k: job["checkpoint"][k]
+                                                for k in ("sha256", "bytes")})
             return job
 
         return write(tx)
@@ -280,30 +259,49 @@ def router(app, settings):
     @r.put("/jobs/{job_id}/checkpoint", status_code=204)
     async def put_checkpoint(job_id: str, request: Request,
                              lease: str = Header(..., alias=LEASE_HEADER),
-                             sha256: str = Header(..., alias=SHA_HEADER)):
+                             sha256: str = Header(..., alias=SHA_HEADER),
+                             obj: str | None = Header(None, alias=OBJECT_HEADER)):
         """The job's checkpoint, replacing the last one; kept while the lease holds and
-        if the HDF5 gate passes it (422 naming the problem otherwise)."""
+        if the HDF5 gate passes it (422 naming the problem otherwise). With
+        X-Wetdem-Object (the grant of upload-url): no body, the uploaded object is read
+        and checked instead."""
         check_sha(sha256)
         with slots.hold(request):
             await run_in_threadpool(before_body, job_id, lease)
             dest = checkpoint_file(job_id)
-            tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256)
+            key = None if obj is None else objects.key_of(job_id, "checkpoint", obj)
+            try:
+                if key is None:
+                    tmp = await Upload(request, settings.max_upload_bytes).save(dest, sha256)
+                else:
+                    tmp = await objects.arrived(key, "checkpoint", sha256, dest)
 
-            def tx(conn):
-                if not queue.holds_lease(conn, job_id, lease):
-                    return False
-                check_checkpoint(tmp, job_id,
-                                 queue.get_job(conn, job_id)["spec_hash"])   # 422
-                os.replace(tmp, dest)      # under the job row's lock: no claim races it
-                return True
+                def tx(conn):
+                    if not queue.holds_lease(conn, job_id, lease):
+                        return False
+                    check_checkpoint(tmp, job_id,
+                                     queue.get_job(conn, job_id)["spec_hash"])   # 422
+                    # under the job row's lock: no claim races it
+                    objects.place(tmp, checkpoint_key(job_id), sha256, key)
+                    return True
 
-            await gated(tmp, "checkpoint")
-            await commit_upload(job_id, tmp, tx)
+                await gated(tmp, "checkpoint")
+                await commit_upload(job_id, tmp, tx)
+            finally:
+                await objects.drop(key)
 
     @r.get("/jobs/{job_id}/checkpoint")
     def get_checkpoint(job_id: str, lease: str = Header(..., alias=LEASE_HEADER)):
+        """The checkpoint's bytes (its SHA-256 in X-Wetdem-Sha256); in object storage a
+        307 to a presigned GET, with the same header."""
         if not write(lambda conn: queue.holds_lease(conn, job_id, lease)):
             raise lease_lost(job_id)
+        if objects.presigned:
+            got = stored_checkpoint(job_id)
+            if got is None:
+                raise HTTPException(404, f"job {job_id} has no checkpoint")
+            return Response(status_code=307, headers={"Location": got["url"],
+                                                      SHA_HEADER: got["sha256"]})
         ckpt = checkpoint_file(job_id)
         if not ckpt.exists():
             raise HTTPException(404, f"job {job_id} has no checkpoint")
@@ -317,39 +315,52 @@ def router(app, settings):
                      summary_bytes: int = Header(..., alias=SUMMARY_HEADER, ge=2,
                                                  le=MAX_SUMMARY_BYTES),
                      worker: str = Header("worker", alias="x-wetdem-worker",
-                                          max_length=200)):
+                                          max_length=200),
+                     obj: str | None = Header(None, alias=OBJECT_HEADER)):
         """Body: the summary JSON (its length in X-Wetdem-Summary-Bytes), then the HDF5
         results file (its SHA-256 in X-Wetdem-Sha256). The summary is checked against
         its contract (service/contract/summary_check.py) before the file is read, the file
         by the HDF5 gate before it is kept: a 422 naming the field or the HDF5 object, and
         nothing stored. The job succeeds with both; the worker's child is gone (as
-        after fail and release)."""
+        after fail and release). With X-Wetdem-Object (the grant of upload-url) the body
+        is the summary alone: the uploaded object is read, its SHA-256 and the gate
+        checked, before anything is recorded (a refused object is deleted)."""
         check_sha(sha256)
         with slots.hold(request):
             await run_in_threadpool(before_body, job_id, lease)
-            upload = Upload(request, settings.max_upload_bytes)
-            summary, problems = summary_check.parse_upload(
-                await upload.head(summary_bytes), settings.max_json_depth)
-            if problems:
-                raise HTTPException(422, [{"loc": loc, "type": "value_error", "msg": msg}
-                                          for loc, msg in problems], headers=CLOSE)
-            rel = Path("results") / f"{job_id}.h5"
-            dest = data_dir / rel
-            tmp = await upload.save(dest, sha256)
+            key = None if obj is None else objects.key_of(job_id, "results", obj)
+            try:
+                upload = Upload(request, settings.max_upload_bytes)
+                summary, problems = summary_check.parse_upload(
+                    await upload.head(summary_bytes), settings.max_json_depth)
+                if problems:
+                    raise HTTPException(422, [{"loc": loc, "type": "value_error",
+                                               "msg": msg} for loc, msg in problems],
+                                        headers=CLOSE)
+                rel = Path("results") / f"{job_id}.h5"
+                dest = objects.store.local_path(rel.as_posix())
+                if key is None:
+                    tmp = await upload.save(dest, sha256)
+                else:
+                    tmp = await objects.arrived(key, "results", sha256, dest)
 
-            def tx(conn):
-                ok = queue.finish(conn, job_id, lease, worker, rel.as_posix(), sha256,
-                                  json.dumps(summary), results=result_rows(summary))
-                if ok:
-                    os.replace(tmp, dest)  # only the lease holder gets here
-                    checkpoint_file(job_id).unlink(missing_ok=True)
-                queue.child_ended(conn, job_id, lease, worker, "finished")
-                queue.settle_attached(conn, actor=worker, ended=job_id)
-                return ok
+                def tx(conn):
+                    ok = queue.finish(conn, job_id, lease, worker, rel.as_posix(), sha256,
+                                      json.dumps(summary), results=result_rows(summary))
+                    if ok:   # only the lease holder gets here
+                        objects.place(tmp, rel.as_posix(), sha256, key)
+                        objects.store.delete(checkpoint_key(job_id))
+                    queue.child_ended(conn, job_id, lease, worker, "finished")
+                    queue.settle_attached(conn, actor=worker, ended=job_id)
+                    return ok
 
-            await gated(tmp, "results")
-            await commit_upload(job_id, tmp, tx)
+                await gated(tmp, "results")
+                await commit_upload(job_id, tmp, tx)
+            finally:
+                await objects.drop(key)
         return {"state": "succeeded", "result_checksum": sha256}
+
+    app.include_router(objects_router(objects, before_body))
 
     @r.post("/jobs/{job_id}/fail")
     def fail(job_id: str, body: FailIn, lease: str = Header(..., alias=LEASE_HEADER)):
