@@ -7,12 +7,16 @@ claim latency p50/p99 with 100,000 finished + 10,000 queued jobs (--only-claims:
 alone; the tidy routes of a 10,000-job sweep are bench/sweep_results.py's). With
 --replicas, only: GET /v1/jobs/{id} p50/p99 under the simulated workers with one service
 replica, then two on one PostgreSQL database (workers and readers spread over them).
+With --uploads, only: result uploads (MB/s) and GET /v1/jobs/{id} p99 with the simulated
+workers finishing jobs, data directory vs object storage, one replica vs two
+(bench/upload_load.py).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
                                  [--sim-workers 50] [--tiny-jobs 500]
                                  [--claim-finished 100000] [--claim-queued 10000]
                                  [--claim-samples 300] [--only-claims] [--replicas]
+                                 [--uploads]
 
 For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
 (SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
@@ -109,9 +113,18 @@ def main():
     ap.add_argument("--replicas", action="store_true",
                     help="only: GET /v1/jobs/{id} with one service replica, then two, on "
                          "one PostgreSQL database, under --sim-workers simulated workers")
+    ap.add_argument("--uploads", action="store_true",
+                    help="only: result uploads (MB/s) and GET /v1/jobs/{id} p99 under "
+                         "--sim-workers simulated workers finishing jobs, data directory "
+                         "vs object storage (WETDEM_TEST_S3_ENDPOINT), one replica vs "
+                         "two (bench/upload_load.py)")
     args = ap.parse_args()
     if args.replicas:
         return replicas(args)
+    if args.uploads:
+        from upload_load import uploads
+
+        return uploads(args)
     for backend in args.backends:
         with tempfile.TemporaryDirectory() as tmp:
             if backend == "sqlite":

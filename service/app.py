@@ -113,7 +113,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         umask = settings.ensure_dirs()      # 077 while the service runs
         # the temporary files of uploads a stopped service did not finish
         remove_stale_temps([settings.results_dir, settings.checkpoints_dir,
-                            settings.stages_dir])
+                            settings.stages_dir, settings.data_dir / "objects" / "results",
+                            settings.data_dir / "objects" / "checkpoints"])
         db = Database(settings.sqlalchemy_url)
         db.upgrade()
         app.state.db = db

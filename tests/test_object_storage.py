@@ -17,6 +17,7 @@ import httpx
 import pytest
 
 import engine
+from service.client import Client
 from s3_helpers import SECRET, Bucket, endpoint
 from service_harness import tiny_spec
 from untrusted_helpers import AUTH, claimed_job, start_service
@@ -45,7 +46,7 @@ def sha(data):
     return hashlib.sha256(data).hexdigest()
 
 
-def test_a_sweep_on_two_workers_keeps_its_files_in_the_bucket(svc, bucket):
+def test_a_sweep_on_two_workers_keeps_its_files_in_the_bucket(svc, bucket, tmp_path):
     for _ in range(2):
         svc.start_worker()
     sweep = svc.post("/v1/sweeps", {"name": "s3", "base": tiny_spec(2100),
@@ -78,13 +79,21 @@ def test_a_sweep_on_two_workers_keeps_its_files_in_the_bucket(svc, bucket):
         assert r.headers["location"].startswith(f"{bucket.url}/{bucket.name}/lab/results/")
         data = httpx.get(r.headers["location"], timeout=30).content
         assert sha(data) == job["result_checksum"]
+        with Client(svc.url) as c:      # wetdem fetch's download follows the redirect
+            _, got, n = c.download(jid, tmp_path / f"{jid}.h5",
+                                   expect_sha256=job["result_checksum"])
+        assert got == job["result_checksum"] and n == len(data)
         assert svc.get(f"/jobs/{jid}").status_code == 200      # the job page
+    # stage states stored through the service are written through to the bucket
+    local = sorted(p.name for p in (svc.data_dir / "stages").iterdir()
+                   if not p.name.startswith("."))
+    assert [k.rsplit("/", 1)[1] for k in bucket.keys("lab/stages/")] == local
     summary = svc.get(f"/v1/sweeps/{sid}/summary", params={"format": "csv"})
     assert summary.status_code == 200 and len(summary.text.splitlines()) == 4
     assert bucket.keys("lab/uploads/") == []        # every upload checked and gone
     assert len(bucket.keys("lab/results/")) == 3
     assert svc.client.delete(f"/v1/sweeps/{sid}").status_code == 204
-    assert bucket.keys("lab/") == []
+    assert [k for k in bucket.keys("lab/") if not k.startswith("lab/stages/")] == []
     assert not list((svc.data_dir / "objects" / "results").glob("*.h5"))
 
 

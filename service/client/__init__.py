@@ -297,7 +297,10 @@ class Client(ScriptingMixin):
         h = hashlib.sha256()
         written = 0
         try:
-            with self.http.stream("GET", f"/v1/jobs/{job_id}/hdf5") as resp:
+            # follow_redirects: object storage answers a 307 to a presigned GET (httpx
+            # drops the Authorization header for another origin)
+            with self.http.stream("GET", f"/v1/jobs/{job_id}/hdf5",
+                                  follow_redirects=True) as resp:
                 if resp.status_code >= 400:
                     resp.read()
                     _check(resp)

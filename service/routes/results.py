@@ -44,12 +44,16 @@ def router(app, settings):
     r = APIRouter(prefix="/v1/jobs/{job_id}", tags=["results"])
     reader = app.state.results = ResultsReader(settings)
 
-    def finished(job_id):
+    def succeeded(job_id):
         with db_of(app).read() as conn:
             job = get_job_or_404(conn, job_id)
         if job["state"] != JobState.succeeded.value or not job["result_path"]:
             when = "yet" if job["state"] in ("queued", "running") else "(it did not succeed)"
             raise HTTPException(409, f"job {job_id} is {job['state']}: no results {when}")
+        return job
+
+    def finished(job_id):
+        job = succeeded(job_id)
         job["result_path"] = result_file(settings, job["result_path"])
         return job
 
@@ -176,9 +180,7 @@ def router(app, settings):
         """The results file; with object storage a 307 to a presigned GET of it."""
         store = storage.of(settings)
         if store.presigned:
-            with db_of(app).read() as conn:
-                job = get_job_or_404(conn, job_id)
-            finished(job_id)
+            job = succeeded(job_id)
             if not store.exists(job["result_path"]):
                 raise HTTPException(410, f"the results file of job {job_id} is gone")
             return RedirectResponse(store.presign_get(job["result_path"], f"{job_id}.h5"),

@@ -12,9 +12,13 @@ identity (422 otherwise). The first entry of a key wins: the same bytes again ar
 no-op, other bytes a 409. A GET serves only a live entry whose file still holds its
 bytes, and records which job was served what (stage_uses), so that a verification that
 finds an entry forged can tell which jobs used it (service/routes/verify.py).
+With object storage (service/storage/) a newly stored blob is also written there
+(`stages/<key>`), and a replica whose own store lacks a live entry's file fetches it
+from there (its SHA-256 checked as any entry's); the local store stays the bounded cache.
 """
 
 import hashlib
+import logging
 import os
 import threading
 from collections import OrderedDict
@@ -24,9 +28,9 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from .. import queue
+from .. import queue, storage
 from ..queue import verify as vq
-from ..http.uploads import SHA_HEADER, Upload, check_sha
+from ..http.uploads import SHA_HEADER, Upload, check_sha, temp_beside
 from .common import db_of
 
 LEASE_HEADER = "x-wetdem-lease"
@@ -118,6 +122,33 @@ def live_blob(st, entry):
     return data
 
 
+def fetch_blob(settings, st, key):
+    """A stage file missing from this replica's store, fetched from object storage
+    (nothing without it; a failure is a miss: the job computes the stage)."""
+    store = storage.of(settings)
+    if not store.presigned:
+        return
+    tmp = temp_beside(st.path / key)
+    try:
+        store.read_to(f"stages/{key}", tmp, settings.max_upload_bytes + 64)
+        os.replace(tmp, st.path / key)
+    except FileNotFoundError:
+        pass
+    except Exception as exc:  # noqa: BLE001 - the store is down: a miss
+        tmp.unlink(missing_ok=True)
+        logging.getLogger("wetdem").warning("stage %s: object storage: %s", key, exc)
+
+
+def keep_blob(settings, path, key, sha256):
+    """A newly stored stage file written to object storage too (if there is one)."""
+    store = storage.of(settings)
+    if store.presigned:
+        try:
+            store.put_file(path, f"stages/{key}", sha256)
+        except Exception as exc:  # noqa: BLE001 - kept here; other replicas miss it
+            logging.getLogger("wetdem").warning("stage %s: object storage: %s", key, exc)
+
+
 def check_blob(path, offset, key, engine):
     """422 unless the uploaded blob (the file from `offset`) passes the HDF5 gate and
     carries `key` and `engine` (engine/stage_cache.header)."""
@@ -173,7 +204,11 @@ def router(app, settings):
             return queue.stage_entry(conn, key)
 
         entry = write(entry_of)
-        data = live_blob(stage_store(app, settings), entry)
+        st = stage_store(app, settings)
+        data = live_blob(st, entry)
+        if data is None and entry is not None and entry["status"] != "mismatch":
+            fetch_blob(settings, st, key)
+            data = live_blob(st, entry)
         if data is None:
             raise HTTPException(404, f"no stage {key}")
         write(lambda conn: queue.record_stage_use(conn, job, key, entry["sha256"]))
@@ -206,7 +241,7 @@ def router(app, settings):
             admit(conn, job, lease, key, True)
             offer = queue.offer_stage(conn, key, sha256, lambda s: framed_sha(dest) == s)
             if offer == "same":
-                return
+                return False
             if offer != "new":
                 raise HTTPException(409, f"stage {key} is stored already with other "
                                          f"content (sha256 {offer['sha256']}, by job "
@@ -218,10 +253,12 @@ def router(app, settings):
             vq.maybe_enqueue(conn, settings.verify_fraction, key, sha256,
                              info.engine_version, job, info.lease_owner or "worker", addr,
                              info.spec_hash)
+            return True
 
         try:
             await run_in_threadpool(check_blob, tmp, len(head), key, info.engine_version)
-            await run_in_threadpool(write, tx)
+            if await run_in_threadpool(write, tx):
+                await run_in_threadpool(keep_blob, settings, dest, key, sha256)
         finally:
             tmp.unlink(missing_ok=True)
         await run_in_threadpool(st.evict, key)

@@ -20,6 +20,11 @@ def of(settings):
     with _LOCK:
         if key not in _OPEN:
             if url.startswith("s3://"):
+                try:
+                    import boto3  # noqa: F401
+                except ImportError:
+                    raise RuntimeError("WETDEM_STORAGE_URL=s3://… needs boto3: install "
+                                       "wetdem[service]") from None
                 from .s3 import S3Storage
 
                 _OPEN[key] = S3Storage(url, settings.data_dir)
