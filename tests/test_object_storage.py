@@ -87,7 +87,7 @@ def test_a_sweep_on_two_workers_keeps_its_files_in_the_bucket(svc, bucket, tmp_p
     # stage states stored through the service are written through to the bucket
     local = sorted(p.name for p in (svc.data_dir / "stages").iterdir()
                    if not p.name.startswith("."))
-    assert [k.rsplit("/", 1)[1] for k in bucket.keys("lab/stages/")] == local
+    assert local and [k.rsplit("/", 1)[1] for k in bucket.keys("lab/stages/")] == local
     summary = svc.get(f"/v1/sweeps/{sid}/summary", params={"format": "csv"})
     assert summary.status_code == 200 and len(summary.text.splitlines()) == 4
     assert bucket.keys("lab/uploads/") == []        # every upload checked and gone
