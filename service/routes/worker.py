@@ -7,9 +7,10 @@ fenced by its lease token (header `X-Wetdem-Lease`): a worker that lost its leas
 answered 409 and changes nothing; an upload is answered 404/409 before any of its body
 is read, at most WETDEM_MAX_CONCURRENT_UPLOADS stream at once per worker token (429 with
 Retry-After), and no HDF5 file is kept unless the gate (engine/io/h5gate.py) passes it.
-Files are stored by the service under its own data directory and recorded relative to
-it (`results/<job>.h5`), so every results route, a reused result and the deletion of a
-sweep work wherever the worker ran. Leases are on the
+Files are stored by the service under its own data directory, or in object storage
+(service/storage/, by presigned uploads: service/routes/worker_objects.py), and recorded
+by their key (`results/<job>.h5`), so every results route, a reused result and the
+deletion of a sweep work wherever the worker ran. Leases are on the
 database's clock (queue.db_now); for one lease period after the service starts no
 expired lease is taken over (app.state.grace_until), so workers that outlived a restart
 heartbeat first. The stage cache's routes are in service/routes/stages.py, the
