@@ -1,13 +1,16 @@
 """Snapshots, exports and movies of the breakage example: what they cost.
 
     python bench/exports.py [--every 10] [--out DIR] [--frame docs/img/breakage_movie.png]
+    python bench/exports.py --results RUN.h5 [--group wet_0.400MPa] [--json F]
 
 Runs examples/paper_breakage.toml twice, without snapshots and with
 `[output] snapshot_every_checks = EVERY` (stages ["wet"]), and prints: both wall times
 and the overhead (also the time spent recording, measured inside the run, which the
 machine's load disturbs less), the number and size of the snapshots and of the results
 files; then the time to export the largest wetting stress for ParaView and OVITO, and to
-render its movie (MP4, force chains). With --frame, one frame of that movie late in the
+render its movie (MP4, force chains). With --results, only the exports (every format)
+and the movie of an existing results file, timed in frames per second (the engine
+imported is the one on PYTHONPATH, so the same bench times another checkout). With --frame, one frame of that movie late in the
 collapse (snapshot 30) is saved as a PNG (the README shows it).
 """
 
@@ -19,7 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.append(str(ROOT))   # PYTHONPATH first: the bench can time another checkout
 
 
 def mib(n):
@@ -42,9 +45,24 @@ def main():
                     help="skip the run without snapshots (the overhead is then the time "
                          "spent recording only)")
     ap.add_argument("--no-movie", action="store_true", help="skip the exports and the movie")
+    ap.add_argument("--results", default=None,
+                    help="an existing results file with snapshots: time only its exports "
+                         "and movie")
+    ap.add_argument("--group", default=None, help="with --results: the snapshot group "
+                                                  "(default the largest wetting stress)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.results:
+        from engine.io import snapshots
+
+        groups = snapshots.groups(args.results)
+        if args.group:
+            groups = {args.group: groups[args.group]}
+        figures = _exports_and_movie(Path(args.results), groups, out, args.frame)
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=1))
+        return 0
 
     import engine
     from engine.io import snapshots
@@ -140,15 +158,23 @@ def _stored_bytes(path):
 
 
 def _exports_and_movie(path, groups, out, frame_png):
+    import shutil
+
     from engine.viz import export, movie
 
-    top = sorted(groups, key=lambda g: float(g[4:-3]))[-1]
-    t0 = time.perf_counter()
-    export.export(path, out / "vtk", "vtk", only=[top])
-    t_vtk = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    export.export(path, out / "lammps", "lammps-dump", only=[top])
-    t_lmp = time.perf_counter() - t0
+    top = sorted(groups, key=lambda g: float(g[4:-3]) if g.startswith("wet_") else -1)[-1]
+    fig = {"export_group": top, "frames": groups[top]}
+    for fmt in export.FORMATS:
+        target = out / fmt
+        shutil.rmtree(target, ignore_errors=True)
+        t0 = time.perf_counter()
+        written = export.export(path, target, fmt, only=[top])
+        dt = time.perf_counter() - t0
+        fig[f"export_{fmt}_s"] = round(dt, 2)
+        fig[f"export_{fmt}_files"] = len(written)
+        fig[f"export_{fmt}_mib"] = round(mib(tree_size(target)), 1)
+        print(f"  export {top} {fmt:<12} {dt:8.1f} s   {fig[f'export_{fmt}_mib']:7.1f} MiB "
+              f"in {len(written)} files")
     mp4 = out / f"{top}.mp4"
     t0 = time.perf_counter()
     frames = movie.render(path, mp4, top, force_chains=True)
@@ -157,17 +183,13 @@ def _exports_and_movie(path, groups, out, frame_png):
         # snapshot 30: early in the collapse (the first breakage round at 1.2 MPa)
         Path(frame_png).parent.mkdir(parents=True, exist_ok=True)
         movie.still(path, frame_png, top, min(30, frames - 1), force_chains=True)
-    fig = {"export_group": top, "export_vtk_s": round(t_vtk, 1),
-           "export_vtk_mib": round(mib(tree_size(out / "vtk")), 1),
-           "export_lammps_s": round(t_lmp, 1),
-           "export_lammps_mib": round(mib(tree_size(out / "lammps")), 1),
-           "movie_frames": frames, "movie_s": round(t_movie, 1),
-           "movie_s_per_frame": round(t_movie / frames, 3),
-           "movie_mib": round(mib(mp4.stat().st_size), 1)}
-    print(f"  export {top} vtk         {t_vtk:8.1f} s   {fig['export_vtk_mib']:7.1f} MiB")
-    print(f"  export {top} lammps-dump {t_lmp:8.1f} s   {fig['export_lammps_mib']:7.1f} MiB")
+    fig.update({"movie_frames": frames, "movie_s": round(t_movie, 1),
+                "movie_s_per_frame": round(t_movie / frames, 4),
+                "movie_fps": round(frames / t_movie, 1),
+                "movie_mib": round(mib(mp4.stat().st_size), 2)})
     print(f"  movie {top} (mp4, force chains) {frames} frames in {t_movie:.1f} s "
-          f"({fig['movie_s_per_frame']:.3f} s/frame), {fig['movie_mib']:.1f} MiB")
+          f"({fig['movie_fps']:.1f} frames/s, {fig['movie_s_per_frame']:.3f} s/frame), "
+          f"{fig['movie_mib']:.2f} MiB")
     return fig
 
 

@@ -11,7 +11,9 @@ import pytest
 
 import engine
 from engine.io import results, snapshots
+from engine.analysis import love_weber_stress
 from engine.viz import export, movie
+from engine.viz.exports import quantities
 
 SPEC = {
     "specimen": {"radii_mm": [5.0, 4.0, 3.0], "fractions": [1, 1, 1], "count": 16,
@@ -88,6 +90,100 @@ def test_vtk_export_reads_back(run, tmp_path):
     assert poly.GetNumberOfPoints() == len(res.states["0.600MPa_after"]["r"]) > 16
 
 
+def test_vtk_walls_field_data_and_stress(run, tmp_path):
+    export.export(run, tmp_path, "vtk", only=[WET])
+    frames = list(export.frames(run, WET))
+    k = len(frames) // 2
+    fr = frames[k]
+    poly, to_np = read_vtp(tmp_path / f"{WET}/{k:05d}.vtp")
+    fd = poly.GetFieldData()
+    for name in ("sigma_v_mpa", "e", "t", "steps", "round"):
+        assert to_np(fd.GetArray(name))[0] == fr[name]
+    loads = quantities.particle_loads(fr)
+    pd = poly.GetPointData()
+    assert np.array_equal(to_np(pd.GetArray("force"))[:, :2], loads["force"])
+    stress = pd.GetArray("stress")
+    assert [stress.GetComponentName(c) for c in range(3)] == ["xx", "yy", "xy"]
+    assert np.array_equal(to_np(stress), loads["stress"])
+    # the walls: four lines on the box of that frame, their normal forces
+    walls, _ = read_vtp(tmp_path / f"{WET}/{k:05d}_walls.vtp")
+    assert walls.GetNumberOfLines() == 4
+    x0, x1, y0, y1 = fr["box"]
+    pts = to_np(walls.GetPoints().GetData())[:, :2]
+    assert pts.tolist() == [[x0, y0], [x0, y1], [x1, y0], [x1, y1],
+                            [x0, y0], [x1, y0], [x0, y1], [x1, y1]]
+    top = fr["wall_contacts"]["wall"] == 3
+    assert to_np(walls.GetCellData().GetArray("fn"))[3] == pytest.approx(
+        fr["wall_contacts"]["fn"][top].sum(), rel=1e-12)
+    assert len(ET.parse(tmp_path / f"{WET}_walls.pvd").getroot().find("Collection")) \
+        == len(frames)
+
+
+def test_particle_stresses_average_to_the_love_weber_stress(run):
+    # Σ A_p σ_p / A over a real state equals the engine's specimen average
+    for fr in export.frames(run, "states"):
+        s = quantities.particle_loads(fr)["stress"]
+        x0, x1, y0, y1 = fr["box"]
+        area = (x1 - x0) * (y1 - y0)
+        avg = (np.pi * fr["r"] ** 2) @ s / area
+        c, w = fr["contacts"], fr["wall_contacts"]
+        lw = love_weber_stress(fr["x"], fr["y"], fr["r"], c["i"], c["j"], c["fn"], c["ft"],
+                               c["nx"], c["ny"], area, wall_p=w["p"], wall_fn=w["fn"],
+                               wall_ft=w["ft"], wall_nx=w["nx"], wall_ny=w["ny"])
+        assert lw[1, 1] > 1e4                     # a loaded state
+        np.testing.assert_allclose(avg, [lw[0, 0], lw[1, 1], lw[0, 1]], rtol=1e-9,
+                                   atol=1e-9 * lw[1, 1])
+
+
+def test_vtkhdf_is_three_files_a_series_that_vtk_reads(run, tmp_path):
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOHDF import vtkHDFReader
+
+    written = export.export(run, tmp_path, "vtkhdf")
+    assert sorted(written) == sorted(f"{s}{role}.vtkhdf" for s in ("states", "compress", WET)
+                                     for role in ("", "_contacts", "_walls"))
+    frames = list(export.frames(run, WET))
+    readers = {}
+    for role in ("", "_contacts", "_walls"):
+        rd = vtkHDFReader()
+        rd.SetFileName(str(tmp_path / f"{WET}{role}.vtkhdf"))
+        rd.UpdateInformation()
+        assert rd.GetNumberOfSteps() == len(frames)
+        readers[role] = rd
+    for k in (0, len(frames) // 2, len(frames) - 1):
+        fr = frames[k]
+        out = {}
+        for role, rd in readers.items():
+            rd.SetStep(k)
+            rd.Update()
+            out[role] = rd.GetOutput()
+        disks, lines, walls = out[""], out["_contacts"], out["_walls"]
+        assert disks.GetNumberOfPoints() == disks.GetNumberOfVerts() == len(fr["r"])
+        pd = disks.GetPointData()
+        assert np.array_equal(vtk_to_numpy(pd.GetArray("radius")), fr["r"])
+        assert np.array_equal(vtk_to_numpy(pd.GetArray("stress")),
+                              quantities.particle_loads(fr)["stress"])
+        assert vtk_to_numpy(disks.GetFieldData().GetArray("sigma_v_mpa"))[0] == \
+            fr["sigma_v_mpa"]
+        assert vtk_to_numpy(disks.GetFieldData().GetArray("round"))[0] == fr["round"]
+        conn = vtk_to_numpy(lines.GetLines().GetConnectivityArray()).reshape(-1, 2)
+        assert np.array_equal(conn[:, 0], fr["contacts"]["i"])
+        assert np.array_equal(vtk_to_numpy(lines.GetCellData().GetArray("fn")),
+                              fr["contacts"]["fn"])
+        assert walls.GetNumberOfLines() == 4
+        assert vtk_to_numpy(walls.GetPoints().GetData())[7, 1] == fr["box"][3]
+
+
+def test_exports_are_byte_identical(run, tmp_path):
+    for fmt in ("vtkhdf", "lammps-dump", "vtk"):
+        a = export.export(run, tmp_path / f"{fmt}_a", fmt, only=["states"])
+        b = export.export(run, tmp_path / f"{fmt}_b", fmt, only=["states"])
+        assert a == b
+        for f in a:
+            assert (tmp_path / f"{fmt}_a" / f).read_bytes() == \
+                (tmp_path / f"{fmt}_b" / f).read_bytes(), f
+
+
 def parse_lammps_dump(text):
     """Frames of a LAMMPS text dump (docs: `dump atom/custom` — ITEM: TIMESTEP, ITEM:
     NUMBER OF ATOMS, ITEM: BOX BOUNDS with 3 lines of lo hi, ITEM: ATOMS <columns> with
@@ -122,8 +218,19 @@ def test_lammps_dump_reads_back(run, tmp_path):
             assert d["step"] == fr["steps"] and d["n"] == len(fr["r"])
             assert d["flags"] == ["ff", "ff", "pp"]
             assert list(d["atoms"]) == ["id", "type", "x", "y", "z", "radius", "vx", "vy",
-                                        "vz"]
+                                        "vz", "omegaz", "fx", "fy", "fz", "tqz"]
             a = d["atoms"]
+            # 2D: a unit-depth slab around z = 0; spins and contact forces of the frame
+            assert d["bounds"][2] == (-0.5, 0.5)
+            assert np.array_equal(a["omegaz"], fr["omega"])
+            loads = quantities.particle_loads(fr)
+            assert np.array_equal(a["fx"], loads["force"][:, 0])
+            assert np.array_equal(a["tqz"], loads["torque"]) and not a["fz"].any()
+            # types by size class: the three initial radii 1-3, fragments above
+            intact = np.isin(fr["r"], [5e-3, 4e-3, 3e-3])
+            assert np.array_equal(a["type"][intact],
+                                  np.searchsorted([-5e-3, -4e-3, -3e-3], -fr["r"][intact]) + 1)
+            assert (a["type"][~intact] >= 4).all()
             assert np.array_equal(a["id"], np.arange(1, d["n"] + 1))
             assert np.array_equal(a["radius"], fr["r"])   # %.17g: exact round trip
             assert np.array_equal(a["x"], fr["x"]) and np.array_equal(a["vy"], fr["vy"])
@@ -131,6 +238,8 @@ def test_lammps_dump_reads_back(run, tmp_path):
             (x0, x1), (y0, y1) = d["bounds"][0], d["bounds"][1]
             assert (x0, x1, y0, y1) == tuple(float(v) for v in fr["box"])
             assert a["x"].min() > x0 and a["y"].max() < y1
+    last = parse_lammps_dump((tmp_path / "states.dump").read_text())[-1]["atoms"]
+    assert (last["type"] > 3).sum() > 0          # the fragments after the wetting
 
 
 def test_export_rejects_unknown_series_and_format(run, tmp_path):

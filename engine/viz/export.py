@@ -1,34 +1,41 @@
-"""Exports of a results file for standard viewers: ParaView (VTK XML PolyData time series)
-and OVITO (LAMMPS text dumps).
+"""Exports of a results file for standard viewers: ParaView (VTK XML PolyData series or
+VTKHDF) and OVITO (LAMMPS text dumps).
 
 What is exported: the named states (`/states/<label>`: initial, before/after each wetting)
 as the series `states`, and each snapshot group (`/snapshots/<group>`: compress,
 wet_<σ>MPa, reference) as its own series. Positions in metres (z = 0), as in the results.
+Every frame carries, for each disk, `radius` [m], `diameter_mm`, `velocity` [m/s, 3
+components], `omega` [rad/s], `force` [N, 3] (the sum of its contact forces), `torque`
+[N·m] and `stress` [Pa, components xx, yy, xy] (its Love–Weber stress, see
+engine.viz.exports.quantities); the field data `sigma_v_mpa`, `e`, `steps`, `round`, `t`,
+`check`, `n_particles`; the contacts as lines (cell data `fn`, `ft` [N]) and the four
+walls as lines (cell data `wall` 0-3 = left, right, bottom, top, and its `fn` [N]).
 
-VTK (`fmt="vtk"`): per frame `<series>/<k>.vtp` — the disks as points with point data
-`radius` [m], `diameter_mm`, `velocity` [m/s, 3 components], `omega` [rad/s] — and
-`<series>/<k>_contacts.vtp`, the contact network as lines between the centres with cell
-data `fn`, `ft` [N]; `<series>.pvd` and `<series>_contacts.pvd` list them with their
-times (simulated time t [s] for snapshots; the state's index for `states`, whose states
-branch from one compression). The .vtp files are written by VTK's vtkXMLPolyDataWriter.
+VTK (`fmt="vtk"`): per frame `<series>/<k>.vtp`, `<k>_contacts.vtp`, `<k>_walls.vtp`
+(VTK's vtkXMLPolyDataWriter), listed with their times by `<series>.pvd`,
+`<series>_contacts.pvd`, `<series>_walls.pvd` (simulated time t [s] for snapshots; the
+state's index for `states`, whose states branch from one compression).
 
-LAMMPS (`fmt="lammps-dump"`): `<series>.dump`, one frame per state or snapshot, with
-`ITEM: TIMESTEP` = the step count, `ITEM: BOX BOUNDS ff ff pp` = the oedometer box and
-`ITEM: ATOMS id type x y z radius vx vy vz` (SI units, ids 1…n within each frame: a grain
-that breaks is replaced by new particles, so ids are not kept across frames).
+VTKHDF (`fmt="vtkhdf"`): the same data in three files per series, `<series>.vtkhdf`,
+`<series>_contacts.vtkhdf`, `<series>_walls.vtkhdf`, each one temporal PolyData (VTK ≥ 9.3,
+ParaView ≥ 5.12 read it).
+
+LAMMPS (`fmt="lammps-dump"`): `<series>.dump`, one frame per state or snapshot; see
+engine.viz.exports.lammps for the columns, types and box.
 """
 
-import io
+
 import os
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import h5py
-import numpy as np
 
 from ..io import h5gate, snapshots
+from .exports import lammps, quantities, vtk_xml, vtkhdf
+from .exports.vtk_xml import contacts_polydata, particles_polydata, walls_polydata  # noqa: F401
+from .exports.vtk_xml import write_pvd, write_vtp  # noqa: F401
 
-FORMATS = ("vtk", "lammps-dump")
+FORMATS = ("vtk", "lammps-dump", "vtkhdf")
 STATES = "states"
 
 
@@ -57,7 +64,8 @@ def frames(path, name):
         for label in order:
             g = f["states"][label]
             fr = {k: g[k][()] for k in ("x", "y", "r", "vx", "vy", "omega", "box")}
-            fr["contacts"] = {k: g["contacts"][k][()] for k in ("i", "j", "fn", "ft")}
+            fr["contacts"] = {k: g["contacts"][k][()] for k in g["contacts"]}
+            fr["wall_contacts"] = {k: g["wall_contacts"][k][()] for k in g["wall_contacts"]}
             fr.update({k: v.item() if hasattr(v, "item") else v for k, v in g.attrs.items()})
             fr["label"] = label
             yield fr
@@ -71,6 +79,8 @@ def export(path, out_dir, fmt="vtk", only=None, progress=None):
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, not {fmt!r}")
     if fmt == "vtk":
         require_vtk()
+    with h5py.File(os.fspath(path), "r") as f:
+        classes = quantities.size_classes(f["states"]["initial"]["r"][()])
     available = series(path)
     names = list(available) if only is None else list(only)
     for n in names:
@@ -87,10 +97,11 @@ def export(path, out_dir, fmt="vtk", only=None, progress=None):
 
     for name in names:
         frs = frames(path, name)
-        if fmt == "vtk":
-            written += _vtk_series(out_dir, name, frs, tick)
+        if fmt == "lammps-dump":
+            written += lammps.write_series(out_dir, name, frs, tick, classes)
         else:
-            written.append(_lammps_series(out_dir, name, frs, tick))
+            writer = vtk_xml if fmt == "vtk" else vtkhdf
+            written += writer.write_series(out_dir, name, frs, tick, name == STATES)
     return written
 
 
@@ -105,136 +116,6 @@ def require_vtk():
         raise ModuleNotFoundError("the VTK export needs VTK, which this installation lacks: "
                                   "pip install 'wetdem[vtk]' (or use --format lammps-dump)",
                                   name="vtkmodules") from None
-
-
-def _points(fr):
-    from vtkmodules.util.numpy_support import numpy_to_vtk
-    from vtkmodules.vtkCommonCore import vtkPoints
-
-    xyz = np.column_stack([fr["x"], fr["y"], np.zeros_like(fr["x"])])
-    pts = vtkPoints()
-    pts.SetData(numpy_to_vtk(np.ascontiguousarray(xyz), deep=True))
-    return pts
-
-
-def _array(name, values):
-    from vtkmodules.util.numpy_support import numpy_to_vtk
-
-    a = numpy_to_vtk(np.ascontiguousarray(values, dtype=float), deep=True)
-    a.SetName(name)
-    return a
-
-
-def particles_polydata(fr):
-    """The disks of one frame as vtkPolyData: points (one vertex each) with point data
-    radius, diameter_mm, velocity, omega."""
-    from vtkmodules.util.numpy_support import numpy_to_vtkIdTypeArray
-    from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
-
-    n = len(fr["x"])
-    poly = vtkPolyData()
-    poly.SetPoints(_points(fr))
-    verts = vtkCellArray()
-    verts.SetData(numpy_to_vtkIdTypeArray(np.arange(n + 1, dtype=np.int64), deep=True),
-                  numpy_to_vtkIdTypeArray(np.arange(n, dtype=np.int64), deep=True))
-    poly.SetVerts(verts)
-    pd = poly.GetPointData()
-    pd.AddArray(_array("radius", fr["r"]))
-    pd.AddArray(_array("diameter_mm", 2e3 * np.asarray(fr["r"])))
-    pd.AddArray(_array("velocity", np.column_stack([fr["vx"], fr["vy"],
-                                                    np.zeros_like(fr["vx"])])))
-    pd.AddArray(_array("omega", fr["omega"]))
-    pd.SetActiveScalars("radius")
-    return poly
-
-
-def contacts_polydata(fr):
-    """The contact network of one frame as lines between the centres, cell data fn, ft."""
-    from vtkmodules.util.numpy_support import numpy_to_vtkIdTypeArray
-    from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
-
-    c = fr["contacts"]
-    m = len(c["i"])
-    poly = vtkPolyData()
-    poly.SetPoints(_points(fr))
-    conn = np.column_stack([c["i"], c["j"]]).astype(np.int64).ravel()
-    lines = vtkCellArray()
-    lines.SetData(numpy_to_vtkIdTypeArray(np.arange(0, 2 * m + 1, 2, dtype=np.int64),
-                                          deep=True),
-                  numpy_to_vtkIdTypeArray(conn, deep=True))
-    poly.SetLines(lines)
-    cd = poly.GetCellData()
-    cd.AddArray(_array("fn", c["fn"]))
-    cd.AddArray(_array("ft", c["ft"]))
-    return poly
-
-
-def write_vtp(poly, path):
-    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
-
-    w = vtkXMLPolyDataWriter()
-    w.SetFileName(os.fspath(path))
-    w.SetInputData(poly)
-    w.SetDataModeToAppended()
-    w.SetCompressorTypeToZLib()
-    if w.Write() != 1:
-        raise OSError(f"VTK could not write {path}")
-
-
-def write_pvd(path, entries):
-    """A ParaView collection: entries = [(time, file relative to the .pvd)]."""
-    root = ET.Element("VTKFile", type="Collection", version="0.1",
-                      byte_order="LittleEndian")
-    coll = ET.SubElement(root, "Collection")
-    for t, file in entries:
-        ET.SubElement(coll, "DataSet", timestep=repr(float(t)), group="", part="0",
-                      file=str(file))
-    ET.indent(root)
-    ET.ElementTree(root).write(os.fspath(path), xml_declaration=True, encoding="utf-8")
-
-
-def _vtk_series(out_dir, name, frs, tick):
-    (out_dir / name).mkdir(exist_ok=True)
-    parts, lines, written = [], [], []
-    width = 5
-    for k, fr in enumerate(frs):
-        t = fr["t"] if name != STATES else k
-        base = f"{name}/{k:0{width}d}" if name != STATES else f"{name}/{fr['label']}"
-        write_vtp(particles_polydata(fr), out_dir / f"{base}.vtp")
-        write_vtp(contacts_polydata(fr), out_dir / f"{base}_contacts.vtp")
-        parts.append((t, f"{base}.vtp"))
-        lines.append((t, f"{base}_contacts.vtp"))
-        written += [f"{base}.vtp", f"{base}_contacts.vtp"]
-        tick()
-    write_pvd(out_dir / f"{name}.pvd", parts)
-    write_pvd(out_dir / f"{name}_contacts.pvd", lines)
-    return written + [f"{name}.pvd", f"{name}_contacts.pvd"]
-
-
-# ---------------------------------------------------------------- LAMMPS
-
-
-def lammps_frame(fr):
-    """One frame of a LAMMPS text dump (`dump custom … id type x y z radius vx vy vz`)."""
-    n = len(fr["x"])
-    xmin, xmax, ymin, ymax = (float(v) for v in fr["box"])
-    rmax = float(np.max(fr["r"])) if n else 0.0
-    head = (f"ITEM: TIMESTEP\n{int(fr['steps'])}\nITEM: NUMBER OF ATOMS\n{n}\n"
-            f"ITEM: BOX BOUNDS ff ff pp\n{xmin!r} {xmax!r}\n{ymin!r} {ymax!r}\n"
-            f"{-rmax!r} {rmax!r}\nITEM: ATOMS id type x y z radius vx vy vz\n")
-    table = np.column_stack([np.arange(1, n + 1), np.ones(n), fr["x"], fr["y"],
-                             np.zeros(n), fr["r"], fr["vx"], fr["vy"], np.zeros(n)])
-    buf = io.StringIO()
-    np.savetxt(buf, table, fmt=["%d", "%d"] + ["%.17g"] * 7)
-    return head + buf.getvalue()
-
-
-def _lammps_series(out_dir, name, frs, tick):
-    with open(out_dir / f"{name}.dump", "w", encoding="ascii") as f:
-        for fr in frs:
-            f.write(lammps_frame(fr))
-            tick()
-    return f"{name}.dump"
 
 
 def main(argv=None):

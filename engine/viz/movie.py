@@ -1,12 +1,14 @@
 """Movies of a run's snapshots (`[output]`): one frame per snapshot of a group, drawn
-with matplotlib and encoded by its animation writers — FFMpegWriter (ffmpeg, libx264)
-for .mp4, PillowWriter for .gif.
+with matplotlib (Agg) on one figure whose artists are updated in place, and encoded as
+raw RGBA frames piped to ffmpeg (libx264) for .mp4, or collected by pillow for .gif.
 
 Each frame shows the disks to scale in the oedometer box, coloured by `color_by`
 (size = diameter [mm], speed = |v| [mm/s], omega [rad/s]), optionally the force chains
 (normal forces as lines between centres, width ∝ Fn), and in the corner σv, e, the
 particle count, the breakage round and the simulated time. The colour scale and the
-axes are fixed over the movie, so frames compare.
+axes are fixed over the movie, so frames compare. The fixed parts (axes, ticks, title,
+colour bar) are drawn once; each frame restores them and draws the disks, chains, box
+and text on top (blitting).
 
     python -m engine.viz.movie RESULTS.h5 --stage wet --sigma 1.2 --out collapse.mp4
 
@@ -15,6 +17,8 @@ writes OUT.tmp and renames it when complete (so a reader never sees half a movie
 
 import argparse
 import os
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -26,20 +30,30 @@ COLOR_BY = ("size", "speed", "omega")
 FORMATS = (".mp4", ".gif")
 WIDTH_PX = 640
 DPI = 100
+_FIELDS = ("x", "y", "r", "vx", "vy", "omega", "contacts")
 
 
-def _extent(path, group):
-    """(number of frames, box limits [mm] over the movie, colour range of sizes)."""
+def _extent(path, group, color_by):
+    """(number of frames, box limits [mm] over the movie, colour range), in one pass."""
     n, xmin, xmax, ymin, ymax = 0, np.inf, -np.inf, np.inf, -np.inf
-    rmin, rmax = np.inf, 0.0
-    for fr in snapshots.iterate(path, group, fields=("r", "box")):
+    lo, hi = np.inf, -np.inf
+    fields = ("r", "box") if color_by == "size" else ("r", "box", "vx", "vy", "omega")
+    for fr in snapshots.iterate(path, group, fields=fields):
         n += 1
         b = 1e3 * np.asarray(fr["box"], float)
         xmin, xmax = min(xmin, b[0]), max(xmax, b[1])
         ymin, ymax = min(ymin, b[2]), max(ymax, b[3])
-        if len(fr["r"]):
-            rmin, rmax = min(rmin, float(fr["r"].min())), max(rmax, float(fr["r"].max()))
-    return n, (xmin, xmax, ymin, ymax), (2e3 * rmin, 2e3 * rmax)
+        v, _ = _field(fr, color_by)
+        if v.size:
+            lo, hi = min(lo, float(v.min())), max(hi, float(v.max()))
+    if color_by == "size":
+        clim = (lo, hi)
+    elif color_by == "omega":
+        m = max(abs(lo), abs(hi), 1e-12)
+        clim = (-m, m)
+    else:
+        clim = (0.0, max(hi, 1e-12))
+    return n, (xmin, xmax, ymin, ymax), clim
 
 
 def _field(fr, color_by):
@@ -72,70 +86,136 @@ def _figure(limits):
     return fig, ax, cax
 
 
-def _writer(out, fps):
-    from matplotlib import animation
-
-    if out.suffix == ".gif":
-        return animation.PillowWriter(fps=fps)
-    if not animation.FFMpegWriter.isAvailable():
-        raise RuntimeError("ffmpeg is needed for .mp4 movies (Debian: apt-get install "
-                           "ffmpeg); .gif needs only pillow")
-    return animation.FFMpegWriter(fps=fps, codec="libx264",
-                                  extra_args=["-pix_fmt", "yuv420p"])
-
-
 class _Canvas:
-    """The figure of a movie and the artists of its current frame (plain data; the
-    functions below draw on it)."""
+    """The figure of a movie, its fixed background and the artists updated per frame."""
 
     def __init__(self, path, group, color_by, force_chains):
+        from matplotlib.collections import EllipseCollection, PathCollection
         from matplotlib.patches import Rectangle
 
         if color_by not in COLOR_BY:
             raise ValueError(f"color_by must be one of {', '.join(COLOR_BY)}, "
                              f"not {color_by!r}")
-        self.n, limits, size_range = _extent(path, group)
+        self.n, limits, self.clim = _extent(path, group, color_by)
         if self.n == 0:
             raise ValueError(f"no snapshots in group {group!r} of {path}")
-        self.clim = size_range if color_by == "size" else _clim(path, group, color_by)
         self.color_by, self.force_chains = color_by, force_chains
         self.fig, self.ax, self.cax = _figure(limits)
-        self.box = Rectangle((0, 0), 1, 1, fill=False, ec="k", lw=1.2, zorder=4)
-        self.ax.add_patch(self.box)
-        # σv, e, the particle count (and round, time) in the top left corner
-        self.text = self.fig.text(0.015, 0.99, "", va="top", ha="left", fontsize=8,
-                                  family="monospace")
+        ax = self.ax
+        self.disks = EllipseCollection([], [], [], units="xy", offsets=np.zeros((0, 2)),
+                                       offset_transform=ax.transData, cmap="viridis",
+                                       edgecolors="0.2", linewidths=0.2,
+                                       alpha=0.6 if force_chains else 1.0, animated=True)
+        self.disks.set_array(np.zeros(0))
+        self.disks.set_clim(*self.clim)
+        ax.add_collection(self.disks)
+        self.chains = PathCollection([], facecolors="none", edgecolors="k",
+                                     capstyle="round", zorder=3, animated=True,
+                                     transform=ax.transData)
+        ax.add_collection(self.chains)
+        self.box = Rectangle((0, 0), 1, 1, fill=False, ec="k", lw=1.2, zorder=4,
+                             animated=True)
+        ax.add_patch(self.box)
+        # σv, e, the particle count (and round, time) in the top left corner: drawn by
+        # pillow with matplotlib's own monospace font (Agg's text costs 10 ms a frame)
+        self.font = _font(8 * DPI / 72)
         title = group.replace("_", " ").replace("MPa", " MPa")
-        self.ax.set_title(f"{title} — {self.n} snapshots", fontsize=9, loc="right")
-        self.artists, self.bar = [], None
+        ax.set_title(f"{title} — {self.n} snapshots", fontsize=9, loc="right")
+        self.fig.colorbar(self.disks, cax=self.cax, label=_field(
+            {"r": np.zeros(0), "vx": np.zeros(0), "vy": np.zeros(0),
+             "omega": np.zeros(0)}, color_by)[1])
+        self.fig.canvas.draw()      # the fixed parts, once
+        self.background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
+        self.size = self.fig.canvas.get_width_height()
 
 
 def _draw(cv, fr):
-    """Draw snapshot `fr` on the canvas, replacing the previous frame's disks."""
-    from matplotlib.collections import EllipseCollection
-
-    for a in cv.artists:
-        a.remove()
+    """Draw snapshot `fr`: the fixed background, then this frame's artists on top."""
     x, y, r = (1e3 * np.asarray(fr[key], float) for key in ("x", "y", "r"))
-    values, label = _field(fr, cv.color_by)
-    disks = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), units="xy",
-                              offsets=np.column_stack([x, y]),
-                              offset_transform=cv.ax.transData, cmap="viridis",
-                              edgecolors="0.2", linewidths=0.2,
-                              alpha=0.6 if cv.force_chains else 1.0)
-    disks.set_array(values)
-    disks.set_clim(*cv.clim)
-    cv.ax.add_collection(disks)
-    cv.artists = [disks]
+    values, _ = _field(fr, cv.color_by)
+    d = cv.disks
+    d.set_offsets(np.column_stack([x, y]))
+    d.set_widths(2 * r)
+    d.set_heights(2 * r)
+    d.set_angles(np.zeros_like(r))
+    d.set_array(values)
     if cv.force_chains:
-        cv.artists += _chains(cv.ax, fr, x, y)
-    if cv.bar is None:
-        cv.bar = cv.fig.colorbar(disks, cax=cv.cax, label=label)
+        paths, widths = _chains(fr, x, y)
+        cv.chains.set_paths(paths)
+        cv.chains.set_linewidths(widths)
     b = 1e3 * np.asarray(fr["box"], float)
     cv.box.set_bounds(b[0], b[2], b[1] - b[0], b[3] - b[2])
-    cv.text.set_text(f"σv {fr['sigma_v_mpa']:.3f} MPa   e {fr['e']:.4f}\n"
-                     f"N {fr['n_particles']} particles   round {fr['round']}\n"
-                     f"t {fr['t']:.4f} s   check {fr['check']}")
+    text = (f"σv {fr['sigma_v_mpa']:.3f} MPa   e {fr['e']:.4f}\n"
+            f"N {fr['n_particles']} particles   round {fr['round']}\n"
+            f"t {fr['t']:.4f} s   check {fr['check']}")
+    canvas = cv.fig.canvas
+    canvas.restore_region(cv.background)
+    cv.ax.draw_artist(d)
+    if cv.force_chains:
+        cv.ax.draw_artist(cv.chains)
+    cv.ax.draw_artist(cv.box)
+    return _with_text(canvas.buffer_rgba(), cv.size, text, cv.font)
+
+
+def _font(px):
+    from matplotlib.font_manager import FontProperties, findfont
+    from PIL import ImageFont
+
+    return ImageFont.truetype(findfont(FontProperties(family="monospace")), px)
+
+
+def _with_text(rgba, size, text, font):
+    """The frame as a pillow image with `text` in the top left corner (as fig.text at
+    (0.015, 0.99), top-aligned, line spacing 1.2)."""
+    from PIL import Image, ImageDraw
+
+    im = Image.frombuffer("RGBA", size, bytes(rgba), "raw", "RGBA", 0, 1).copy()
+    ImageDraw.Draw(im).multiline_text((round(0.015 * size[0]), round(0.01 * size[1])),
+                                      text, font=font, fill=(0, 0, 0, 255), spacing=round(0.2 * font.size))
+    return im
+
+
+class _Mp4:
+    """Raw RGBA frames piped to ffmpeg (libx264, yuv420p)."""
+
+    def __init__(self, out, size, fps):
+        ffmpeg = shutil.which("ffmpeg")
+        if ffmpeg is None:
+            raise RuntimeError("ffmpeg is needed for .mp4 movies (Debian: apt-get install "
+                               "ffmpeg); .gif needs only pillow")
+        w, h = size
+        self.proc = subprocess.Popen(
+            [ffmpeg, "-y", "-loglevel", "error", "-f", "rawvideo", "-vcodec", "rawvideo",
+             "-pix_fmt", "rgba", "-s", f"{w}x{h}", "-r", str(fps), "-i", "pipe:",
+             "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-f", "mp4", os.fspath(out)],
+            stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    def add(self, im):
+        self.proc.stdin.write(im.tobytes())
+
+    def close(self, ok):
+        self.proc.stdin.close()
+        if not ok:
+            self.proc.kill()
+        err = self.proc.stderr.read().decode(errors="replace")
+        code = self.proc.wait()
+        if ok and code != 0:
+            raise RuntimeError(f"ffmpeg failed ({code}): {err.strip()[-500:]}")
+
+
+class _Gif:
+    """Frames collected as pillow images, saved as one looping GIF (as PillowWriter)."""
+
+    def __init__(self, out, size, fps):
+        self.out, self.size, self.fps, self.frames = out, size, fps, []
+
+    def add(self, im):
+        self.frames.append(im)
+
+    def close(self, ok):
+        if ok and self.frames:
+            self.frames[0].save(self.out, save_all=True, append_images=self.frames[1:],
+                                duration=int(1000 / self.fps), loop=0)
 
 
 def render(path, out, group, color_by="size", force_chains=False, fps=12,
@@ -147,15 +227,20 @@ def render(path, out, group, color_by="size", force_chains=False, fps=12,
     out = Path(out)
     if out.suffix not in FORMATS:
         raise ValueError(f"the movie must end in {' or '.join(FORMATS)}, not {out.name!r}")
+    if out.suffix == ".mp4" and shutil.which("ffmpeg") is None:
+        _Mp4(out, (2, 2), fps)      # raises the message
     cv = _Canvas(path, group, color_by, force_chains)
-    writer = _writer(out, fps)
     tmp = out.with_name(out.stem + ".tmp" + out.suffix)
-    with writer.saving(cv.fig, os.fspath(tmp), DPI):
-        for k, fr in enumerate(snapshots.iterate(path, group)):
-            _draw(cv, fr)
-            writer.grab_frame()
+    sink = (_Mp4 if out.suffix == ".mp4" else _Gif)(tmp, cv.size, fps)
+    ok = False
+    try:
+        for k, fr in enumerate(snapshots.iterate(path, group, fields=_FIELDS)):
+            sink.add(_draw(cv, fr))
             if progress is not None:
                 progress(k + 1, cv.n)
+        ok = True
+    finally:
+        sink.close(ok)
     os.replace(tmp, out)
     return cv.n
 
@@ -165,38 +250,32 @@ def still(path, out_png, group, k, color_by="size", force_chains=False):
     cv = _Canvas(path, group, color_by, force_chains)
     if not 0 <= k < cv.n:
         raise IndexError(f"group {group!r} has {cv.n} snapshots, no snapshot {k}")
-    for j, fr in enumerate(snapshots.iterate(path, group)):
+    for j, fr in enumerate(snapshots.iterate(path, group, fields=_FIELDS)):
         if j == k:
-            _draw(cv, fr)
+            _draw(cv, fr).save(out_png)
             break
-    cv.fig.savefig(out_png, dpi=DPI)
 
 
-def _clim(path, group, color_by):
-    lo, hi = np.inf, -np.inf
-    for fr in snapshots.iterate(path, group, fields=("vx", "vy", "omega", "r")):
-        v, _ = _field(fr, color_by)
-        if v.size:
-            lo, hi = min(lo, float(v.min())), max(hi, float(v.max()))
-    if color_by == "omega":
-        m = max(abs(lo), abs(hi), 1e-12)
-        return -m, m
-    return 0.0, max(hi, 1e-12)
-
-
-def _chains(ax, fr, x, y):
-    from matplotlib.collections import LineCollection
+def _chains(fr, x, y):
+    """The force chains as one path per line width (∝ Fn, in steps of 0.05 pt: one path
+    of many segments draws much faster than a path per contact) and those widths."""
+    from matplotlib.path import Path as MplPath
 
     c = fr["contacts"]
     fn = np.asarray(c["fn"], float)
     if not fn.size:
-        return []
+        return [], []
     i, j = np.asarray(c["i"], np.int64), np.asarray(c["j"], np.int64)
-    segs = np.stack([np.column_stack([x[i], y[i]]), np.column_stack([x[j], y[j]])], axis=1)
-    lines = LineCollection(segs, linewidths=0.1 + 1.6 * fn / fn.max(), colors="k",
-                           capstyle="round", zorder=3)
-    ax.add_collection(lines)
-    return [lines]
+    level = np.round((0.1 + 1.6 * fn / fn.max()) / 0.05).astype(np.int64)
+    paths, widths = [], []
+    for lv in np.unique(level):
+        k = level == lv
+        v = np.empty((2 * int(k.sum()), 2))
+        v[0::2, 0], v[0::2, 1], v[1::2, 0], v[1::2, 1] = x[i[k]], y[i[k]], x[j[k]], y[j[k]]
+        codes = np.tile(np.array([MplPath.MOVETO, MplPath.LINETO], np.uint8), int(k.sum()))
+        paths.append(MplPath(v, codes))
+        widths.append(0.05 * lv)
+    return paths, widths
 
 
 # ---------------------------------------------------------------- python -m
