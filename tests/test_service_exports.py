@@ -130,7 +130,7 @@ def test_vtk_and_lammps_exports_are_zips_that_read_back(svc, tmp_path):
 
     frames = snapshots.read(h5, "wet_0.100MPa")
     vtps = sorted(n for n in names if n.startswith(f"{jid}/wet_0.100MPa/")
-                  and not n.endswith("_contacts.vtp"))
+                  and not n.endswith(("_contacts.vtp", "_walls.vtp")))
     assert len(vtps) == len(frames) > 1
     poly, to_np = read_vtp(tmp_path / vtps[-1])
     assert np.array_equal(to_np(poly.GetPointData().GetArray("radius")), frames[-1]["r"])
@@ -143,6 +143,10 @@ def test_vtk_and_lammps_exports_are_zips_that_read_back(svc, tmp_path):
     assert z.namelist() == [f"{jid}/wet_0.100MPa.dump"]
     dump = parse_lammps_dump(z.read(f"{jid}/wet_0.100MPa.dump").decode())
     assert [d["n"] for d in dump] == [len(f["r"]) for f in frames]
+    # VTKHDF: three files for the series, however many snapshots it holds
+    r = fetch(s, f"/v1/jobs/{jid}/export", {"format": "vtkhdf", "stage": "wet", "sigma": 0.1})
+    assert sorted(zipfile.ZipFile(io.BytesIO(r.content)).namelist()) == [
+        f"{jid}/wet_0.100MPa{role}.vtkhdf" for role in ("", "_contacts", "_walls")]
 
 
 @pytest.mark.parametrize("params, loc", [

@@ -84,7 +84,8 @@ def export(
         metavar="JOB_OR_FILE", help="a job ID of the service, or a local HDF5 results file")],
     out: Annotated[Path, typer.Option("--out", help="the directory to write")],
     format: Annotated[str, typer.Option(
-        "--format", help="vtk (ParaView: .vtp + .pvd) or lammps-dump (OVITO)")] = "vtk",
+        "--format", help="vtk (ParaView: .vtp + .pvd), vtkhdf (ParaView: three .vtkhdf "
+                          "files a series) or lammps-dump (OVITO)")] = "vtk",
     stage: StageOption = None,
     sigma: SigmaOption = None,
     timeout: Annotated[float, typer.Option(
@@ -94,8 +95,11 @@ def export(
     """Write a run's states and snapshots for ParaView (vtk) or OVITO (lammps-dump).
 
     vtk: OUT/<series>.pvd (open it in ParaView) with one .vtp per state or snapshot
-    (point data radius, velocity, omega, diameter_mm) and OUT/<series>_contacts.pvd (the
-    contact network as lines, cell data fn, ft). lammps-dump: OUT/<series>.dump. Series:
+    (point data radius, velocity, omega, diameter_mm, force, torque, stress; field data
+    sigma_v_mpa, e, steps, round, t), OUT/<series>_contacts.pvd (the contact network as
+    lines, cell data fn, ft) and OUT/<series>_walls.pvd (the four walls). vtkhdf: the
+    same in OUT/<series>.vtkhdf, <series>_contacts.vtkhdf, <series>_walls.vtkhdf.
+    lammps-dump: OUT/<series>.dump. Series:
     `states` and each snapshot group (compress, wet_<σ>MPa, reference); --stage/--sigma
     pick one. For a job of the service, the service writes the files (in the
     background, once per result) and this waits for them.
@@ -128,7 +132,7 @@ def export(
             err(f"error: {exc.args[0]}")
             raise typer.Exit(EXIT_NOT_FOUND)
     for f in files:
-        if f.endswith((".pvd", ".dump")):
+        if f.endswith((".pvd", ".dump", ".vtkhdf")):
             typer.echo(str(out / f))
     err(f"{len(files)} files in {out}")
 

@@ -85,17 +85,19 @@ def router(app, settings):
         return app.state.renders
 
     @r.get("/export")
-    def export_zip(job_id: str, format: Literal["vtk", "lammps-dump"] = "vtk",
+    def export_zip(job_id: str, format: Literal["vtk", "lammps-dump", "vtkhdf"] = "vtk",
                    stage: Literal["compress", "wet", "reference"] | None = None,
                    sigma: float | None = Query(None, gt=0, le=1000,
                                                description="wetting stress [MPa]")):
-        """The job's states and snapshots as ParaView (.vtp + .pvd) or LAMMPS dump files,
-        zipped; `stage` (and `sigma` for wet) limits it to one snapshot series. 200 with
+        """The job's states and snapshots as ParaView (.vtp + .pvd, or .vtkhdf: three
+        files a series) or LAMMPS dump files, zipped; `stage` (and `sigma` for wet) limits it to one snapshot series. 200 with
         the zip once written, 202 with Retry-After while it is written (the first
         request starts it)."""
         group = _group(stage, sigma)
         job, path = result_of(job_id, group)
-        name = f"{format}_{group or 'all'}.zip"
+        # v2: the exports carry walls, field data, forces and stresses (older cached
+        # zips, without them, are not served)
+        name = f"{format}_{group or 'all'}.v2.zip"
         folder = exports_dir / job["result_checksum"]
         cache, error = folder / name, folder / f"{name}.error"
         if cache.exists():
