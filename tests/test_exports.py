@@ -256,10 +256,24 @@ def test_mp4_has_one_frame_per_snapshot(run, tmp_path):
     n = movie.render(run, out, WET, force_chains=True, progress=lambda d, t: seen.append(d))
     assert n == snapshots.groups(run)[WET] and seen == list(range(1, n + 1))
     probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams",
-                            "v:0", "-show_entries", "stream=nb_read_frames,codec_name",
+                            "v:0", "-show_entries",
+                            "stream=nb_read_frames,codec_name,width,height",
                             "-of", "default=noprint_wrappers=1", str(out)],
                            capture_output=True, text=True, check=True).stdout
     assert f"nb_read_frames={n}" in probe and "codec_name=h264" in probe
+    # the frame size is the still's (one figure drawn the same way)
+    from PIL import Image
+
+    movie.still(run, tmp_path / "f.png", WET, 0, force_chains=True)
+    with Image.open(tmp_path / "f.png") as im:
+        assert f"width={im.size[0]}" in probe and f"height={im.size[1]}" in probe
+    assert im.size[0] == movie.WIDTH_PX
+    # and its first frame, decoded, is that still up to the H.264 loss
+    subprocess.run(["ffmpeg", "-v", "error", "-i", str(out), "-frames:v", "1",
+                    str(tmp_path / "first.png")], check=True)
+    with Image.open(tmp_path / "f.png") as a, Image.open(tmp_path / "first.png") as b:
+        diff = np.abs(np.asarray(a.convert("RGB"), float) - np.asarray(b.convert("RGB"), float))
+    assert diff.mean() < 4
     assert not list(tmp_path.glob("*.tmp*"))
 
 
