@@ -58,15 +58,16 @@ def particle_loads(fr):
     nrm = np.concatenate([np.column_stack([nx, ny]), np.column_stack([nx, ny]), wn])
     sign = np.concatenate([-np.ones(len(j)), np.ones(len(i)), -np.ones(len(p))])
     lever = (sign * r[who])[:, None] * nrm
-    force = np.zeros((n, 2))
-    np.add.at(force, who, f)
-    torque = np.zeros(n)
-    np.add.at(torque, who, lever[:, 0] * f[:, 1] - lever[:, 1] * f[:, 0])
-    s = np.zeros((n, 2, 2))
-    np.add.at(s, who, f[:, :, None] * lever[:, None, :])
-    s = -0.5 * (s + s.transpose(0, 2, 1)) / (np.pi * r * r)[:, None, None]
-    return {"force": force, "torque": torque,
-            "stress": np.column_stack([s[:, 0, 0], s[:, 1, 1], s[:, 0, 1]])}
+    def per_particle(values):
+        return np.bincount(who, weights=values, minlength=n)
+
+    force = np.column_stack([per_particle(f[:, 0]), per_particle(f[:, 1])])
+    torque = per_particle(lever[:, 0] * f[:, 1] - lever[:, 1] * f[:, 0])
+    area = np.pi * r * r
+    sxx = -per_particle(f[:, 0] * lever[:, 0]) / area
+    syy = -per_particle(f[:, 1] * lever[:, 1]) / area
+    sxy = -0.5 * per_particle(f[:, 0] * lever[:, 1] + f[:, 1] * lever[:, 0]) / area
+    return {"force": force, "torque": torque, "stress": np.column_stack([sxx, syy, sxy])}
 
 
 def walls(box):

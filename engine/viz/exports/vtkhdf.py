@@ -28,23 +28,36 @@ class _Series:
         # a fixed-length ASCII string, as VTK writes it
         self.root.attrs.create("Type", np.bytes_("PolyData"))
         self.steps = self.root.create_group("Steps")
-        self.sizes = {}           # dataset path -> rows written
+        self.sizes = {}           # dataset path -> rows appended
+        self.pending = {}         # dataset path -> rows not yet written
         self.n_steps = 0
 
     def _append(self, name, values, dtype=float):
+        """Append rows to dataset `name` (buffered: written a whole chunk at a time, so
+        no compressed chunk is rewritten); returns the row they start at."""
         values = np.asarray(values, dtype)
         if name not in self.sizes:
-            shape = (0,) + values.shape[1:]
-            self.f.create_dataset(name, shape=shape, maxshape=(None,) + values.shape[1:],
-                                  dtype=dtype, chunks=(CHUNK,) + values.shape[1:],
-                                  compression="gzip", compression_opts=1, shuffle=True)
-            self.sizes[name] = 0
-        d, at = self.f[name], self.sizes[name]
-        d.resize(at + len(values), axis=0)
-        if len(values):
-            d[at:] = values
+            self.f.create_dataset(name, shape=(0,) + values.shape[1:],
+                                  maxshape=(None,) + values.shape[1:], dtype=dtype,
+                                  chunks=(CHUNK,) + values.shape[1:], compression="gzip",
+                                  compression_opts=1, shuffle=True)
+            self.sizes[name], self.pending[name] = 0, []
+        at = self.sizes[name]
         self.sizes[name] = at + len(values)
+        self.pending[name].append(values)
+        if self.sizes[name] - self.f[name].shape[0] >= CHUNK:
+            self._flush(name)
         return at
+
+    def _flush(self, name):
+        d, rows = self.f[name], self.pending[name]
+        if rows:
+            block = np.concatenate(rows)
+            at = d.shape[0]
+            d.resize(at + len(block), axis=0)
+            if len(block):
+                d[at:] = block
+            self.pending[name] = []
 
     def add(self, t, points, cells, point_data=None, cell_data=None, field_data=None):
         """One time step: points (n, 3), cells {topology: connectivity (m, k)}, arrays."""
@@ -84,6 +97,8 @@ class _Series:
         self.n_steps += 1
 
     def close(self):
+        for name in self.pending:
+            self._flush(name)
         for g in ("PointData", "CellData", "FieldData"):
             self.root.require_group(g)
         self.steps.attrs["NSteps"] = np.int64(self.n_steps)
