@@ -175,10 +175,17 @@ def _exports_and_movie(path, groups, out, frame_png):
         fig[f"export_{fmt}_mib"] = round(mib(tree_size(target)), 1)
         print(f"  export {top} {fmt:<12} {dt:8.1f} s   {fig[f'export_{fmt}_mib']:7.1f} MiB "
               f"in {len(written)} files")
+    import resource
+
     mp4 = out / f"{top}.mp4"
-    t0 = time.perf_counter()
+    # wall time, and CPU time (of this process, and of ffmpeg): the machine's load
+    # stretches the first much more than the second
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0, c0 = time.perf_counter(), time.process_time()
     frames = movie.render(path, mp4, top, force_chains=True)
-    t_movie = time.perf_counter() - t0
+    t_movie, c_movie = time.perf_counter() - t0, time.process_time() - c0
+    kids2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    c_ffmpeg = (kids2.ru_utime + kids2.ru_stime) - (kids.ru_utime + kids.ru_stime)
     if frame_png:
         # snapshot 30: early in the collapse (the first breakage round at 1.2 MPa)
         Path(frame_png).parent.mkdir(parents=True, exist_ok=True)
@@ -186,10 +193,15 @@ def _exports_and_movie(path, groups, out, frame_png):
     fig.update({"movie_frames": frames, "movie_s": round(t_movie, 1),
                 "movie_s_per_frame": round(t_movie / frames, 4),
                 "movie_fps": round(frames / t_movie, 1),
+                "movie_cpu_s": round(c_movie, 1), "movie_ffmpeg_cpu_s": round(c_ffmpeg, 1),
+                "movie_fps_cpu": round(frames / c_movie, 1),
+                "load_average": round(os.getloadavg()[0], 1),
                 "movie_mib": round(mib(mp4.stat().st_size), 2)})
     print(f"  movie {top} (mp4, force chains) {frames} frames in {t_movie:.1f} s "
           f"({fig['movie_fps']:.1f} frames/s, {fig['movie_s_per_frame']:.3f} s/frame), "
           f"{fig['movie_mib']:.2f} MiB")
+    print(f"    CPU: rendering {c_movie:.1f} s ({fig['movie_fps_cpu']:.1f} frames per CPU "
+          f"second), ffmpeg {c_ffmpeg:.1f} s; load average {fig['load_average']}")
     return fig
 
 

@@ -114,13 +114,21 @@ def require_vtk():
         import vtkmodules.vtkIOXML  # noqa: F401
     except ModuleNotFoundError:
         raise ModuleNotFoundError("the VTK export needs VTK, which this installation lacks: "
-                                  "pip install 'wetdem[vtk]' (or use --format lammps-dump)",
+                                  "pip install 'wetdem[vtk]' (or use --format vtkhdf or "
+                                  "lammps-dump)",
                                   name="vtkmodules") from None
 
 
+def lammps_frame(fr, classes=None):
+    """One frame of a LAMMPS text dump (engine.viz.exports.lammps); `classes`, the
+    initial radii classes, default to the frame's own radii."""
+    return lammps.frame(fr, quantities.size_classes(fr["r"]) if classes is None
+                        else classes)
+
+
 def main(argv=None):
-    """python -m engine.viz.export RESULTS --format vtk|lammps-dump --out DIR [--only S
-    …]"""
+    """python -m engine.viz.export RESULTS --format vtk|vtkhdf|lammps-dump --out DIR
+    [--only S …]"""
     import argparse
     import sys
 
