@@ -24,8 +24,8 @@ from .db import Database
 from .http.middleware import BodyLimit, Forwarded, Guard, JsonGuard, Replica
 from .reads import version as _version
 from .routes.renders import Renders
-from .routes import (docs, exports, jobs, results, stages, sweep_results, sweeps, verify,
-                     worker)
+from .routes import (docs, exports, jobs, results, stages, sweep_extend, sweep_results,
+                     sweeps, verify, worker)
 from .routes import schedules as schedule_routes
 from .routes.sweeps import create_sweep_in
 from .settings import Settings
@@ -174,6 +174,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(jobs.router(app, settings))
     app.include_router(schedule_routes.router(app, settings))
     app.include_router(sweeps.router(app, settings))
+    app.include_router(sweep_extend.router(app, settings))
     app.include_router(results.router(app, settings))
     app.include_router(exports.router(app, settings))
     app.include_router(sweep_results.router(app, settings))

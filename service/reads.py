@@ -44,9 +44,9 @@ def job_detail(conn, job_id):
             queue.events_dropped(conn, job_id))
 
 
-def jobs(conn, state=None, sweep=None, limit=1000):
-    """Jobs, newest first (of one state, of one sweep)."""
-    return queue.list_jobs(conn, state, sweep, limit)
+def jobs(conn, state=None, sweep=None, limit=1000, where=None):
+    """Jobs, newest first (of one state, of one sweep, matching parsed `where` filters)."""
+    return queue.list_jobs(conn, state, sweep, limit, where_spec=where)
 
 
 def sweeps_out(conn, limit=200):

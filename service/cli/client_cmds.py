@@ -74,6 +74,10 @@ def list_(
                                                    "cancelled")] = None,
     sweep: Annotated[str | None, typer.Option(help="only the jobs of this sweep")] = None,
     sweeps: Annotated[bool, typer.Option("--sweeps", help="list sweeps, not jobs")] = False,
+    where: Annotated[list[str] | None, typer.Option(
+        "--where", metavar="PATH=VALUE", help="only jobs whose spec has this value "
+        "(e.g. protocol.wetting.friction=0.2; numbers match numerically); repeatable, "
+        "all must match")] = None,
     limit: Annotated[int, typer.Option(min=1, help="at most this many, newest first")] = 100,
     url: UrlOption = None,
     as_json: JsonOption = False,
@@ -86,6 +90,9 @@ def list_(
             err(f"error: --state must be one of {', '.join(s.value for s in JobState)}, "
                 f"not {state!r}")
             raise typer.Exit(EXIT_BAD_INPUT)
+    if sweeps and where:
+        err("error: --where filters jobs; it does not apply to --sweeps")
+        raise typer.Exit(EXIT_BAD_INPUT)
     if sweeps and sweep:
         err("error: give --sweeps (list sweeps) or --sweep ID (its jobs), not both")
         raise typer.Exit(EXIT_BAD_INPUT)
@@ -106,7 +113,7 @@ def list_(
             return
         if sweep:
             c.sweep(sweep)  # the job list of an unknown sweep is empty, not a 404
-        rows = c.jobs(state=state, sweep=sweep, limit=limit)
+        rows = c.jobs(state=state, sweep=sweep, limit=limit, where=where)
         if as_json:
             print_json(rows)
             return

@@ -15,6 +15,7 @@ frames.py.
 """
 
 import hashlib
+import json
 import os
 import time
 import uuid
@@ -134,9 +135,27 @@ class Client(ScriptingMixin):
             body["force"] = force
         return self._submit("/v1/sweeps", body, idempotency_key)
 
-    def jobs(self, state=None, sweep=None, limit=1000):
-        """Jobs, newest first (of one state, of one sweep)."""
+    def extend_sweep(self, sweep_id, grid=None, zip=None, priority=None, force=False,
+                     idempotency_key=None):
+        """Add values to a sweep's axes (grid={"specimen.seed": [6, 7]}, or zip tuples);
+        the existing jobs stay, only new state points become jobs. Returns the sweep with
+        the new job_ids and how many of them reused stored results."""
+        body = {"force": force}
+        if grid:
+            body["grid"] = grid
+        if zip:
+            body["zip"] = zip
+        if priority is not None:
+            body["priority"] = priority
+        return self._submit(f"/v1/sweeps/{sweep_id}/extend", body, idempotency_key)
+
+    def jobs(self, state=None, sweep=None, limit=1000, where=None):
+        """Jobs, newest first (of one state, of one sweep; `where`: "PATH=VALUE" texts
+        or a {path: value} dict on the spec, all of which must match)."""
         params = {"limit": limit}
+        if where:
+            params["where"] = [f"{k}={json.dumps(v)}" for k, v in where.items()] \
+                if isinstance(where, dict) else list(where)
         if state:
             params["state"] = state
         if sweep:

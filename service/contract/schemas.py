@@ -119,6 +119,22 @@ class SweepCreated(SweepOut):
     job_ids: list[str]
 
 
+class SweepExtend(BaseModel):
+    model_config = STRICT
+    grid: dict[DottedPath, list[Any]] | None = Field(None, description="new values of "
+                                                     "the sweep's grid axes (appended)")
+    zip: dict[DottedPath, list[Any]] | None = Field(None, description="new tuples of its "
+                                                    "zip axes: every zip path, equally many")
+    priority: int | None = Field(None, ge=-1000, le=1000, description="of the new jobs "
+                                 "(default: the highest of the sweep's jobs)")
+    force: bool = False
+
+
+class SweepExtended(SweepOut):
+    job_ids: list[str] = Field(description="the new jobs (the existing ones keep theirs)")
+    reused: int = Field(description="how many of the new jobs reuse stored results")
+
+
 def engine_eta(message, heartbeat_at, now):
     """(the message without its ETA, the engine's ETA as of `now`): the engine ends its
     message with its estimate (engine/protocol/progress.py), made when the worker last

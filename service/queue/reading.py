@@ -15,8 +15,16 @@ def get_job(conn, job_id):
                              {"id": job_id}).fetchone())
 
 
-def list_jobs(conn, state=None, sweep=None, limit=1000):
+def list_jobs(conn, state=None, sweep=None, limit=1000, where_spec=None):
+    """Jobs newest first; where_spec: parsed `where` filters on the spec
+    (service/contract/where.py), matched in SQL on the stored canonical spec."""
     where, args = [], {"lim": limit}
+    if where_spec:
+        from ..contract.where import sql
+
+        cond, extra = sql(where_spec, conn.dialect.name)
+        where.append(cond)
+        args.update(extra)
     if state:
         where.append("state = :state")
         args["state"] = state

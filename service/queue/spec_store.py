@@ -144,3 +144,35 @@ def spec_of(conn, spec_hash):
     return expand(conn, conn.execute(
         text("SELECT spec_json FROM experiments WHERE spec_hash = :h"),
         {"h": spec_hash}).scalar())
+
+
+def unpack_body(conn, stored):
+    """A sweep's stored body JSON as a dict with its particles_csv texts back in place
+    (the inverse of pack_body)."""
+    body = json.loads(stored)
+    if "particles_csv" not in stored:
+        return body
+
+    def text_of(v):
+        if not (isinstance(v, dict) and set(v) == {"sha256"}):
+            return v
+        csv = conn.execute(text("SELECT text FROM spec_texts WHERE sha256 = :h"),
+                           {"h": v["sha256"]}).scalar()
+        if csv is None:
+            raise LookupError(f"stored sweep refers to a missing spec text {v['sha256']!r}")
+        return csv
+
+    def walk(node):
+        if isinstance(node, list):
+            return [walk(v) for v in node]
+        if not isinstance(node, dict):
+            return node
+        out = {}
+        for k, v in node.items():
+            if k == "particles_csv" or (isinstance(k, str) and k.endswith(".particles_csv")):
+                out[k] = [text_of(x) for x in v] if isinstance(v, list) else text_of(v)
+            else:
+                out[k] = walk(v)
+        return out
+
+    return walk(body)

@@ -12,6 +12,7 @@ from ..http import idempotency
 from ..models import JobState
 from ..sweeps.budget_check import enforce_budget
 from ..contract.schemas import JobDetail, JobIn, JobOut, iso, job_out
+from ..contract.where import WhereError, parse as parse_where
 from .common import ACTOR, db_of, spec_errors, unprocessable
 from .worker import SEEN_SECONDS
 
@@ -45,9 +46,18 @@ def router(app, settings):
 
     @r.get("", response_model=list[JobOut])
     def list_jobs(state: JobState | None = None, sweep: str | None = None,
-                  limit: int = Query(1000, ge=1, le=100_000)):
+                  limit: int = Query(1000, ge=1, le=100_000),
+                  where: list[str] | None = Query(
+                      None, max_length=20, description=(
+                          "PATH=VALUE on the job's spec, repeatable (AND): "
+                          "where=protocol.wetting.friction=0.2&where=specimen.seed=3; "
+                          "numbers match numerically, strings exactly"))):
+        try:
+            filters = parse_where(where)
+        except WhereError as exc:
+            raise unprocessable([(["query", "where"], str(exc))])
         with db_of(app).read() as conn:
-            rows = reads.jobs(conn, state.value if state else None, sweep, limit)
+            rows = reads.jobs(conn, state.value if state else None, sweep, limit, filters)
         now = time.time()
         return [job_out(j, now) for j in rows]
 
