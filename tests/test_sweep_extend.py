@@ -123,7 +123,8 @@ def test_extended_sweep_computes_only_the_new_jobs(svc, ran):
     # compute fewer steps than a fresh job), none again
     assert sum(j["attempts"] for j in after.values()) == 5
     rows = svc.get(f"/v1/sweeps/{sid}/results").json()
-    points = sorted((r["specimen.seed"], r["protocol.wetting.friction"]) for r in rows)
+    points = [(r["specimen.seed"], r["protocol.wetting.friction"]) for r in rows]
+    # the sweep's order: its first jobs, then the extension's
     assert points == [(s, f) for s in (1, 2, 3) for f in FRICTIONS]
     assert {r["job_id"] for r in rows} == set(after)
     wide = svc.get(f"/v1/sweeps/{sid}/summary").json()
@@ -195,3 +196,92 @@ def test_cli_extend_and_ls_where(svc, ran, tmp_path):
         assert out["n_jobs"] == 6 and len(out["job_ids"]) == 2
     else:           # after the seed extension: 3 × 3 = 9 > 6
         assert "more than the limit of 6" in p.stderr
+
+
+# ------------------------------------------------------------------ the study bundle
+
+
+def test_bundle_is_an_ro_crate_that_reproduces_its_figures(svc, ran, tmp_path):
+    import hashlib
+    import zipfile
+
+    import h5py
+
+    from service.client.crate import check_metadata
+
+    sweep, _ = ran
+    sid = sweep["id"]
+    zpath = tmp_path / "study.zip"
+    p = cli(svc, "bundle", sid, "--out", str(zpath))
+    assert p.returncode == 0, p.stderr
+    jobs = jobs_of(svc, sid)
+    main = svc.get(f"/v1/sweeps/{sid}/plots").json()["main"]
+    assert main
+    with zipfile.ZipFile(zpath) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    meta = json.loads(members["ro-crate-metadata.json"])
+    assert check_metadata(meta) == []
+    graph = {e["@id"]: e for e in meta["@graph"]}
+    files = {i: e for i, e in graph.items() if e["@type"] == "File"}
+    assert set(files) == set(members) - {"ro-crate-metadata.json"}
+    for name, e in files.items():
+        assert e["sha256"] == hashlib.sha256(members[name]).hexdigest(), name
+        assert e["contentSize"] == str(len(members[name]))
+    assert files["tidy.csv"]["encodingFormat"] == "text/csv"
+    assert {f"specs/{j}.json" for j in jobs} <= set(members)
+    for jid, j in jobs.items():     # each spec is the job's canonical spec
+        spec = json.loads(members[f"specs/{jid}.json"])
+        canon = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+        assert hashlib.sha256(canon.encode()).hexdigest() == j["spec_hash"]
+    h5 = [n for n in members if n.startswith("results/")]
+    assert h5 and all(files[n]["encodingFormat"] == "application/x-hdf5" for n in h5)
+    (tmp_path / "one.h5").write_bytes(members[h5[0]])
+    with h5py.File(tmp_path / "one.h5", "r") as f:
+        prov = dict(f["provenance"].attrs)
+    engine = graph["#wetdem"]
+    assert engine["@type"] == "SoftwareApplication"
+    assert engine["identifier"] == next(iter(jobs.values()))["engine_version"]
+    assert graph["#numpy"]["version"] == str(prov["numpy"])
+    assert graph["#numba"]["version"] == str(prov["numba"])
+    assert graph["#python"]["version"] == str(prov["python"])
+    assert members["tidy.csv"] == svc.get(f"/v1/sweeps/{sid}/results",
+                                          params={"format": "csv"}).content
+    assert json.loads(members["study.json"]) == sweep["study"]
+    for name in main:
+        for fmt in ("png", "svg"):
+            assert members[f"figures/{name}.{fmt}"] == \
+                svc.get(f"/v1/sweeps/{sid}/plots/{name}.{fmt}").content
+    png, svg = members[f"figures/{main[0]}.png"], members[f"figures/{main[0]}.svg"]
+    assert b"Software" not in png and b"<dc:date>" not in svg
+    readme = members["README.md"].decode()
+    assert sid in readme and all(n in readme for n in main)
+    assert "wetdem unbundle" in readme and str(prov["numba"]) in readme
+
+    # unpacked in a fresh directory, without the service: the same figures, byte for byte
+    fresh = tmp_path / "fresh"
+    env_less = subprocess.run(
+        [sys.executable, "-m", "service.cli", "unbundle", str(zpath), "--out", str(fresh)],
+        cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT),
+                           "WETDEM_URL": "http://127.0.0.1:9"},
+        capture_output=True, text=True, timeout=300)
+    assert env_less.returncode == 0, env_less.stderr
+    lines = env_less.stdout.split("\n")
+    assert sorted(ln for ln in lines if ln) == sorted(
+        f"same\tfigures/{n}.{f}" for n in main for f in ("png", "svg"))
+    for name in main:
+        for fmt in ("png", "svg"):
+            assert (fresh / "reproduced" / "figures" / f"{name}.{fmt}").read_bytes() == \
+                members[f"figures/{name}.{fmt}"]
+
+    # a changed byte is found, and named
+    bad = tmp_path / "bad.zip"
+    with zipfile.ZipFile(bad, "w") as z:
+        for n, data in members.items():
+            z.writestr(n, data.replace(b"succeeded", b"succeedeD", 1)
+                       if n == "jobs.json" else data)
+    p = subprocess.run([sys.executable, "-m", "service.cli", "unbundle", str(bad), "--out",
+                        str(tmp_path / "bad")], cwd=tmp_path,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)},
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "jobs.json: sha256" in p.stderr, p.stderr
+    assert check_metadata({"@context": "x", "@graph": [{"@id": "a.csv", "@type": "File"}]})

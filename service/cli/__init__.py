@@ -1,7 +1,7 @@
 """The `wetdem` command line, a package by role: local.py (engine commands: `pack`,
 `run`, `plot FILE`, `version`), server.py (`serve`, `worker`, `up`), the client
 commands (httpx against --url, default WETDEM_URL or http://127.0.0.1:8000):
-client_cmds.py (`submit`, `ls`, `show`, `wait`), extend.py (`extend`), results_cmds.py (`results`, `plot ID`,
+client_cmds.py (`submit`, `ls`, `show`, `wait`), extend.py (`extend`), bundle.py (`bundle`, `unbundle`), results_cmds.py (`results`, `plot ID`,
 `download`), control_cmds.py (`cancel`, `retry`); schedules.py
 (`schedule …`), viz.py (`export`, `movie`), slurm.py (`slurm submit|ls|cancel`: workers
 as a Slurm job array), autoscale.py (`slurm autoscale`, deciding by autoscale_plan.py);
@@ -22,8 +22,8 @@ from typing import Annotated
 
 import typer
 
-from . import (autoscale, client_cmds, control_cmds, exits, extend, local, results_cmds,
-               schedules, server, slurm, viz)
+from . import (autoscale, bundle, client_cmds, control_cmds, exits, extend, local,
+               results_cmds, schedules, server, slurm, viz)
 
 # rich_markup_mode=None: plain help, so that "[mm]" stays text (rich markup would eat
 # it) and flags show no "<bool>" metavar
@@ -47,8 +47,8 @@ def _options(version: Annotated[bool, typer.Option(
     """wetdem: 2D DEM of wetting-induced collapse in an oedometer."""
 
 
-for part in (local.app, server.app, client_cmds.app, extend.app, results_cmds.app,
-             control_cmds.app, schedules.app, slurm.app):
+for part in (local.app, server.app, client_cmds.app, extend.app, bundle.app,
+             results_cmds.app, control_cmds.app, schedules.app, slurm.app):
     for command in part.registered_commands:  # whole first lines in the command lists
         doc = command.help or (command.callback.__doc__ or "")
         command.short_help = command.short_help or doc.strip().split("\n\n")[0]
@@ -56,6 +56,7 @@ app.add_typer(local.app)
 app.add_typer(server.app)
 app.add_typer(client_cmds.app)
 app.add_typer(extend.app)
+app.add_typer(bundle.app)
 app.add_typer(results_cmds.app)
 app.add_typer(control_cmds.app)
 app.add_typer(viz.app)

@@ -15,12 +15,13 @@ from .spec_store import store_experiments
 # ------------------------------------------------------------------ submitting
 
 
-def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
+def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3, seq_start=0):
     """Insert jobs: dicts with spec_hash, spec_json, priority, params. A job whose
     (spec hash, engine version) already succeeded is created succeeded, sharing that
     result (`reused_from`), unless force; one whose twin is queued or running (or
     earlier in this batch) is created queued and attached to it (`reused_from`,
-    settle_attached), unless force. Returns the new job rows."""
+    settle_attached), unless force. seq_start: the first job's seq (an extension
+    continues its sweep's order). Returns the new job rows."""
     store_experiments(conn, [(j["spec_hash"], j["spec_json"]) for j in jobs])
     reuse = {} if force else reusable_results(conn, [j["spec_hash"] for j in jobs])
     inflight = {} if force else inflight_jobs(conn, [j["spec_hash"] for j in jobs])
@@ -32,7 +33,7 @@ def enqueue(conn, jobs, actor, sweep_id=None, force=False, max_attempts=3):
         row = {"id": jid, "sweep_id": sweep_id, "spec_hash": j["spec_hash"],
                "engine_version": ENGINE_VERSION, "priority": int(j.get("priority", 0)),
                "max_attempts": max_attempts, "params": json.dumps(j.get("params", {})),
-               "seq": seq, "created_at": now, "state": QUEUED, "progress": 0.0,
+               "seq": seq_start + seq, "created_at": now, "state": QUEUED, "progress": 0.0,
                "finished_at": None, "result_path": None, "result_checksum": None,
                "summary_json": None, "reused_from": None, "phase": None}
         twin = None if prev is not None else inflight.get(j["spec_hash"])

@@ -33,7 +33,7 @@ def extend_in(conn, settings, sweep_id, body: SweepExtend, actor=ACTOR):
         raise HTTPException(409, f"sweep {sweep_id} was cancelled; submit a new sweep")
     stored = unpack_body(conn, conn.execute(text(
         "SELECT body_json FROM sweeps WHERE id = :id"), {"id": sweep_id}).scalar())
-    old = conn.execute(text("SELECT params, priority FROM jobs WHERE sweep_id = :s"),
+    old = conn.execute(text("SELECT params, priority, seq FROM jobs WHERE sweep_id = :s"),
                        {"s": sweep_id}).fetchall()
     try:
         ext, jobs, total = new_jobs(
@@ -47,7 +47,8 @@ def extend_in(conn, settings, sweep_id, body: SweepExtend, actor=ACTOR):
     rows = queue.enqueue(conn, [{"spec_hash": h, "spec_json": js, "priority": priority,
                                  "params": params} for params, _exp, js, h in jobs],
                          actor=actor, sweep_id=sweep_id, force=body.force,
-                         max_attempts=settings.max_attempts) if jobs else []
+                         max_attempts=settings.max_attempts,
+                         seq_start=max((r.seq for r in old), default=-1) + 1) if jobs else []
     conn.execute(text("UPDATE sweeps SET body_json = :b, n_jobs = :n WHERE id = :id"),
                  {"b": queue.pack_body(conn, json.dumps(ext, sort_keys=True)),
                   "n": len(old) + len(rows), "id": sweep_id})

@@ -61,7 +61,12 @@ def styled(draw, size=None, style=None):
     if size is not None:
         fig.set_size_inches(*size)
     return fig
-_NO_DATE = {"svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
+
+
+# no date and no software version in the files: the same data give the same bytes
+_NO_DATE = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None},
+            "pdf": {"CreationDate": None, "ModDate": None, "Creator": None,
+                    "Producer": None}}
 
 
 def save(fig, fmt="png", dpi=None):
