@@ -28,3 +28,23 @@ def test_second_process_loads_kernels_from_cache(tmp_path):
     assert runs[0]["misses"] >= 1       # the first process compiled
     assert runs[1] == {"hits": 1, "misses": 0}  # the second did not
     assert any(tmp_path.rglob("*.nbi"))
+
+
+def test_the_kernel_cache_follows_every_physics_source(tmp_path):
+    # numba's own check sees only the defining file: a law inlined from another file
+    # must move the cache to a fresh folder when it changes
+    import shutil
+
+    from engine.physics import _jit
+
+    tree = tmp_path / "physics"
+    shutil.copytree(ROOT / "engine" / "physics", tree,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    before = _jit.sources_digest(tree)
+    assert before == _jit.sources_digest(ROOT / "engine" / "physics")
+    law = tree / "kernels" / "contact_law.py"
+    law.write_text(law.read_text() + "\n# an edit\n")
+    assert _jit.sources_digest(tree) != before
+    import numba
+    assert numba.config.CACHE_DIR == _jit.cache_dir()
+    assert _jit.cache_dir("/c").startswith("/c/wetdem-physics-")
