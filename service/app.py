@@ -100,6 +100,7 @@ class Sweeper(threading.Thread):
                                           beat_slack=self.beat_slack)
                     idempotency.purge(conn, time.time() - self.idempotency_seconds)
                     queue.settle_attached(conn, actor="service")
+                    queue.end_lapsed_waits(conn, actor="service")
                 self.last_ok = time.monotonic()
             except Exception:  # the database may be briefly unavailable; try again
                 pass

@@ -36,6 +36,9 @@ class Sweep(Base):
     study_json: Mapped[str | None] = mapped_column(Text, nullable=True)  # never in a spec
 
 
+_CLAIMABLE = "state = 'queued' AND reused_from IS NULL AND waits_for_stage IS NULL"
+
+
 class Job(Base):
     __tablename__ = "jobs"
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
@@ -68,12 +71,16 @@ class Job(Base):
     # a stage it used (or computed) failed verification: its results are in doubt
     suspect: Mapped[bool] = mapped_column(Boolean, default=False)
     claim_key: Mapped[str | None] = mapped_column(String(200), nullable=True)  # idempotency
+    # queued, waiting for a stage another job computes: not claimable meanwhile (0017)
+    waits_for_stage: Mapped[str | None] = mapped_column(String(128), nullable=True)
 
     __table_args__ = (
-        # the claim's order over claimable rows only (migration 0011)
+        # the claim's order over claimable rows only (migrations 0011, 0017)
         Index("ix_jobs_claimable", "engine_version", text("priority DESC"), "created_at",
-              "seq", "id", postgresql_where=text("state = 'queued' AND reused_from IS NULL"),
-              sqlite_where=text("state = 'queued' AND reused_from IS NULL")),
+              "seq", "id", postgresql_where=text(_CLAIMABLE), sqlite_where=text(_CLAIMABLE)),
+        Index("ix_jobs_stage_wait", "waits_for_stage",
+              postgresql_where=text("waits_for_stage IS NOT NULL"),
+              sqlite_where=text("waits_for_stage IS NOT NULL")),
         Index("ix_jobs_running_lease", "lease_expires_at",
               postgresql_where=text("state = 'running'"),
               sqlite_where=text("state = 'running'")),

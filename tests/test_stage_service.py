@@ -1,6 +1,7 @@
 """The stage cache in the service, with real components (uvicorn, worker processes, a
-SQLite file): a prefix shared by jobs that start together is computed once, a waiting
-job takes a stage over when the worker computing it is SIGKILLed, a spec submitted
+SQLite file): a prefix shared by jobs that start together is computed once, a job
+waiting (queued) for a stage is claimable again when the worker computing it is
+SIGKILLed, a spec submitted
 while its twin runs attaches to it, and a job's branches use the free slots."""
 
 import copy
@@ -81,37 +82,43 @@ def test_a_shared_prefix_is_computed_once_when_jobs_start_together(service):
     assert any((service.data_dir / "stages").iterdir())
 
 
-def test_a_waiter_takes_the_prefix_over_when_its_worker_is_killed(service):
+def test_a_waiter_is_claimable_again_when_its_holders_worker_is_killed(service):
     slow = copy.deepcopy(SWEEP_SPEC)
     slow["specimen"]["count"] = 90
     slow["specimen"]["width_mm"] = 50.0
     ids = sweep(service, frictions=[0.2, 0.4], base=slow)
     workers = [service.start_worker(concurrency=1) for _ in range(2)]
     deadline = time.time() + 180
-    # one job waits for a stage the other one computes
+    # one job gives its slot back to wait for a stage the other one computes
     while True:
-        jobs = [service.get(f"/v1/jobs/{j}").json() for j in ids]
-        waiting = [j for j in jobs if j["state"] == "running"
-                   and (j["phase"] or "").startswith("waiting for")]
+        jobs = {j: service.get(f"/v1/jobs/{j}").json() for j in ids}
+        waits = {j: [e for e in jobs[j]["events"] if e["event"] == "waiting_for_stage"]
+                 for j in ids}
+        waiting = [j for j in ids if waits[j]]
         if waiting:
             break
-        assert time.time() < deadline and "succeeded" not in {j["state"] for j in jobs}
+        assert time.time() < deadline and "succeeded" not in {
+            j["state"] for j in jobs.values()}
         time.sleep(0.1)
     waiter = waiting[0]
-    holder = next(j for j in jobs if j["id"] != waiter["id"])
-    assert "being computed by job " + holder["id"] in waiter["message"]
-    pid = int(holder["lease_owner"].rsplit(":", 1)[1])
+    holder = next(j for j in ids if j != waiter)
+    assert waits[waiter][0]["detail"]["job"] == holder
+    pid = int(jobs[holder]["lease_owner"].rsplit(":", 1)[1])
     victim = next(w for w in workers if w.pid == pid)
     victim.send_signal(signal.SIGKILL)
     victim.wait()
-    jobs = wait_all(service, ids)
-    assert [j["state"] for j in jobs] == ["succeeded"] * 2
-    # the waiter computed the rest of the prefix itself, the killed job was requeued
-    t1 = timing(service, waiter["id"])
-    assert t1["steps_computed"] > 0
-    assert not set(prefix_keys(slow)) <= set(t1["reused_stages"])
-    events = [e["event"] for e in service.get(f"/v1/jobs/{holder['id']}").json()["events"]]
-    assert "requeued" in events
+    done = wait_all(service, ids)
+    assert [j["state"] for j in done] == ["succeeded"] * 2
+    # the holder's lease (so its stage lease) ran out: it was requeued, and the waiter
+    # became claimable then, not before
+    ev = {j: service.get(f"/v1/jobs/{j}").json()["events"] for j in ids}
+    requeued = [e["at"] for e in ev[holder] if e["event"] == "requeued"]
+    ready = [e for e in ev[waiter] if e["event"] == "stage_ready"]
+    assert requeued and ready
+    assert ready[0]["detail"]["reason"] == "the holder's stage lease lapsed"
+    assert ready[0]["at"] >= requeued[0]
+    claims = [e["at"] for e in ev[waiter] if e["event"] == "claimed"]
+    assert len(claims) >= 2 and claims[1] >= ready[0]["at"]
 
 
 def test_a_twin_in_flight_attaches_and_the_job_uses_free_slots(service):

@@ -62,6 +62,7 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
 
     import engine
     from engine.protocol.stages import Interrupted
+    from engine.protocol.stopping import StageWait
 
     def progress(fraction, phase, message):
         if os.getppid() != parent_pid:
@@ -78,6 +79,8 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
                              stage_cache=stage_cache, branch_workers=branch_workers,
                              job_id=job_id, threads=branch_workers)
         pipe.send(("done", json.dumps(summary)))
+    except StageWait as exc:     # another job computes the next stage: wait queued
+        pipe.send(("wait", exc.key, str(exc)))
     except Interrupted as exc:
         pipe.send(("interrupted", str(exc)))
     except BaseException as exc:  # report everything, then exit non-zero

@@ -10,7 +10,10 @@ transfers.py) until the service takes it, while the heartbeat thread keeps the l
   service queues it again with the attempt counted, the reason named (`killed by signal
   9 — out of memory?`), or fails it once its attempts are used up;
 - ended by the supervisor (cancelled, lease lost, worker stopping) or stopped by SIGTERM
-  after its checkpoint: given back with its last checkpoint (`release`).
+  after its checkpoint: given back with its last checkpoint (`release`);
+- stopped to wait for a stage another job computes: given back likewise, with the key
+  (`release` with `wait_for_stage`): its slot is free, the job queued until the stage is
+  stored (the attempt not counted).
 """
 
 import os
@@ -50,12 +53,12 @@ class Outcomes:
                     pass    # the final call says so too (or the notes are not wanted)
                 del slot.events[:len(pending)]
 
-    def _give_back(self, slot, why):
+    def _give_back(self, slot, why, wait_for_stage=None):
         def fn(client):
             if slot.ending != "lease lost" and not slot.lost:
                 self._flush_events(client, slot)
                 self._upload_checkpoint_now(client, slot)
-            back = client.release(slot.job_id, slot.token, why)
+            back = client.release(slot.job_id, slot.token, why, wait_for_stage)
             return f"child ended ({why}); " + ("released" if back.get("released") else
                                                "not ours any more")
         return "release", fn
@@ -75,6 +78,8 @@ class Outcomes:
             return self._give_back(slot, slot.ending or "worker stopping")
         if kind == "interrupted":     # SIGTERM from elsewhere: it checkpointed first
             return self._give_back(slot, slot.outcome[1])
+        if kind == "wait":    # another job computes its next stage: wait for it queued
+            return self._give_back(slot, slot.outcome[2], wait_for_stage=slot.outcome[1])
         if kind == "done":
             if not os.path.exists(slot.out_path):
                 return self._failure(slot, "the results file is missing")

@@ -7,7 +7,10 @@ service's DirStageStore in `<data_dir>/stages/`, capped at `stage_cache_bytes`),
 `lease(keys)` over `POST /v1/worker/jobs/{id}/stage-leases` (queue.lease_stages, valid
 while the job's lease is): it takes the stages no other running job computes now and
 names the holders of the others, so that jobs starting together compute a shared prefix
-once. Every call carries the job's lease token. A call the service does not answer is a
+once; a run that needs a stage another job holds does not wait in its slot: it stops
+(engine.protocol.stopping.StageWait) and the supervisor gives the job back to wait,
+queued, for that stage (service/queue/stage_waits.py). Every call carries the job's lease
+token. A call the service does not answer is a
 miss (get: None; put: dropped; lease: nothing held), so the run computes the stage
 itself. Picklable: it goes to the job's child process. `branch_width` says how many
 slots a claimed job may use.
@@ -17,6 +20,8 @@ from service.client.worker import LeaseLost, ServiceDown, WorkerClient
 
 
 class HttpStageStore:
+    gives_back = True   # a stage another job computes: stop, wait queued (StageWait)
+
     def __init__(self, url, token, job_id, lease_token):
         self.url, self.token = url, token
         self.job_id, self.lease_token = job_id, lease_token

@@ -143,6 +143,7 @@ def run_parallel(run, tracker, workers):
     try:
         while pending or running:
             _stop_if_asked()
+            run.waited = None
             for seg in list(pending):
                 if len(running) >= workers:
                     break
@@ -164,8 +165,10 @@ def run_parallel(run, tracker, workers):
                 proc.start()
                 theirs.close()
                 running[mine] = (proc, seg)
-            if not running:
-                time.sleep(0.5)   # every chain left waits for another job's stage
+            if not running:   # every chain left waits for another job's stage
+                if getattr(run.store, "gives_back", False) and run.waited:
+                    run.give_back()
+                time.sleep(0.5)
                 continue
             for conn in wait(list(running), timeout=0.5):
                 proc, seg = running[conn]

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from ..io import snapshots
 from .stages import Context, plan, run_stage
+from .stopping import StageWait, wait_target
 from ..identity import ENGINE_IDENTITY
 from ..io.spec import canonical_json, spec_hash
 from .stage_cache import StageRefused, decode, encode
@@ -150,6 +151,7 @@ class PlanRun:
         for c, p in enumerate(self.parents):
             self.children.setdefault(p, []).append(c)
         self._mine = set()        # stage keys this run holds the lease of
+        self.waited = None        # (key, holder) of the last stage it waited for
         self._refused = set()     # ... whose blob in the store it refused
         self.identity = ENGINE_IDENTITY
         self.keys = stage_keys(spec, self.identity)
@@ -311,10 +313,20 @@ class PlanRun:
             tracker.emit(f"waiting for {label}",
                          f"{label} is being computed by {held[self.keys[k]]}",
                          force=not announced)
+            self.waited = wait_target(self.keys, self.parents, k, held)
+            if getattr(self.store, "gives_back", False) and block:
+                self.give_back()
             if not block:
                 return "wait"
             announced = True
             time.sleep(LEASE_POLL_S)
+
+    def give_back(self):
+        """Stop to wait, queued, for the stage last waited for (StageWait), the stages
+        this run has so far in its checkpoint."""
+        if self.outputs:
+            self.save_checkpoint()
+        raise StageWait(*self.waited)
 
     def branch_checkpoint(self, k):
         return None if self.checkpoint is None else f"{self.checkpoint}.s{k}"

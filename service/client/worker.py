@@ -263,9 +263,13 @@ class WorkerClient:
             body["retry"] = True
         return self._json("POST", f"/v1/worker/jobs/{job_id}/fail", token, json=body)
 
-    def release(self, job_id, token, reason):
-        return self._json("POST", f"/v1/worker/jobs/{job_id}/release", token,
-                          json={"worker": self.worker, "reason": reason[:2000]})
+    def release(self, job_id, token, reason, wait_for_stage=None):
+        """Give the job back; with wait_for_stage (a key another job computes), it waits
+        queued for that stage."""
+        body = {"worker": self.worker, "reason": reason[:2000]}
+        if wait_for_stage is not None:
+            body["wait_for_stage"] = wait_for_stage
+        return self._json("POST", f"/v1/worker/jobs/{job_id}/release", token, json=body)
 
     # -- the stage cache (worker/stages.py)
     def get_stage(self, key, job_id, token):

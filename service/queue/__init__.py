@@ -24,6 +24,7 @@ The statements by role (this package re-exports every public name, so callers us
                   record_event; cancel, retry, cancel_sweep, delete_sweep
     reuse.py      result reuse and in-flight reuse (twins attach, settle_attached)
     stages.py     stage leases (the stage cache, one holder at a time), stage provenance
+    stage_waits.py jobs queued to wait for a stage another job computes, woken at its store
     spec_store.py how specs are stored and read back (a particles_csv text once)
     events.py     workers' notes in a job's events, bounded and counted
     verify.py     verification of stored stages by another worker; suspect jobs
@@ -49,6 +50,7 @@ from .reuse import inflight_jobs, reusable_results, settle_attached
 from .stages import (holds_stage_lease, job_force, job_plan_source, lease_stages,
                      offer_stage, record_stage_use, stage_entry, stage_leases,
                      store_stage_entry)
+from .stage_waits import end_lapsed_waits, stage_stored
 from .sweeper import (fail_overtime, lapsing, overtime_jobs, requeue_expired,
                       running_seconds)
 
@@ -66,4 +68,5 @@ __all__ = [
     "sweep_result_rows", "sweep_results_mark", "sweep_summaries", "sweep_timing",
     "waiting_by_engine",
     "copy_results", "drop_results", "store_results", "sweep_table_rows",
+    "end_lapsed_waits", "stage_stored",
 ]

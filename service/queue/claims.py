@@ -1,9 +1,10 @@
 """Claims: a worker takes the most urgent claimable job of its engine identity.
 
-Claimable: queued, not attached to a twin, attempts left, its last lease void (cleared
+Claimable: queued, not attached to a twin, not waiting for a stage another job computes
+(service/queue/stage_waits.py), attempts left, its last lease void (cleared
 or expired) — or running with an expired lease (take_expired). The queued candidate
 comes from the partial index ix_jobs_claimable (engine identity, priority DESC,
-created_at, seq, id, over queued unattached jobs only), the expired one from
+created_at, seq, id, over queued unattached jobs that wait for no stage only), the expired one from
 ix_jobs_running_lease; the better of the two is taken (FOR UPDATE SKIP LOCKED on
 PostgreSQL, under BEGIN IMMEDIATE on SQLite). A claim may carry an idempotency key: a
 claim with the key of the worker's running claim returns that claim again (the answer
@@ -18,7 +19,8 @@ from .spec_store import expand
 
 _ORDER = "ORDER BY priority DESC, created_at, seq, id LIMIT 1"
 _QUEUED = ("SELECT id, priority, created_at, seq FROM jobs WHERE state = 'queued' "
-           "AND reused_from IS NULL AND engine_version = :v AND attempts < max_attempts "
+           "AND reused_from IS NULL AND waits_for_stage IS NULL AND engine_version = :v "
+           "AND attempts < max_attempts "
            "AND (lease_token IS NULL OR lease_expires_at IS NULL OR lease_expires_at < :now) ")
 _EXPIRED = ("SELECT id, priority, created_at, seq FROM jobs WHERE state = 'running' "
             "AND lease_expires_at < :now AND reused_from IS NULL AND engine_version = :v "
@@ -96,7 +98,7 @@ def claimable(conn, now=None):
     now = db_now(conn) if now is None else now
     # in the claim index's order, so that it is read (not the whole table)
     for sql in ("SELECT 1 FROM jobs WHERE state = 'queued' AND reused_from IS NULL "
-                "AND attempts < max_attempts AND (lease_token IS NULL OR "
+                "AND waits_for_stage IS NULL AND attempts < max_attempts AND (lease_token IS NULL OR "
                 "lease_expires_at IS NULL OR lease_expires_at < :now) "
                 "ORDER BY engine_version, priority DESC, created_at, seq, id LIMIT 1",
                 "SELECT 1 FROM jobs WHERE state = 'running' AND lease_expires_at < :now "

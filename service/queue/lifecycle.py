@@ -10,6 +10,7 @@ from .common import CANCELLED, ENGINE_VERSION, QUEUED, SUCCEEDED, _event, db_now
 from .results_table import copy_results, drop_results, store_results
 from .reuse import inflight_jobs, reusable_results
 from .spec_store import store_experiments
+from .stage_waits import stage_holder, wait_reason
 
 
 # ------------------------------------------------------------------ submitting
@@ -139,16 +140,25 @@ def fail(conn, job_id, token, worker, error, now=None, retry=False):
     return "failed" if r is not None else None
 
 
-def release(conn, job_id, token, worker, reason="worker stopping"):
+def release(conn, job_id, token, worker, reason="worker stopping", wait_for_stage=None):
     """Give a running job back to the queue (SIGTERM): another worker resumes it from
-    its checkpoint; the attempt does not count."""
+    its checkpoint; the attempt does not count. With `wait_for_stage` (a stage key the
+    job needs and another running job computes), the job waits for it, not claimable
+    until it is stored or its holder's stage lease lapses (service/queue/stage_waits.py;
+    event `waiting_for_stage`); if nobody holds it any more, it is claimable at once."""
+    holder = None if wait_for_stage is None else \
+        stage_holder(conn, wait_for_stage, job_id)
     r = conn.execute(text(
         "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL, "
-        "lease_expires_at = NULL, attempts = attempts - 1 "
+        "lease_expires_at = NULL, attempts = attempts - 1, waits_for_stage = :w "
         "WHERE id = :id AND lease_token = :tok AND state = 'running' RETURNING id"),
-        {"id": job_id, "tok": token}).fetchone()
+        {"id": job_id, "tok": token, "w": wait_for_stage if holder else None}).fetchone()
     if r is not None:
         _event(conn, job_id, worker, "released", {"reason": reason})
+        if holder is not None:
+            _event(conn, job_id, worker, "waiting_for_stage",
+                   {"key": wait_for_stage, "job": holder,
+                    "reason": wait_reason(wait_for_stage, holder)})
     return r is not None
 
 

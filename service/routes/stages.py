@@ -188,7 +188,9 @@ def router(app, settings):
         """A stage state the job computed, under its stage lease: streamed into the
         store's framed file (engine/stage_cache.frame) once checked; the first entry
         wins (the same bytes: 204, nothing changes; other bytes: 409). Then the store is
-        evicted down to stage_cache_bytes."""
+        evicted down to stage_cache_bytes. Stored, the key's stage lease is released and the
+        jobs waiting for it are claimable again, their long-poll claims woken
+        (service/queue/stage_waits.py)."""
         from engine.protocol.stage_cache import MAGIC
 
         stage_key(key)
@@ -206,7 +208,7 @@ def router(app, settings):
             admit(conn, job, lease, key, True)
             offer = queue.offer_stage(conn, key, sha256, lambda s: framed_sha(dest) == s)
             if offer == "same":
-                return
+                return queue.stage_stored(conn, key, info.lease_owner or "worker")
             if offer != "new":
                 raise HTTPException(409, f"stage {key} is stored already with other "
                                          f"content (sha256 {offer['sha256']}, by job "
@@ -218,13 +220,17 @@ def router(app, settings):
             vq.maybe_enqueue(conn, settings.verify_fraction, key, sha256,
                              info.engine_version, job, info.lease_owner or "worker", addr,
                              info.spec_hash)
+            # the stage lease released, the jobs waiting for the stage claimable
+            return queue.stage_stored(conn, key, info.lease_owner or "worker")
 
         try:
             await run_in_threadpool(check_blob, tmp, len(head), key, info.engine_version)
-            await run_in_threadpool(write, tx)
+            woken = await run_in_threadpool(write, tx)
         finally:
             tmp.unlink(missing_ok=True)
         await run_in_threadpool(st.evict, key)
+        if woken:
+            await app.state.claim_wakeups.wake(woken)
 
     @r.post("/jobs/{job_id}/stage-leases")
     def stage_leases(job_id: str, body: StageLeasesIn,

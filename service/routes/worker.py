@@ -83,6 +83,8 @@ class ReleaseIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     worker: str = Field("worker", min_length=1, max_length=200)
     reason: str = Field("worker stopping", max_length=2000)
+    # the stage key the job waits for (another job computes it): service/queue/stage_waits
+    wait_for_stage: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")
 
 
 def lease_lost(job_id, headers=None):
@@ -374,7 +376,8 @@ def router(app, settings):
         again, the attempt not counted; for a job taken from it (cancelled, failed by the
         wall-time limit), this confirms the child gone so that a retry can be claimed."""
         def tx(conn):
-            back = queue.release(conn, job_id, lease, body.worker, body.reason)
+            back = queue.release(conn, job_id, lease, body.worker, body.reason,
+                                 wait_for_stage=body.wait_for_stage)
             ended = queue.child_ended(conn, job_id, lease, body.worker, body.reason)
             return back, ended
 
