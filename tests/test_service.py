@@ -20,7 +20,8 @@ pytestmark = pytest.mark.integration
 
 
 def job_children(worker_pid):
-    """The job processes of a worker (multiprocessing spawn children)."""
+    """The job processes of a worker: the children of its fork server (worker/launch.py),
+    or its own spawned children (WETDEM_WORKER_START=spawn)."""
     out = []
     for pid in children_of(worker_pid):
         try:
@@ -29,6 +30,8 @@ def job_children(worker_pid):
             continue
         if b"spawn_main" in cmd:
             out.append(pid)
+        elif b"forkserver" in cmd:
+            out.extend(children_of(pid))
     return out
 
 

@@ -4,7 +4,8 @@ It never touches the database: progress, notes (an unreadable checkpoint set asi
 the outcome go to the supervisor through a pipe. It runs niced (`worker_nice`) so that a
 service on the same cores stays responsive. If the supervisor dies, the child dies too
 (PR_SET_PDEATHSIG, and a parent check at every progress report), so no orphan keeps
-computing.
+computing; started from the worker's fork server (worker/launch.py), it dies with that
+server, which ends with the supervisor, and checks for both.
 
 SIGTERM (the supervisor ending it, or a batch system's wall-time stop sent to the whole
 process group) asks the run to stop at its next equilibrium check: it writes its
@@ -20,14 +21,33 @@ import time
 import traceback
 
 
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return True
+
+
 def _die_with_parent(parent_pid):
+    """SIGKILL when the process that started this one dies: the supervisor, or its fork
+    server (worker/launch.py), which ends with the supervisor. Returns a check for the
+    progress reports: True while both are there."""
+    server = os.getppid()
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:
         pass
-    if os.getppid() != parent_pid:
+
+    def parents_alive():
+        return os.getppid() == server and (server == parent_pid or _alive(parent_pid))
+
+    if not parents_alive():
         os._exit(1)
+    return parents_alive
 
 
 STOPPED = "the job's process got SIGTERM: it wrote its checkpoint and stopped"
@@ -55,7 +75,7 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
     slots this job may use, for its parallel branches or as threads of one process;
     job_id: written into (and checked in) the job's checkpoints."""
     running = _stop_on_sigterm(pipe)
-    _die_with_parent(parent_pid)
+    parents_alive = _die_with_parent(parent_pid)
     if nice > 0:
         os.nice(nice)
     import json
@@ -65,7 +85,7 @@ def run_job(spec_json, out_path, checkpoint_path, pipe, parent_pid, nice=0,
     from engine.protocol.stopping import StageWait
 
     def progress(fraction, phase, message):
-        if os.getppid() != parent_pid:
+        if not parents_alive():
             os._exit(1)
         pipe.send(("progress", float(fraction), str(phase), str(message)))
 

@@ -7,6 +7,8 @@ runs now (results/<job>-<claim>.h5, checkpoints/<job>-<claim>.ckpt); the service
 copies are the ones that count. A claimed job's checkpoint is downloaded before its child starts; each new
 checkpoint the child writes is uploaded; the results file goes up with the finish. It
 claims only jobs of its engine identity (engine.ENGINE_IDENTITY) and logs why it is idle;
+job processes are forked from a fork server that has the engine and its compiled kernels
+loaded (worker/launch.py);
 a slot no job needs may recompute a stage another worker stored (worker/verify.py).
 
 Its loop claims, starts and watches the children; the leases are renewed by a thread of
@@ -29,7 +31,6 @@ meanwhile, and then nothing recorded changes.
 """
 
 import logging
-import multiprocessing
 import os
 import signal
 import socket
@@ -43,6 +44,7 @@ from service.client.worker import Refused, UnsafeCheckpoint, WorkerClient
 from .calls import DOWN, LOST, Caller
 from .child import run_job
 from .heartbeats import Heartbeats
+from .launch import job_context, start_server
 from .outcomes import Outcomes
 from .slots import Slot, file_signature
 from .stages import HttpStageStore, branch_width
@@ -81,7 +83,7 @@ class Supervisor(Outcomes):
         self.slots: dict[str, Slot] = {}
         self.lock = threading.Lock()      # over `slots`, read by the heartbeat thread
         self.stopping = False
-        self.ctx = multiprocessing.get_context("spawn")
+        self.ctx = job_context()     # job processes forked from a warm fork server
         self.verifier = Verifier(self, DOWN, LOST)
 
     # -- life cycle
@@ -94,6 +96,7 @@ class Supervisor(Outcomes):
                  self.engine, self.settings.url)
         self.heartbeats = Heartbeats(self)
         self.heartbeats.start()
+        start_server(self.ctx)        # its warm-up overlaps the first claim
         self.transfers = Transfers(self, self.concurrency)
         try:
             while not self.stopping:
