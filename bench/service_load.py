@@ -7,6 +7,10 @@ claim latency p50/p99 with 100,000 finished + 10,000 queued jobs (--only-claims:
 alone; the tidy routes of a 10,000-job sweep are bench/sweep_results.py's). With
 --replicas, only: GET /v1/jobs/{id} p50/p99 under the simulated workers with one service
 replica, then two on one PostgreSQL database (workers and readers spread over them).
+With --only-fleet, only: /healthz p50/p99 during a 1 GiB checkpoint upload and the
+request rate of 500 idle long-polling + 500 heartbeating workers (bench/fleet_load.py).
+With --only-tiny, only the tiny-job throughput (--worker-start forkserver spawn: with
+the job processes forked from the warm fork server, and as before, each spawned).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
@@ -31,6 +35,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "bench"))
 
 import httpx  # noqa: E402
 
@@ -96,6 +101,18 @@ def main():
                     help="simulated workers heartbeating every second (0: skip)")
     ap.add_argument("--tiny-jobs", type=int, default=500,
                     help="tiny jobs run end to end on 2 workers (0: skip)")
+    ap.add_argument("--worker-start", nargs="+", default=["forkserver"],
+                    choices=["forkserver", "spawn"],
+                    help="how the tiny jobs' processes start (both: before and after)")
+    ap.add_argument("--worker-warm-s", type=float, default=5.0,
+                    help="seconds the workers get to start before the tiny jobs")
+    ap.add_argument("--only-fleet", action="store_true",
+                    help="only /healthz during a 1 GiB checkpoint upload and the request "
+                         "rate of 500 idle + 500 heartbeating workers (bench/fleet_load.py)")
+    ap.add_argument("--fleet-seconds", type=float, default=60.0)
+    ap.add_argument("--upload-gib", type=float, default=1.0)
+    ap.add_argument("--only-tiny", action="store_true",
+                    help="only the tiny-job throughput on 2 workers")
     ap.add_argument("--skip-classic", action="store_true",
                     help="only the worker-protocol measurements")
     ap.add_argument("--only-claims", action="store_true",
@@ -124,11 +141,15 @@ def main():
 
 
 def bench(tmp, database_url, backend, args):
-    if args.claim_finished:
+    if args.only_fleet:
+        return fleet(Path(tmp) / "fleet", database_url, backend, args)
+    if args.claim_finished and not args.only_tiny:
         claim_scale(Path(tmp) / "claims", database_url, backend, args)
     if args.only_claims:
         return
     env = {} if args.worker_nice is None else {"WETDEM_WORKER_NICE": str(args.worker_nice)}
+    if args.only_tiny:
+        args.skip_classic, args.sim_workers = True, 0
     if not args.skip_classic:
         svc = Service(Path(tmp) / "classic", env=env, database_url=database_url)
         svc.data_dir.mkdir()
@@ -144,6 +165,21 @@ def bench(tmp, database_url, backend, args):
             worker_protocol(Path(tmp) / "protocol", url, backend, args)
     else:
         worker_protocol(Path(tmp) / "protocol", None, backend, args)
+
+
+def fleet(data, database_url, backend, args):
+    import fleet_load
+
+    data.mkdir()
+    svc = Service(data, env={"WETDEM_LEASE_SECONDS": "600", "WETDEM_HEARTBEAT_SECONDS": "5",
+                             "WETDEM_MAX_SWEEP_JOBS": "1000"},
+                  database_url=database_url).start()
+    try:
+        if args.upload_gib:
+            fleet_load.healthz_during_upload(svc, backend, args.upload_gib)
+        fleet_load.idle_fleet(svc, backend, database_url, seconds=args.fleet_seconds)
+    finally:
+        svc.stop()
 
 
 def fill_queue(url, finished, queued):
@@ -226,8 +262,8 @@ def worker_protocol(data, database_url, backend, args):
     try:
         if args.sim_workers:
             heartbeats(svc, args, backend)
-        if args.tiny_jobs:
-            throughput(svc, args, backend)
+        for k, start in enumerate(args.worker_start if args.tiny_jobs else ()):
+            throughput(svc, args, backend, start, first_seed=20_001 + k * args.tiny_jobs)
     finally:
         svc.stop()
 
@@ -278,21 +314,35 @@ def heartbeats(svc, args, backend):
     svc.post(f"/v1/sweeps/{svc.get('/v1/sweeps').json()[0]['id']}/cancel")
 
 
-def throughput(svc, args, backend):
+def throughput(svc, args, backend, start="forkserver", first_seed=20_001):
     """args.tiny_jobs tiny jobs, end to end (submission to the last result stored by the
-    service) on two real workers (one slot each, their own data directories)."""
+    service) on two real workers (one slot each, their own data directories), their job
+    processes forked from the warm fork server (worker/launch.py) or, start="spawn", each
+    a fresh interpreter."""
     body = {"name": "tiny", "base": tiny_spec(1, count=12, tolerance=0.05),
-            "grid": {"specimen.seed": list(range(20_001, 20_001 + args.tiny_jobs))}}
+            "grid": {"specimen.seed": list(range(first_seed, first_seed + args.tiny_jobs))}}
+    env = {"WETDEM_WORKER_START": start}
+    workers = [svc.start_worker(concurrency=1, env=env) for _ in range(2)]
+    time.sleep(args.worker_warm_s)     # the workers' start (and fork server) not counted
     t0 = time.perf_counter()
     sweep = svc.post("/v1/sweeps", body, timeout=300).json()
-    workers = [svc.start_worker(concurrency=1), svc.start_worker(concurrency=1)]
     done = svc.wait_sweep(sweep["id"], timeout=24 * 3600)
     wall = time.perf_counter() - t0
     assert done["counts"]["succeeded"] == args.tiny_jobs, done["counts"]
-    print(f"[{backend}] {args.tiny_jobs} tiny jobs on 2 workers over HTTP: {wall:.1f} s, "
-          f"{args.tiny_jobs / wall:.2f} jobs/s end to end")
+    how = "" if start == "forkserver" else f" (job processes by {start}, as before)"
+    print(f"[{backend}] {args.tiny_jobs} tiny jobs on 2 workers over HTTP{how}: "
+          f"{wall:.1f} s, {args.tiny_jobs / wall:.2f} jobs/s end to end (target ≥ 5; "
+          f"load average {load_average()})")
     for w in workers:
         w.terminate()
+    for w in workers:
+        w.wait()
+
+
+def load_average():
+    import os
+
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 def run(svc, args, backend):
