@@ -11,12 +11,16 @@ With --only-fleet, only: /healthz p50/p99 during a 1 GiB checkpoint upload and t
 request rate of 500 idle long-polling + 500 heartbeating workers (bench/fleet_load.py).
 With --only-tiny, only the tiny-job throughput (--worker-start forkserver spawn: with
 the job processes forked from the warm fork server, and as before, each spawned).
+With --uploads, only: result uploads (MB/s) and GET /v1/jobs/{id} p99 with the simulated
+workers finishing jobs, data directory vs object storage, one replica vs two
+(bench/upload_load.py).
 
     python bench/service_load.py [--seconds 10] [--threads 4] [--claims 20]
                                  [--worker-nice N] [--backends sqlite postgresql]
                                  [--sim-workers 50] [--tiny-jobs 500]
                                  [--claim-finished 100000] [--claim-queued 10000]
                                  [--claim-samples 300] [--only-claims] [--replicas]
+                                 [--uploads]
 
 For each backend: a real uvicorn server on 127.0.0.1 with a temporary data directory
 (SQLite in it, or a fresh database on the PostgreSQL server at WETDEM_TEST_POSTGRES_URL,
@@ -126,9 +130,18 @@ def main():
     ap.add_argument("--replicas", action="store_true",
                     help="only: GET /v1/jobs/{id} with one service replica, then two, on "
                          "one PostgreSQL database, under --sim-workers simulated workers")
+    ap.add_argument("--uploads", action="store_true",
+                    help="only: result uploads (MB/s) and GET /v1/jobs/{id} p99 under "
+                         "--sim-workers simulated workers finishing jobs, data directory "
+                         "vs object storage (WETDEM_TEST_S3_ENDPOINT), one replica vs "
+                         "two (bench/upload_load.py)")
     args = ap.parse_args()
     if args.replicas:
         return replicas(args)
+    if args.uploads:
+        from upload_load import uploads
+
+        return uploads(args)
     for backend in args.backends:
         with tempfile.TemporaryDirectory() as tmp:
             if backend == "sqlite":

@@ -44,9 +44,9 @@ def job_detail(conn, job_id):
             queue.events_dropped(conn, job_id))
 
 
-def jobs(conn, state=None, sweep=None, limit=1000):
-    """Jobs, newest first (of one state, of one sweep)."""
-    return queue.list_jobs(conn, state, sweep, limit)
+def jobs(conn, state=None, sweep=None, limit=1000, where=None):
+    """Jobs, newest first (of one state, of one sweep, matching parsed `where` filters)."""
+    return queue.list_jobs(conn, state, sweep, limit, where_spec=where)
 
 
 def sweeps_out(conn, limit=200):
@@ -85,12 +85,12 @@ def get_sweep_or_404(conn, sweep_id):
 
 
 def result_file(settings, path):
-    """A job's results file: recorded relative to the service's data directory (where
-    the worker routes store it), or absolute (older rows)."""
-    from pathlib import Path
+    """A job's results file on this machine: recorded relative to the service's data
+    directory (the storage key, service/storage/), or absolute (older rows); with object
+    storage, a local copy fetched once and checked against the object's SHA-256."""
+    from .storage import of
 
-    p = Path(path)
-    return str(p if p.is_absolute() else (settings.data_dir / p).resolve())
+    return of(settings).local_file(path)
 
 
 class BytesLRU:
