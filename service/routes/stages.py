@@ -188,7 +188,9 @@ def router(app, settings):
         if stage_lease and job.suspect:
             raise HTTPException(403, f"job {job_id} is suspect (a stage it used failed "
                                      f"verification): it stores no stage")
-        if stage_lease and not queue.holds_stage_lease(conn, job_id, lease, key):
+        if stage_lease and not queue.holds_stage_lease(conn, job_id, lease, key) and \
+                (queue.stage_entry(conn, key) or {}).get("job_id") != job_id:
+            # (a job that stored the key, its stage lease released then, may PUT again)
             raise HTTPException(409, f"job {job_id} does not hold the stage lease of {key} "
                                      f"(POST /v1/worker/jobs/{job_id}/stage-leases first)")
         return job
