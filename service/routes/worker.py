@@ -83,8 +83,7 @@ class ReleaseIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     worker: str = Field("worker", min_length=1, max_length=200)
     reason: str = Field("worker stopping", max_length=2000)
-    # the stage key the job waits for (another job computes it): service/queue/stage_waits
-    wait_for_stage: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")
+    wait_for_stage: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")  # queue/stage_waits
 
 
 def lease_lost(job_id, headers=None):
