@@ -188,7 +188,9 @@ def router(app, settings):
         if stage_lease and job.suspect:
             raise HTTPException(403, f"job {job_id} is suspect (a stage it used failed "
                                      f"verification): it stores no stage")
-        if stage_lease and not queue.holds_stage_lease(conn, job_id, lease, key):
+        if stage_lease and not queue.holds_stage_lease(conn, job_id, lease, key) and \
+                (queue.stage_entry(conn, key) or {}).get("job_id") != job_id:
+            # (a job that stored the key, its stage lease released then, may PUT again)
             raise HTTPException(409, f"job {job_id} does not hold the stage lease of {key} "
                                      f"(POST /v1/worker/jobs/{job_id}/stage-leases first)")
         return job
@@ -223,7 +225,9 @@ def router(app, settings):
         """A stage state the job computed, under its stage lease: streamed into the
         store's framed file (engine/stage_cache.frame) once checked; the first entry
         wins (the same bytes: 204, nothing changes; other bytes: 409). Then the store is
-        evicted down to stage_cache_bytes."""
+        evicted down to stage_cache_bytes. Stored, the key's stage lease is released and the
+        jobs waiting for it are claimable again, their long-poll claims woken
+        (service/queue/stage_waits.py)."""
         from engine.protocol.stage_cache import MAGIC
 
         stage_key(key)
@@ -241,7 +245,7 @@ def router(app, settings):
             admit(conn, job, lease, key, True)
             offer = queue.offer_stage(conn, key, sha256, lambda s: framed_sha(dest) == s)
             if offer == "same":
-                return False
+                return False, queue.stage_stored(conn, key, info.lease_owner or "worker")
             if offer != "new":
                 raise HTTPException(409, f"stage {key} is stored already with other "
                                          f"content (sha256 {offer['sha256']}, by job "
@@ -253,15 +257,19 @@ def router(app, settings):
             vq.maybe_enqueue(conn, settings.verify_fraction, key, sha256,
                              info.engine_version, job, info.lease_owner or "worker", addr,
                              info.spec_hash)
-            return True
+            # the stage lease released, the jobs waiting for the stage claimable
+            return True, queue.stage_stored(conn, key, info.lease_owner or "worker")
 
         try:
             await run_in_threadpool(check_blob, tmp, len(head), key, info.engine_version)
-            if await run_in_threadpool(write, tx):
+            stored, woken = await run_in_threadpool(write, tx)
+            if stored:
                 await run_in_threadpool(keep_blob, settings, dest, key, sha256)
         finally:
             tmp.unlink(missing_ok=True)
         await run_in_threadpool(st.evict, key)
+        if woken:
+            await app.state.claim_wakeups.wake(woken)
 
     @r.post("/jobs/{job_id}/stage-leases")
     def stage_leases(job_id: str, body: StageLeasesIn,
