@@ -27,24 +27,9 @@ STORED = json.loads(bitwise.GOLDEN.read_text())
 
 @pytest.mark.parametrize("name, threads", [
     (name, t) for t in (None, 2) for name in ("core", "dense", "free_fall", "overflow")]
-    + [("dense", 3), ("rolling", None)])
+    + [("dense", 3)])
 def test_runs_are_bitwise_those_recorded_before_threads(name, threads):
     assert bitwise.RUNS[name](threads) == STORED[name]
-
-
-def test_rolling_resistance_on_two_threads_is_bitwise_the_one_thread_run(monkeypatch):
-    # the parallel step itself runs it (no fallback to one thread): rolling moments on
-    # the disks two ranges share are kept back and replayed like the forces
-    seen = []
-    threaded = thr.run_steps
-
-    def run_steps(threads, st, args, rolling=False):
-        seen.append((threads, rolling))
-        return threaded(threads, st, args, rolling)
-
-    monkeypatch.setattr(thr, "run_steps", run_steps)
-    assert bitwise.rolling(2) == STORED["rolling"]
-    assert set(seen) == {(2, True)}
 
 
 @pytest.mark.parametrize("threads", [None, 2])
@@ -113,9 +98,9 @@ def test_run_uses_the_spec_thread_count_and_an_explicit_one_over_it(tmp_path, mo
     seen = []
     threaded = thr.run_steps
 
-    def run_steps(threads, st, args, rolling=False):
+    def run_steps(threads, st, args):
         seen.append(threads)
-        return threaded(threads, st, args, rolling)
+        return threaded(threads, st, args)
 
     monkeypatch.setattr(thr, "run_steps", run_steps)
     spec = {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 24,

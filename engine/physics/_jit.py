@@ -39,5 +39,3 @@ numba.config.CACHE_DIR = cache_dir()
 
 jit = partial(njit, cache=True, nogil=True)
 pjit = partial(njit, cache=True, nogil=True, parallel=True)
-# a law shared by several loops, inlined into each at numba's IR level (no call)
-inline = partial(njit, inline="always", nogil=True)

@@ -1,9 +1,6 @@
-"""Scalar contact physics (eq. 1; docs/model.md §2): linear springs with a Coulomb cap,
-the rolling spring, and the disk–disk pair law every pair loop inlines."""
+"""Scalar contact physics (eq. 1; docs/model.md §2): linear springs with a Coulomb cap."""
 
-import numpy as np
-
-from .._jit import inline, jit
+from .._jit import jit
 
 
 @jit
@@ -44,49 +41,3 @@ def rolling_moment(m_old, dtheta, kr, cap):
         dissipated = cap * (-cap - m) / kr
         m = -cap
     return m, dissipated
-
-
-@inline
-def pair_law(k, j, xi, yi, ri, vxi, vyi, wi, wri, x, y, vx, vy, w, r, pair_ft, pair_mr,
-             kn, kt, mu, mu_roll, dt):
-    """The contact of pair k = (i, j) of the half list, the one law of every pair loop.
-
-    xi … wri are disk i's values (wri = wi·ri), held by the caller over its row. The
-    normal n points from i to j; the slip increment is the relative tangential velocity
-    at the contact point times dt; mu_roll > 0 adds the rolling moment (kt·R*², cap
-    mu_roll·R*·fn, R* = ri·rj/(ri + rj)) driven by (ωj − ωi)·dt. Updates the history
-    pair_ft[k] (and pair_mr[k] if mu_roll > 0; zero when apart). Returns (touching,
-    fxj, fyj, rj, ft, mr, dis, dis_roll): the force on j, j's radius, the shear force,
-    the moment on j, and the sliding and rolling dissipation [J]; all zero when apart.
-    """
-    dx = x[j] - xi
-    dy = y[j] - yi
-    rs = ri + r[j]
-    d2 = dx * dx + dy * dy
-    if d2 >= rs * rs:
-        pair_ft[k] = 0.0
-        if mu_roll > 0.0:
-            pair_mr[k] = 0.0
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    d = np.sqrt(d2)
-    if d > 0.0:
-        inv = 1.0 / d
-        nx = dx * inv
-        ny = dy * inv
-    else:
-        nx = 1.0
-        ny = 0.0
-    rj = r[j]
-    vt = (vx[j] - vxi) * (-ny) + (vy[j] - vyi) * nx - wri - w[j] * rj
-    fn, ft, dis = linear_contact(rs - d, vt * dt, pair_ft[k], kn, kt, mu)
-    pair_ft[k] = ft
-    fxj = fn * nx - ft * ny
-    fyj = fn * ny + ft * nx
-    mr = 0.0
-    dis_roll = 0.0
-    if mu_roll > 0.0:
-        reff = ri * rj / rs
-        mr, dis_roll = rolling_moment(pair_mr[k], (w[j] - wi) * dt, kt * reff * reff,
-                                      mu_roll * reff * fn)
-        pair_mr[k] = mr
-    return True, fxj, fyj, rj, ft, mr, dis, dis_roll

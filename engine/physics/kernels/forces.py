@@ -7,7 +7,7 @@ t = n rotated +90°; the force on j is fn·n + ft·t, the force on i its opposit
 import numpy as np
 
 from .._jit import jit
-from .contact_law import linear_contact, pair_law, rolling_moment
+from .contact_law import linear_contact, rolling_moment
 
 # inward unit normals of the walls 0 left, 1 right, 2 bottom, 3 top (from wall to disk)
 WALL_NX = np.array([1.0, -1.0, 0.0, 0.0])
@@ -25,11 +25,14 @@ def clear_forces(fx, fy, tq):
 @jit
 def disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr,
                      kn, kt, mu, mu_roll, dt, fx, fy, tq):
-    """Add pair forces and torques (contact_law.pair_law); update shear (and rolling)
-    history. Returns friction dissipation [J].
+    """Add pair forces and torques; update shear (and rolling) history. Returns friction
+    dissipation [J].
 
     Loops over the CSR rows of the half list; the force on i is summed in registers over
-    its row, the force on j added as the row goes. At mu_roll = 0 pair_mr is untouched.
+    its row. The slip increment is the relative tangential velocity at the contact
+    point times dt (velocities of the half step that moved the positions). mu_roll > 0
+    adds the rolling moment (kt·R*², cap mu_roll·R*·fn, R* = ri·rj/(ri + rj)) driven by
+    (ωj − ωi)·dt; at 0 that branch never runs and pair_mr is untouched.
     """
     dissipated = 0.0
     for i in range(row_start.shape[0] - 1):
@@ -38,19 +41,36 @@ def disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr,
         ri = r[i]
         vxi = vx[i]
         vyi = vy[i]
-        wi = w[i]
-        wri = wi * ri
+        wri = w[i] * ri
         fxi = 0.0
         fyi = 0.0
         tqi = 0.0
         for k in range(row_start[i], row_start[i + 1]):
             j = pair_j[k]
-            touching, fxj, fyj, rj, ft, mr, dis, dis_roll = pair_law(
-                k, j, xi, yi, ri, vxi, vyi, wi, wri, x, y, vx, vy, w, r, pair_ft, pair_mr,
-                kn, kt, mu, mu_roll, dt)
-            if not touching:
+            dx = x[j] - xi
+            dy = y[j] - yi
+            rs = ri + r[j]
+            d2 = dx * dx + dy * dy
+            if d2 >= rs * rs:
+                pair_ft[k] = 0.0
+                if mu_roll > 0.0:
+                    pair_mr[k] = 0.0
                 continue
+            d = np.sqrt(d2)
+            if d > 0.0:
+                inv = 1.0 / d
+                nx = dx * inv
+                ny = dy * inv
+            else:
+                nx = 1.0
+                ny = 0.0
+            rj = r[j]
+            vt = (vx[j] - vxi) * (-ny) + (vy[j] - vyi) * nx - wri - w[j] * rj
+            fn, ft, dis = linear_contact(rs - d, vt * dt, pair_ft[k], kn, kt, mu)
+            pair_ft[k] = ft
             dissipated += dis
+            fxj = fn * nx - ft * ny
+            fyj = fn * ny + ft * nx
             fx[j] += fxj
             fy[j] += fyj
             tq[j] -= rj * ft
@@ -58,7 +78,11 @@ def disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr,
             fyi -= fyj
             tqi -= ri * ft
             if mu_roll > 0.0:
-                dissipated += dis_roll
+                reff = ri * rj / rs
+                mr, dis = rolling_moment(pair_mr[k], (w[j] - w[i]) * dt, kt * reff * reff,
+                                         mu_roll * reff * fn)
+                pair_mr[k] = mr
+                dissipated += dis
                 tq[j] += mr
                 tqi -= mr
         fx[i] += fxi

@@ -9,7 +9,7 @@ forces.disk_disk_forces, whatever the number of ranges.
 import numpy as np
 
 from .._jit import jit
-from .contact_law import pair_law
+from .contact_law import linear_contact
 
 
 @jit
@@ -44,69 +44,71 @@ def plan_ranges(row_start, pair_j, n_ranges, bounds, hlims):
 
 
 @jit
-def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, kn, kt, mu,
-                   mu_roll, dt, fx, fy, tq, a, b, hlim, pair_fx, pair_fy, pair_mq, row_def,
-                   slide):
-    """Add the pair forces of CSR rows [a, b) of the half list (contact_law.pair_law);
-    update shear (and rolling) history.
+def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, dt,
+                   fx, fy, tq, a, b, hlim, pair_fx, pair_fy, row_def, slide):
+    """Add the pair forces of CSR rows [a, b) of the half list; update shear history.
 
     The force on i is summed in registers over its row, the force on j added as the row
-    goes, as in forces.disk_disk_forces. Every disk's force is therefore the sum of its
-    contributions in pair order: from the rows before its own, then its own row's sum.
-    Additions to disks ≤ hlim (the disks an earlier range of rows also reaches, when
-    ranges run in parallel) are kept instead — pair forces in pair_fx/pair_fy, row sums
-    in row_def, rolling moments on j in pair_mq — for replay_deferred() to add in that
-    order. The friction dissipation of sliding (and rolling) contacts [J] goes to
-    slide[m·row_start[a]:] in pair order, m = 2 with rolling resistance (two entries a
-    pair at most), else 1; returns how many.
+    goes; the slip increment is the relative tangential velocity at the contact point
+    times dt (velocities of the half step that moved the positions). Every disk's force
+    is therefore the sum of its contributions in pair order: from the rows before its
+    own, then its own row's sum. Additions to disks ≤ hlim (the disks an earlier range
+    of rows also reaches, when ranges run in parallel) are kept instead — pair forces in
+    pair_fx/pair_fy, row sums in row_def — for replay_deferred() to add in that order.
+    The friction dissipation of sliding contacts [J] goes to slide[row_start[a]:], in
+    pair order; returns how many.
     """
     n_slide = 0
-    s0 = row_start[a] * (2 if mu_roll > 0.0 else 1)
+    s0 = row_start[a]
     for i in range(a, b):
         xi = x[i]
         yi = y[i]
         ri = r[i]
         vxi = vx[i]
         vyi = vy[i]
-        wi = w[i]
-        wri = wi * ri
+        wri = w[i] * ri
         fxi = 0.0
         fyi = 0.0
         tqi = 0.0
         for k in range(row_start[i], row_start[i + 1]):
             j = pair_j[k]
-            touching, fxj, fyj, rj, ft, mr, dis, dis_roll = pair_law(
-                k, j, xi, yi, ri, vxi, vyi, wi, wri, x, y, vx, vy, w, r, pair_ft, pair_mr,
-                kn, kt, mu, mu_roll, dt)
-            if not touching:
+            dx = x[j] - xi
+            dy = y[j] - yi
+            rs = ri + r[j]
+            d2 = dx * dx + dy * dy
+            if d2 >= rs * rs:
+                pair_ft[k] = 0.0
                 if np.int64(j) <= hlim:  # adds nothing when replayed (x + -0.0 = x)
                     pair_fx[k] = -0.0
                     pair_fy[k] = -0.0
-                    if mu_roll > 0.0:
-                        pair_mq[k] = -0.0
                 continue
+            d = np.sqrt(d2)
+            if d > 0.0:
+                inv = 1.0 / d
+                nx = dx * inv
+                ny = dy * inv
+            else:
+                nx = 1.0
+                ny = 0.0
+            rj = r[j]
+            vt = (vx[j] - vxi) * (-ny) + (vy[j] - vyi) * nx - wri - w[j] * rj
+            fn, ft, dis = linear_contact(rs - d, vt * dt, pair_ft[k], kn, kt, mu)
+            pair_ft[k] = ft
             if dis != 0.0:  # the sum of all dis ≥ 0 in pair order skips the zeros
                 slide[s0 + n_slide] = dis
                 n_slide += 1
+            fxj = fn * nx - ft * ny
+            fyj = fn * ny + ft * nx
             if np.int64(j) <= hlim:
                 pair_fx[k] = fxj
                 pair_fy[k] = fyj
-                if mu_roll > 0.0:
-                    pair_mq[k] = mr
             else:
                 fx[j] += fxj
                 fy[j] += fyj
                 tq[j] -= rj * ft
-                if mu_roll > 0.0:
-                    tq[j] += mr
             fxi -= fxj
             fyi -= fyj
             tqi -= ri * ft
-            if mu_roll > 0.0:
-                if dis_roll != 0.0:
-                    slide[s0 + n_slide] = dis_roll
-                    n_slide += 1
-                tqi -= mr
         if i <= hlim:
             row_def[i, 0] = fxi
             row_def[i, 1] = fyi
@@ -119,11 +121,11 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, kn, 
 
 
 @jit
-def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy, pair_mq,
-                    row_def, mu_roll, fx, fy, tq):
+def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy, row_def,
+                    fx, fy, tq):
     """Add what disk_disk_rows(a, b, hlim) kept back, in pair order: for rows a … hlim
-    (below b), the forces (and rolling moments if mu_roll > 0) on disks ≤ hlim, each
-    row's sum at its end. Run after the range before [a, b) has added its own."""
+    (below b), the forces on disks ≤ hlim, each row's sum at its end. Run after the
+    range before [a, b) has added its own."""
     for i in range(a, min(b, hlim + 1)):
         for k in range(row_start[i], row_start[i + 1]):
             j = pair_j[k]
@@ -132,8 +134,6 @@ def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy,
             fx[j] += pair_fx[k]
             fy[j] += pair_fy[k]
             tq[j] -= r[j] * pair_ft[k]
-            if mu_roll > 0.0:
-                tq[j] += pair_mq[k]
         fx[i] += row_def[i, 0]
         fy[i] += row_def[i, 1]
         tq[i] += row_def[i, 2]
