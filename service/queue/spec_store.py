@@ -27,6 +27,22 @@ _REF = _KEY + '{"sha256":"'          # a reference in a stored spec
 # other is exact both ways.
 
 
+def map_particles_csv(node, fn):
+    """The body with fn applied to every particles_csv text (a spec's, or a sweep axis's
+    values under a key ending in .particles_csv)."""
+    if isinstance(node, list):
+        return [map_particles_csv(v, fn) for v in node]
+    if not isinstance(node, dict):
+        return node
+    out = {}
+    for k, v in node.items():
+        if k == "particles_csv" or (isinstance(k, str) and k.endswith(".particles_csv")):
+            out[k] = [fn(x) for x in v] if isinstance(v, list) else fn(v)
+        else:
+            out[k] = map_particles_csv(v, fn)
+    return out
+
+
 def pack(spec_json, seen=None):
     """(the stored form of a canonical spec JSON, {sha256: CSV text} it refers to).
     `seen`: a list of (escaped CSV, digest, CSV) this caller met already (a sweep's
@@ -75,22 +91,9 @@ def pack_body(conn, body_json):
         texts[digest] = v
         return {"sha256": digest}
 
-    def walk(node):
-        if isinstance(node, list):
-            return [walk(v) for v in node]
-        if not isinstance(node, dict):
-            return node
-        out = {}
-        for k, v in node.items():
-            if k == "particles_csv" or (isinstance(k, str) and k.endswith(".particles_csv")):
-                out[k] = [ref(x) for x in v] if isinstance(v, list) else ref(v)
-            else:
-                out[k] = walk(v)
-        return out
-
     if "particles_csv" not in body_json:
         return body_json
-    packed = json.dumps(walk(json.loads(body_json)), sort_keys=True)
+    packed = json.dumps(map_particles_csv(json.loads(body_json), ref), sort_keys=True)
     _store_texts(conn, texts, db_now(conn))
     return packed
 
@@ -162,17 +165,4 @@ def unpack_body(conn, stored):
             raise LookupError(f"stored sweep refers to a missing spec text {v['sha256']!r}")
         return csv
 
-    def walk(node):
-        if isinstance(node, list):
-            return [walk(v) for v in node]
-        if not isinstance(node, dict):
-            return node
-        out = {}
-        for k, v in node.items():
-            if k == "particles_csv" or (isinstance(k, str) and k.endswith(".particles_csv")):
-                out[k] = [text_of(x) for x in v] if isinstance(v, list) else text_of(v)
-            else:
-                out[k] = walk(v)
-        return out
-
-    return walk(body)
+    return map_particles_csv(body, text_of)
