@@ -49,7 +49,7 @@ DESCRIBED = {
                                      "`format=csv` for CSV, `aggregate` folds replicates.",
 }
 RESULTS = ("/results", "/plots", "/hdf5", "/export", "/movie.", "/stages")
-CONFLICTS = ("/cancel", "/retry")
+CONFLICTS = ("/cancel", "/retry", "/extend")
 
 
 def error(description):
