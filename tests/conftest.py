@@ -82,6 +82,17 @@ def database_url(request):
             yield url
 
 
+@pytest.fixture
+def db(tmp_path, database_url):
+    """A migrated queue database of each kind: SQLite in tmp_path, or fresh PostgreSQL."""
+    from service.db import Database
+
+    d = Database(database_url or f"sqlite:///{tmp_path / 'q.db'}")
+    d.upgrade()
+    yield d
+    d.dispose()
+
+
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
 def module_database_url(request):
     if request.param == "sqlite":

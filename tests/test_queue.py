@@ -10,14 +10,6 @@ from service import queue
 from service.db import Database
 
 
-@pytest.fixture
-def db(tmp_path, database_url):
-    d = Database(database_url or f"sqlite:///{tmp_path / 'q.db'}")
-    d.upgrade()
-    yield d
-    d.dispose()
-
-
 def add(db, n=1, priority=0, spec="s"):
     with db.write() as conn:
         return [r["id"] for r in queue.enqueue(

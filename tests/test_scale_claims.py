@@ -15,19 +15,10 @@ from sqlalchemy import text
 import engine
 from service import queue
 from service.client.worker import ServiceDown
-from service.db import Database
 from service_harness import Service, tiny_spec
 from untrusted_helpers import AUTH, WORKER_TOKEN, client
 
 ENGINE = engine.ENGINE_IDENTITY
-
-
-@pytest.fixture
-def db(tmp_path, database_url):
-    d = Database(database_url or f"sqlite:///{tmp_path / 'q.db'}")
-    d.upgrade()
-    yield d
-    d.dispose()
 
 
 def fill(db, finished, queued):

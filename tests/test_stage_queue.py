@@ -1,17 +1,6 @@
 """Stage leases and in-flight reuse in the queue (service/queue/), on a real database."""
 
-import pytest
-
 from service import queue
-from service.db import Database
-
-
-@pytest.fixture
-def db(tmp_path, database_url):
-    d = Database(database_url or f"sqlite:///{tmp_path / 'q.db'}")
-    d.upgrade()
-    yield d
-    d.dispose()
 
 
 def add(db, spec="s", force=False, n=1):

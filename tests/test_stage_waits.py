@@ -3,21 +3,11 @@ job given back to wait for a stage another job computes is queued but not claima
 attempt not counted, until the stage is stored (its stage lease released then) or the
 holder's stage lease lapses."""
 
-import pytest
 from sqlalchemy import text
 
 from service import queue
-from service.db import Database
 
 K1, K2 = "1" * 64, "2" * 64
-
-
-@pytest.fixture
-def db(tmp_path, database_url):
-    d = Database(database_url or f"sqlite:///{tmp_path / 'q.db'}")
-    d.upgrade()
-    yield d
-    d.dispose()
 
 
 def add(db, spec):
