@@ -115,11 +115,14 @@ def test_a_sweep_survives_the_replica_its_worker_talked_to(replicas, tmp_path):
             data = cb.get(f"/v1/jobs/{jid}/hdf5").content
             assert hashlib.sha256(data).hexdigest() == job["result_checksum"]
             assert cb.get(f"/v1/jobs/{jid}/results").status_code == 200
-        # the job a's worker held: its lease ran out, b's sweeper requeued it, b's worker
+        # the job a's worker held: its lease ran out; b's sweeper requeued it or b's
+        # worker took the lapsed lease over (the claim names a's worker); b's worker
         # finished it
         events = cb.get(f"/v1/jobs/{victim}").json()["events"]
         kinds = [e["event"] for e in events]
-        assert "requeued" in kinds, kinds
+        took_over = [(e.get("detail") or {}).get("took_over") or "" for e in events
+                     if e["event"] == "claimed"]
+        assert "requeued" in kinds or took_over[-1].endswith(name_a), events
         claims = [e["actor"] for e in events if e["event"] == "claimed"]
         assert claims[0].endswith(name_a) and claims[-1].endswith(f":{wb.pid}")
         assert events[-1]["event"] == "succeeded"

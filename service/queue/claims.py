@@ -2,7 +2,8 @@
 
 Claimable: queued, not attached to a twin, not waiting for a stage another job computes
 (service/queue/stage_waits.py), attempts left, its last lease void (cleared
-or expired) — or running with an expired lease (take_expired). The queued candidate
+or expired) — or running with an expired lease (take_expired; its claim event names the lapsed
+owner as took_over). The queued candidate
 comes from the partial index ix_jobs_claimable (engine identity, priority DESC,
 created_at, seq, id, over queued unattached jobs that wait for no stage only), the expired one from
 ix_jobs_running_lease; the better of the two is taken (FOR UPDATE SKIP LOCKED on
@@ -18,11 +19,12 @@ from .common import ENGINE_VERSION, _event, db_now
 from .spec_store import expand
 
 _ORDER = "ORDER BY priority DESC, created_at, seq, id LIMIT 1"
-_QUEUED = ("SELECT id, priority, created_at, seq FROM jobs WHERE state = 'queued' "
+_COLUMNS = "SELECT id, priority, created_at, seq, state, lease_owner FROM jobs "
+_QUEUED = (_COLUMNS + "WHERE state = 'queued' "
            "AND reused_from IS NULL AND waits_for_stage IS NULL AND engine_version = :v "
            "AND attempts < max_attempts "
            "AND (lease_token IS NULL OR lease_expires_at IS NULL OR lease_expires_at < :now) ")
-_EXPIRED = ("SELECT id, priority, created_at, seq FROM jobs WHERE state = 'running' "
+_EXPIRED = (_COLUMNS + "WHERE state = 'running' "
             "AND lease_expires_at < :now AND reused_from IS NULL AND engine_version = :v "
             "AND attempts < max_attempts ")
 
@@ -57,6 +59,8 @@ def claim(conn, worker, lease_seconds, now=None, engine=ENGINE_VERSION,
     if not picked:
         return None
     token = secrets.token_hex(16)
+    if picked[0].state == "running":     # a lapsed lease taken over: say whose
+        detail = {**(detail or {}), "took_over": picked[0].lease_owner}
     r = conn.execute(text(
         "UPDATE jobs SET state = 'running', lease_owner = :w, lease_token = :tok, "
         "lease_expires_at = :exp, heartbeat_at = :now, attempts = attempts + 1, "
