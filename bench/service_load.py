@@ -44,6 +44,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import httpx  # noqa: E402
 
 from service_harness import Service, children_of, tiny_spec  # noqa: E402
+from tiny_jobs import throughput  # noqa: E402
 
 
 def hammer(svc, ids, args):
@@ -325,31 +326,6 @@ def heartbeats(svc, args, backend):
           f"p50 {1e3 * statistics.median(beats):.1f} ms, "
           f"p99 {1e3 * percentile(beats, 99):.1f} ms")
     svc.post(f"/v1/sweeps/{svc.get('/v1/sweeps').json()[0]['id']}/cancel")
-
-
-def throughput(svc, args, backend, start="forkserver", first_seed=20_001):
-    """args.tiny_jobs tiny jobs, end to end (submission to the last result stored by the
-    service) on two real workers (one slot each, their own data directories), their job
-    processes forked from the warm fork server (worker/launch.py) or, start="spawn", each
-    a fresh interpreter."""
-    body = {"name": "tiny", "base": tiny_spec(1, count=12, tolerance=0.05),
-            "grid": {"specimen.seed": list(range(first_seed, first_seed + args.tiny_jobs))}}
-    env = {"WETDEM_WORKER_START": start}
-    workers = [svc.start_worker(concurrency=1, env=env) for _ in range(2)]
-    time.sleep(args.worker_warm_s)     # the workers' start (and fork server) not counted
-    t0 = time.perf_counter()
-    sweep = svc.post("/v1/sweeps", body, timeout=300).json()
-    done = svc.wait_sweep(sweep["id"], timeout=24 * 3600)
-    wall = time.perf_counter() - t0
-    assert done["counts"]["succeeded"] == args.tiny_jobs, done["counts"]
-    how = "" if start == "forkserver" else f" (job processes by {start}, as before)"
-    print(f"[{backend}] {args.tiny_jobs} tiny jobs on 2 workers over HTTP{how}: "
-          f"{wall:.1f} s, {args.tiny_jobs / wall:.2f} jobs/s end to end (target ≥ 5; "
-          f"load average {load_average()})")
-    for w in workers:
-        w.terminate()
-    for w in workers:
-        w.wait()
 
 
 def load_average():

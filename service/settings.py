@@ -60,6 +60,10 @@ class Settings(BaseSettings):
     max_claim_wait_s: float = Field(30.0, ge=0, le=3600, description="longest wait of a "
                                     "long-poll claim (its wait_s is capped at this)")
     max_attempts: int = Field(3, ge=1, description="claims of one job before it fails")
+    checkpoint_upload_s: float = Field(10.0, ge=0, allow_inf_nan=False, description=(
+        "a worker uploads a running job's newest checkpoint at most this often, the "
+        "first this long after the job's process started (a job that ends sooner "
+        "sends none; a stopped or ended one sends its last at once)"))
     sweeper_seconds: float = Field(2.0, gt=0, description="how often expired leases are "
                                                           "requeued by the service")
     scheduler_seconds: float = Field(1.0, gt=0, description="how often due schedules fire")

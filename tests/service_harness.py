@@ -90,6 +90,8 @@ class Service:
         self.env = {**os.environ, "WETDEM_DATA_DIR": str(self.data_dir),
                     "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                     "WETDEM_LEASE_SECONDS": "4", "WETDEM_HEARTBEAT_SECONDS": "0.5",
+                    # every checkpoint uploaded as written: the tests kill workers mid-job
+                    "WETDEM_CHECKPOINT_UPLOAD_S": "0",
                     "WETDEM_SWEEPER_SECONDS": "0.5", "WETDEM_SCHEDULER_SECONDS": "0.2",
                     **(env or {})}        # env may override the defaults
         if database_url:

@@ -31,6 +31,7 @@ class Slot:
     outcome: tuple | None = None
     last_beat: float = field(default_factory=time.monotonic)
     sent: tuple | None = None     # (mtime_ns, size, inode) of the last checkpoint uploaded
+    sent_at: float = 0.0          # monotonic time of the child's start or that upload
     ending: str | None = None     # why the supervisor is ending the child
     events: list = field(default_factory=list)  # the child's notes not yet sent
     final: tuple | None = None    # (what, fn()): the call once the child is gone

@@ -50,6 +50,7 @@ from .slots import Slot, file_signature
 from .stages import HttpStageStore, branch_width
 from .transfers import Transfers
 from .verify import Verifier
+from .wake import Wake
 
 log = logging.getLogger("wetdem.worker")
 KILL_GRACE_S = 2.0     # a child ended by the supervisor (cancelled, lease lost) ...
@@ -85,6 +86,7 @@ class Supervisor(Outcomes):
         self.stopping = False
         self.ctx = job_context()     # job processes forked from a warm fork server
         self.verifier = Verifier(self, DOWN, LOST)
+        self.wake = Wake()        # the loop's pause, ended by a child's exit or a transfer
 
     # -- life cycle
     def run(self):
@@ -97,16 +99,20 @@ class Supervisor(Outcomes):
         self.heartbeats = Heartbeats(self)
         self.heartbeats.start()
         start_server(self.ctx)        # its warm-up overlaps the first claim
-        self.transfers = Transfers(self, self.concurrency)
+        self.transfers = Transfers(self, self.concurrency, on_done=self.wake.nudge)
         try:
             while not self.stopping:
                 self._fill_slots()
                 self._tend()
                 if self.burst and self._drained():
                     break
-                time.sleep(self.poll)
+                self.wake.pause(self.poll, self._running_sentinels())
         finally:
             self._shutdown()
+
+    def _running_sentinels(self):
+        return [slot.process.sentinel for slot in self.held_slots()
+                if slot.final is None and slot.process is not None]
 
     def _drained(self):
         """Burst: nothing runs here, and a fresh claim finds no job, nor a job whose
@@ -213,6 +219,7 @@ class Supervisor(Outcomes):
                 kwargs={"stage_cache": slot.stage_cache, "branch_workers": slot.width,
                         "job_id": slot.job_id})
             slot.process.start()
+            slot.sent_at = time.monotonic()
             child_end.close()
         except OSError as exc:  # no process could be made: give the job back
             log.warning("job %s: cannot start its process: %s", slot.job_id, exc)
@@ -273,7 +280,7 @@ class Supervisor(Outcomes):
             elif isinstance(answer, Refused):   # not sent again; the next one may pass
                 slot.sent = file_signature(slot.ckpt_path)
             else:
-                slot.sent = answer
+                slot.sent, slot.sent_at = answer, time.monotonic()
                 log.info("job %s: checkpoint uploaded (%d bytes)", slot.job_id, answer[1])
             return False
         if isinstance(answer, Refused):
@@ -332,6 +339,9 @@ class Supervisor(Outcomes):
             log.info("job %s: lease lost, cancelled or failed; ending its child",
                      slot.job_id)
             self._end_child(slot, "lease lost")
+        # the newest checkpoint, at most every checkpoint_upload_s (a short job sends none)
+        if time.monotonic() < slot.sent_at + self.settings.checkpoint_upload_s:
+            return
         sig = file_signature(slot.ckpt_path)
         if slot.ending is None and sig not in (None, slot.sent):
             self.transfers.start(slot, "checkpoint upload",

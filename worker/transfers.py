@@ -23,8 +23,9 @@ log = logging.getLogger("wetdem.worker")
 
 
 class Transfers:
-    def __init__(self, sup, threads):
+    def __init__(self, sup, threads, on_done=None):
         self.sup = sup
+        self.on_done = on_done     # called (on the transfer's thread) as each one ends
         self.todo = queue.SimpleQueue()
         self.threads = [threading.Thread(target=self._serve, daemon=True,
                                          name=f"wetdem-transfer-{k}")
@@ -54,6 +55,8 @@ class Transfers:
         if slot.transfer is not None or not slot.caller.ready():
             return False
         future = Future()
+        if self.on_done is not None:
+            future.add_done_callback(self.on_done)
         slot.transfer = (what, future)
         self.todo.put((slot, what, fn, future))
         return True

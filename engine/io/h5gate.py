@@ -80,42 +80,49 @@ def _open(source):
         raise UnsafeHDF5(f"not a readable HDF5 file ({type(exc).__name__})") from None
 
 
-def _declared_bytes(dset) -> int:
+_LINK_KIND = {h5py.h5l.TYPE_SOFT: "SoftLink", h5py.h5l.TYPE_EXTERNAL: "ExternalLink"}
+
+
+def _declared_bytes(dsid) -> int:
+    """Elements × item size, from the dataspace and the type (no data read)."""
     n = 1
-    for d in dset.shape or ():
+    for d in dsid.get_space().get_simple_extent_dims() or ():
         n *= int(d)
-    return n * int(dset.dtype.itemsize)
+    return n * int(dsid.get_type().get_size())
 
 
 def _check_open(f, max_dataset_bytes, max_total_bytes, max_objects):
+    # on h5py's low-level identifiers: the high-level objects cost ~10× more per link
     seen, total, count = set(), 0, 0
-    pending = [("/", f)]
+    dapl = _confined_access()
+    pending = [("/", f.id)]
     while pending:
-        path, group = pending.pop()
-        for name in group:
-            where = f"{path.rstrip('/')}/{name}"
+        path, gid = pending.pop()
+        for raw in gid:
+            where = f"{path.rstrip('/')}/{raw.decode('utf-8', 'replace')}"
             count += 1     # links, so that many links to one object count too
             if count > max_objects:
                 raise UnsafeHDF5(f"more than {max_objects} objects")
-            link = group.get(name, getlink=True)
-            if not isinstance(link, h5py.HardLink):
-                raise UnsafeHDF5(f"{where}: a {type(link).__name__} (only hard links "
-                                 f"inside the file are accepted)")
-            info = h5py.h5o.get_info(group.id, name.encode())   # no object opened
+            kind = gid.links.get_info(raw).type
+            if kind != h5py.h5l.TYPE_HARD:
+                raise UnsafeHDF5(f"{where}: a {_LINK_KIND.get(kind, 'user-defined link')} "
+                                 f"(only hard links inside the file are accepted)")
+            info = h5py.h5o.get_info(gid, raw)   # no object opened
             if info.addr in seen:
                 continue
             seen.add(info.addr)
             if info.type == h5py.h5o.TYPE_GROUP:
-                pending.append((where, group[name]))
+                pending.append((where, h5py.h5g.open(gid, raw)))
             elif info.type == h5py.h5o.TYPE_DATASET:
                 # opened as every reader opens it (dataset()): HDF5 refuses a second
                 # handle on a dataset with other external-file prefixes than the first
-                obj = dataset(group, name)
-                if obj.external:
+                dsid = h5py.h5d.open(gid, raw, dapl=dapl)
+                dcpl = dsid.get_create_plist()
+                if dcpl.get_external_count():
                     raise UnsafeHDF5(f"{where}: a dataset with external storage")
-                if obj.is_virtual:
+                if dcpl.get_layout() == h5py.h5d.VIRTUAL:
                     raise UnsafeHDF5(f"{where}: a virtual dataset")
-                size = _declared_bytes(obj)
+                size = _declared_bytes(dsid)
                 if size > max_dataset_bytes:
                     raise UnsafeHDF5(f"{where}: declares {size} bytes, more than the "
                                      f"limit of {max_dataset_bytes} ({MAX_DATASET_ENV})")
