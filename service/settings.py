@@ -36,8 +36,9 @@ class Settings(BaseSettings):
                            description="holds the SQLite database, results and checkpoints")
     database_url: str | None = Field(None, description="any SQLAlchemy URL; default SQLite "
                                                         "in the data directory")
-    storage_url: str | None = Field(None, description="s3://bucket[/prefix]: results and "
-                                    "checkpoints in S3-compatible object storage (endpoint "
+    storage_url: str | None = Field(None, description="s3://bucket[/prefix]: results, "
+                                    "checkpoints, stage states, exports and movies in "
+                                    "S3-compatible object storage (endpoint "
                                     "and credentials from the AWS_* variables); default the "
                                     "data directory")
 
@@ -91,6 +92,11 @@ class Settings(BaseSettings):
                                    description="size cap of the stage cache "
                                                "(<data_dir>/stages/); least recently "
                                                "used stage states go first")
+    object_cache_bytes: int = Field(2 * 1024 ** 3, ge=0,
+                                    description="size cap of the local copies of "
+                                                "objects (<data_dir>/objects/, with "
+                                                "WETDEM_STORAGE_URL); least recently used "
+                                                "copies go first, never one in use")
     verify_fraction: float = Field(0.0, ge=0.0, le=1.0, allow_inf_nan=False,
                                    description="share of newly stored stage states that "
                                                "another worker recomputes and compares "

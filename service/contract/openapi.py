@@ -1,10 +1,11 @@
 """What the OpenAPI document says beyond what FastAPI infers from the routes: the error
 statuses each operation answers (the guards' 401 and 403, the body limits' 413, the
 JSON guard's 422, 404 for the resource its path names, 409 and 410 for a job without
-results or a lease that is not its own, 429 for the uploads), the 202 of the renders, the
-media types of the routes that answer files or text, the descriptions of the user
-result routes, and the spec's JSON schema (engine.io.spec's pydantic models, the ones
-that validate it) for a job's `spec`. `install(app)` makes `app.openapi()` return the completed document."""
+results or a lease that is not its own, 429 for the uploads), the 202 of the renders,
+the 307 of downloads from object storage, the media types of the routes that answer
+files or text, the descriptions of the user result routes, and the spec's JSON schema
+(engine.io.spec's pydantic models, the ones that validate it) for a job's `spec`.
+`install(app)` makes `app.openapi()` return the completed document."""
 
 import copy
 
@@ -20,6 +21,11 @@ PENDING = {"description": "being rendered or queued for a renderer: ask again af
                           "`Retry-After` seconds",
            "headers": {"Retry-After": {"schema": {"type": "integer"}}},
            "content": {"application/json": {"schema": {"type": "object"}}}}
+REDIRECT = {"description": "with object storage (WETDEM_STORAGE_URL): the file is at "
+                           "`Location`, a presigned GET good for 15 minutes",
+            "headers": {"Location": {"schema": {"type": "string", "format": "uri"}}}}
+REDIRECTED = ("/v1/jobs/{job_id}/hdf5", "/v1/jobs/{job_id}/export",
+              "/v1/jobs/{job_id}/movie.{ext}")
 # the 200 answer of the routes that are not plain JSON
 MEDIA = {
     "/metrics": {"text/plain": {"schema": TEXT}},
@@ -120,6 +126,8 @@ def complete(doc):
                 ok.setdefault("content", {})["text/csv"] = {"schema": TEXT}
             if path.endswith("/export") or "/movie." in path:
                 responses.setdefault("202", PENDING)
+            if path in REDIRECTED and method == "get":
+                responses.setdefault("307", REDIRECT)
             if path in DESCRIBED and method == "get":
                 op["description"] = DESCRIBED[path]
                 if ok is not None:

@@ -98,10 +98,13 @@ def router(app, settings):
             raise HTTPException(409, f"sweep {sweep_id} still has queued or running jobs; "
                                      f"cancel it first")
         orphans, gone = deleted
-        storage.of(settings).delete_files(orphans, ids)   # results, checkpoints, uploads
+        store = storage.of(settings)
+        store.delete_files(orphans, ids)   # results, checkpoints, uploads
         # the figures, exports and movies drawn from files no job has any more
         for checksum in gone:
-            for cache in ("plots", "exports", "movies"):
+            for rendered in ("exports", "movies"):
+                store.delete_tree(f"{rendered}/{checksum}")
+            for cache in ("plots", "exports", "movies"):    # this replica's work folders
                 shutil.rmtree(settings.data_dir / cache / checksum, ignore_errors=True)
         shutil.rmtree(settings.plots_dir / "sweeps" / sweep_id, ignore_errors=True)
         return Response(status_code=204)

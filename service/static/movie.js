@@ -1,7 +1,8 @@
 /* wetdem job page: play the movies of a job's snapshots (service/web/movies_page.py).
  *
  * Each <video data-movie> asks its movie route with HEAD: 202 while the service renders
- * it (ask again after Retry-After), 200 when it is there (then it plays). One movie at
+ * it (ask again after Retry-After), 200 (or a 307 to object storage) when it is there
+ * (then it plays). One movie at
  * a time, so that opening a page starts at most one render. Browsers that cannot play
  * H.264 get the GIF instead. An export link (a[data-export]) asks its route the same way
  * when clicked ("preparing …" while 202) and downloads the zip once it answers 200.
@@ -29,6 +30,18 @@
       .catch(function () { return "HTTP error"; });
   }
 
+  // HEAD, not following a redirect: with object storage a stored output is a 307 to a
+  // presigned GET (signed for GET only, on another origin), which the player and the
+  // download then follow
+  function ask(url) {
+    return fetch(url, { method: "HEAD", credentials: "same-origin", cache: "no-store",
+                        redirect: "manual" });
+  }
+
+  function ready(r) {
+    return r.status === 200 || r.type === "opaqueredirect";
+  }
+
   function show(video, url, done) {
     var mp4 = video.canPlayType('video/mp4; codecs="avc1.42E01E"') !== "";
     if (mp4) {
@@ -48,9 +61,9 @@
   function load(video, done) {
     var mp4 = video.canPlayType('video/mp4; codecs="avc1.42E01E"') !== "";
     var url = mp4 ? video.getAttribute("data-movie") : video.getAttribute("data-gif");
-    fetch(url, { method: "HEAD", credentials: "same-origin", cache: "no-store" })
+    ask(url)
       .then(function (r) {
-        if (r.status === 200) {
+        if (ready(r)) {
           say(video, "");
           show(video, url, done);
         } else if (r.status === 202) {
@@ -84,9 +97,9 @@
 
   function fetchExport(link) {
     var url = link.getAttribute("href");
-    fetch(url, { method: "HEAD", credentials: "same-origin", cache: "no-store" })
+    ask(url)
       .then(function (r) {
-        if (r.status === 200) {
+        if (ready(r)) {
           exportState(link, "");
           link.removeAttribute("data-busy");
           link.setAttribute("data-ready", "1");

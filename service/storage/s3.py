@@ -7,7 +7,9 @@ presigned GETs. Objects carry their SHA-256 as metadata (`sha256`), written by t
 service once it has read and checked them, and how they came (`via`: presigned-post, or
 service for a file streamed through it). The service's own reads (plots, tables,
 exports) use a local copy under <data_dir>/objects/, fetched once and checked against
-that SHA-256.
+that SHA-256, the copies bounded by WETDEM_OBJECT_CACHE_BYTES (service/storage/copies.py).
+Rendered exports and movies are objects too (`exports/…`, `movies/…`), stored once by the
+replica that rendered them and served to users by presigned GETs.
 """
 
 import hashlib
@@ -15,6 +17,8 @@ import os
 import secrets
 from pathlib import Path
 from urllib.parse import urlparse
+
+from . import copies
 
 BLOCK = 1 << 20
 POST_EXPIRES_S = 3600     # a presigned upload must start within this
@@ -29,7 +33,7 @@ class S3Storage:
     kind = "s3"
     presigned = True
 
-    def __init__(self, url, data_dir):
+    def __init__(self, url, data_dir, cache_bytes=2 * 1024 ** 3):
         import boto3
         from botocore.config import Config
 
@@ -39,6 +43,8 @@ class S3Storage:
         self.bucket = u.netloc
         self.prefix = u.path.strip("/") + "/" if u.path.strip("/") else ""
         self.cache = Path(data_dir) / "objects"
+        self.cache_bytes = cache_bytes
+        self.grace = copies.GRACE_S
         self.s3 = boto3.client("s3", endpoint_url=os.environ.get("AWS_ENDPOINT_URL") or None,
                                config=Config(signature_version="s3v4",
                                              retries={"max_attempts": 4, "mode": "standard"}))
@@ -54,10 +60,12 @@ class S3Storage:
             Conditions=[["content-length-range", 1, int(max_bytes)]],
             ExpiresIn=POST_EXPIRES_S)
 
-    def presign_get(self, key, filename=None, expires=GET_EXPIRES_S):
+    def presign_get(self, key, filename=None, expires=GET_EXPIRES_S, media_type=None):
         params = {"Bucket": self.bucket, "Key": self.name(key)}
         if filename:
             params["ResponseContentDisposition"] = f'attachment; filename="{filename}"'
+        if media_type:
+            params["ResponseContentType"] = media_type
         return self.s3.generate_presigned_url("get_object", Params=params,
                                               ExpiresIn=expires)
 
@@ -115,6 +123,43 @@ class S3Storage:
                             Metadata={"sha256": sha256, "via": "presigned-post"},
                             MetadataDirective="REPLACE")
 
+    def store_output(self, path, key):
+        """The finished file `path` (a rendered export or movie) stored at `key` with
+        its SHA-256, then removed here."""
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(BLOCK), b""):
+                h.update(block)
+        self.put_file(path, key, h.hexdigest())
+        Path(path).unlink(missing_ok=True)
+
+    def put_text(self, key, text):
+        self.s3.put_object(Bucket=self.bucket, Key=self.name(key), Body=text.encode())
+
+    def take_text(self, key):
+        """The text stored at `key`, deleted; None if there is none."""
+        from botocore.exceptions import ClientError
+
+        try:
+            body = self.s3.get_object(Bucket=self.bucket, Key=self.name(key))["Body"]
+        except ClientError as exc:
+            if exc.response.get("Error", {}).get("Code") in ("404", "NoSuchKey", "NotFound"):
+                return None
+            raise
+        text = body.read(1 << 16).decode(errors="replace")
+        self.s3.delete_object(Bucket=self.bucket, Key=self.name(key))
+        return text
+
+    def delete_tree(self, prefix):
+        """Every object under the folder `prefix`."""
+        self._delete_keys(list(self.keys(prefix.rstrip("/") + "/")))
+
+    def _delete_keys(self, doomed):
+        for i in range(0, len(doomed), 1000):
+            self.s3.delete_objects(Bucket=self.bucket, Delete={
+                "Objects": [{"Key": self.name(k)} for k in doomed[i:i + 1000]],
+                "Quiet": True})
+
     def delete(self, key):
         self.s3.delete_object(Bucket=self.bucket, Key=self.name(key))
         self._local(key).unlink(missing_ok=True)
@@ -133,10 +178,7 @@ class S3Storage:
         jobs = set(job_ids)
         doomed = list(results) + [f"checkpoints/{j}.ckpt" for j in jobs]
         doomed += [k for k in self.keys("uploads/") if k.split("/")[1] in jobs]
-        for i in range(0, len(doomed), 1000):
-            self.s3.delete_objects(Bucket=self.bucket, Delete={
-                "Objects": [{"Key": self.name(k)} for k in doomed[i:i + 1000]],
-                "Quiet": True})
+        self._delete_keys(doomed)
         for key in doomed:
             self._local(key).unlink(missing_ok=True)
 
@@ -164,4 +206,9 @@ class S3Storage:
             raise OSError(f"object {key}: its bytes' SHA-256 {sha} is not its recorded "
                           f"{got[1]}")
         os.replace(tmp, dest)
+        copies.evict(self.cache, self.cache_bytes, keep=[dest], grace=self.grace)
         return str(dest)
+
+    def pinned(self, key):
+        """A context holding the local copy of `key` (its path) against eviction."""
+        return copies.pinned(lambda: self.local_file(key))
