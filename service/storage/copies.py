@@ -42,8 +42,9 @@ def _copies(root):
     return out
 
 
-def _unlink_unless_held(path):
-    """Unlink `path` if no reader pins it; whether it did."""
+def _unlink_unless_held(path, grace):
+    """Unlink `path` if no reader pins it and it was not used meanwhile (within
+    `grace` seconds, looked at again under the lock); whether it did."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
@@ -54,6 +55,8 @@ def _unlink_unless_held(path):
         os.close(fd)
         return False
     try:
+        if time.time() - os.fstat(fd).st_mtime < grace:
+            return False
         os.unlink(path)
         return True
     except OSError:
@@ -75,7 +78,7 @@ def evict(root, cap, keep=(), grace=GRACE_S):
             break
         if os.path.abspath(path) in keep or now - mtime < grace:
             continue
-        if _unlink_unless_held(path):
+        if _unlink_unless_held(path, grace):
             total -= size
             gone.append(path)
     return gone
