@@ -16,6 +16,7 @@ import zipfile
 import httpx
 import pytest
 
+from service.client import Client
 from s3_helpers import SECRET, Bucket, endpoint
 from service_harness import Service, scaled, tiny_spec
 
@@ -103,6 +104,8 @@ def test_exports_and_movies_are_rendered_once_and_served_from_the_bucket(replica
     assert r.status_code == 307 and r.headers["location"].split("?")[0] == location.split("?")[0]
     assert b.client.head(f"/v1/jobs/{jid}/export", params=params).status_code == 307
     assert not (b.data_dir / "exports").exists()
+    with Client(b.url) as c:            # wetdem export JOB follows the redirect
+        assert c.export(jid, "vtk", stage="wet", sigma=0.1, timeout=5) == got.content
     assert bucket.head(key)["LastModified"] == head["LastModified"]
     assert bucket.keys(f"{prefix}/exports/") == [key]
 
@@ -120,6 +123,8 @@ def test_exports_and_movies_are_rendered_once_and_served_from_the_bucket(replica
     assert not list((b.data_dir / "movies").rglob("*.mp4"))
     r = a.get(f"/v1/jobs/{jid}/movie.mp4", params=mparams)
     assert r.status_code == 307 and not (a.data_dir / "movies").exists()
+    with Client(a.url) as c:
+        assert c.movie(jid, "mp4", stage="wet", sigma=0.1, timeout=5) == movie.content
     # no render lock is left behind on the database the replicas share
     from service.db import Database
     from service.queue import render_locks

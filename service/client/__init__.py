@@ -291,7 +291,8 @@ class Client(ScriptingMixin):
     def _rendered(self, path, params, timeout, on_wait):
         deadline = time.monotonic() + timeout
         while True:
-            resp = self._send("GET", path, params=params)
+            # object storage answers a stored output as a 307 to a presigned GET
+            resp = self._send("GET", path, params=params, follow_redirects=True)
             if resp.status_code == 200:
                 return resp.content
             if resp.status_code != 202:
