@@ -19,6 +19,7 @@ import pytest
 from service.client import Client
 from s3_helpers import SECRET, Bucket, endpoint
 from service_harness import Service, scaled, tiny_spec
+from browser_harness import Watch, browser  # noqa: F401  (the browser fixture)
 
 pytestmark = pytest.mark.integration
 
@@ -136,12 +137,57 @@ def test_exports_and_movies_are_rendered_once_and_served_from_the_bucket(replica
     finally:
         db.dispose()
 
-    # deleting the sweep deletes them with the results
+
+
+def test_the_job_page_plays_and_downloads_them_from_the_bucket(replicas, browser):  # noqa: F811
+    a, b, sid, job, prefix, url = replicas
+    if prefix != "lite":
+        pytest.skip("the page reads nothing of the database's kind: once, on SQLite")
+    jid = job["id"]
+    context = browser.new_context(viewport={"width": 1300, "height": 900},
+                                  accept_downloads=True)
+    watch = Watch(context)
+    try:
+        page = context.new_page()
+        asked = []
+        page.on("response", lambda r: ("/export" in r.url or "/movie." in r.url) and
+                asked.append((r.request.method, r.status, r.url.split("?")[0])))
+        page.goto(f"{b.url}/jobs/{jid}")
+        page.wait_for_selector("figure.movie video[data-ready]", state="attached",
+                               timeout=60_000)
+        width = page.evaluate(
+            "(() => { const e = document.querySelector('figure.movie video[data-ready]');"
+            " return new Promise(ok => { if (e.readyState >= 1) ok(e.videoWidth);"
+            " e.addEventListener('loadedmetadata', () => ok(e.videoWidth)); }); })()")
+        assert width == 640
+        assert ("HEAD", 307, f"{b.url}/v1/jobs/{jid}/movie.mp4") in asked, asked
+        with page.expect_download(timeout=60_000) as dl:
+            page.locator("a[data-export]").click()
+        download = dl.value
+        assert download.suggested_filename == f"{jid}_vtk_wet_0.100MPa.zip"
+        with zipfile.ZipFile(download.path()) as z:
+            assert f"{jid}/wet_0.100MPa.pvd" in z.namelist()
+        assert ("HEAD", 307, f"{b.url}/v1/jobs/{jid}/export") in asked, asked
+        assert page.text_content("[data-export-state]") == ""
+        # the presigned GET (another origin) is a navigation turned into the download,
+        # which Chromium reports as aborted: the download itself was read above
+        zip_get = [f for f in watch.failed if f"/{prefix}/exports/" in f]
+        assert len(zip_get) == 1 and zip_get[0].endswith("net::ERR_ABORTED"), watch.failed
+        watch.failed.remove(zip_get[0])
+        watch.assert_clean()
+    finally:
+        context.close()
+
+
+def test_deleting_the_sweep_deletes_its_exports_and_movies(replicas, bucket):
+    a, b, sid, job, prefix, url = replicas
+    jid = job["id"]
+    assert bucket.keys(f"{prefix}/exports/") and bucket.keys(f"{prefix}/movies/")
     assert a.client.delete(f"/v1/sweeps/{sid}").status_code == 204
     assert bucket.keys(f"{prefix}/exports/") == []
     assert bucket.keys(f"{prefix}/movies/") == []
     assert bucket.keys(f"{prefix}/results/") == []
-    assert a.get(f"/v1/jobs/{jid}/export", params=params).status_code == 404
+    assert a.get(f"/v1/jobs/{jid}/export", params={"format": "vtk"}).status_code == 404
 
 
 # -- the bound on the local copies of objects
