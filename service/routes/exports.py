@@ -16,7 +16,6 @@ starts nothing. A failed render is reported once (500, its record `<key>.error` 
 from the store) and tried again on the next request.
 """
 
-import os
 import subprocess
 import sys
 import tempfile
@@ -106,9 +105,10 @@ def router(app, settings):
                    sigma: float | None = Query(None, gt=0, le=1000,
                                                description="wetting stress [MPa]")):
         """The job's states and snapshots as ParaView (.vtp + .pvd, or .vtkhdf: three
-        files a series) or LAMMPS dump files, zipped; `stage` (and `sigma` for wet) limits it to one snapshot series. 200 with
-        the zip once written, 202 with Retry-After while it is written (the first
-        request starts it)."""
+        files a series) or LAMMPS dump files, zipped; `stage` (and `sigma` for wet)
+        limits it to one snapshot series. 200 with the zip once written (with object
+        storage a 307 to a presigned GET of it), 202 with Retry-After while it is
+        written (the first request starts it)."""
         group = _group(stage, sigma)
         job, _, source = result_of(job_id, group)
         # v2: the exports carry walls, field data, forces and stresses (older cached
@@ -157,8 +157,9 @@ def router(app, settings):
                                           description="wetting stress [MPa]"),
               color_by: Literal["size", "speed", "omega"] = "size",
               force_chains: bool = False):
-        """A movie of one snapshot series: 200 with the file once rendered, 202 with
-        Retry-After while it renders (the first request starts the render)."""
+        """A movie of one snapshot series: 200 with the file once rendered (with object
+        storage a 307 to a presigned GET of it), 202 with Retry-After while it renders
+        (the first request starts the render)."""
         group = _group(stage, sigma)
         job, _, source = result_of(job_id, group)
         stem = f"{group}_{color_by}{'_chains' if force_chains else ''}"
