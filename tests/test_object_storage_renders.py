@@ -260,3 +260,23 @@ def test_the_cap_is_a_setting_of_2_gib_by_default(monkeypatch, tmp_path):
     assert Settings(data_dir=tmp_path).object_cache_bytes == 2 * 1024 ** 3
     monkeypatch.setenv("WETDEM_OBJECT_CACHE_BYTES", "12345")
     assert Settings(data_dir=tmp_path).object_cache_bytes == 12345
+
+
+def test_a_failed_render_is_recorded_in_the_store_and_answered_once(store, tmp_path):
+    # what _failed_before reads: any replica takes the record once, the next asks again
+    from service.storage.local import LocalStorage
+
+    local = LocalStorage(tmp_path / "local")
+    for backend in (store, local):
+        key = "movies/abc/wet_0.100MPa_size.mp4"
+        assert backend.take_text(f"{key}.error") is None
+        backend.put_text(f"{key}.error", "ffmpeg: no such codec")
+        assert backend.take_text(f"{key}.error") == "ffmpeg: no such codec"
+        assert backend.take_text(f"{key}.error") is None
+        out = tmp_path / f"{backend.kind}.mp4"
+        out.write_bytes(b"movie bytes")
+        backend.store_output(out, key)
+        assert backend.exists(key) and not out.exists()
+        assert open(backend.local_file(key), "rb").read() == b"movie bytes"
+        backend.delete_tree("movies/abc")
+        assert not backend.exists(key) and not backend.local_path(key).exists()

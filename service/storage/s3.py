@@ -15,6 +15,7 @@ replica that rendered them and served to users by presigned GETs.
 import hashlib
 import os
 import secrets
+import shutil
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -151,8 +152,9 @@ class S3Storage:
         return text
 
     def delete_tree(self, prefix):
-        """Every object under the folder `prefix`."""
+        """Every object under the folder `prefix`, and their local copies."""
         self._delete_keys(list(self.keys(prefix.rstrip("/") + "/")))
+        shutil.rmtree(self._local(prefix), ignore_errors=True)
 
     def _delete_keys(self, doomed):
         for i in range(0, len(doomed), 1000):
