@@ -280,3 +280,61 @@ def test_a_failed_render_is_recorded_in_the_store_and_answered_once(store, tmp_p
         assert open(backend.local_file(key), "rb").read() == b"movie bytes"
         backend.delete_tree("movies/abc")
         assert not backend.exists(key) and not backend.local_path(key).exists()
+
+
+def test_a_copy_pinned_by_another_process_survives_and_readers_at_once_read_whole_files(
+        store, bucket):
+    import subprocess
+    import sys
+    import threading
+
+    from service_harness import ROOT
+
+    store.grace = 0.0
+    data = {f"results/c{k}.h5": os.urandom(1000) for k in range(8)}
+    for key, blob in data.items():
+        put(bucket, key, blob)
+    held = store.local_file("results/c0.h5")
+    os.utime(held, (1, 1))              # the oldest
+    pin = subprocess.Popen(            # another process of the data directory holds it
+        [sys.executable, "-c", "import sys\nfrom service.storage import copies\n"
+         "with copies.pinned(lambda: sys.argv[1]):\n"
+         "    print('held', flush=True); sys.stdin.read()", held],
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert pin.stdout.readline() == "held\n"
+        os.utime(held, (1, 1))
+        for k in (1, 2, 3):
+            store.local_file(f"results/c{k}.h5")
+        assert os.path.exists(held)            # pinned: c1 went instead
+        assert not store.local_path("results/c1.h5").exists()
+    finally:
+        pin.communicate("", timeout=30)
+    # readers in threads, each fetching and reading under a pin while others evict
+    errors, reads = [], []
+
+    def reader(k):
+        try:
+            for i in range(12):
+                key = f"results/c{(k + 3 * i) % 8}.h5"
+                with store.pinned(key) as path:
+                    with open(path, "rb") as f:
+                        got = f.read()
+                    if got != data[key]:
+                        errors.append(f"{key}: other bytes")
+                    reads.append(key)
+        except Exception as exc:  # noqa: BLE001 - collected for the assertion
+            errors.append(repr(exc))
+
+    threads = [threading.Thread(target=reader, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert errors == [] and len(reads) == 48
+    # once no reader holds one, the next fetch brings the copies back under the cap
+    missing = [k for k in data if not store.local_path(k).exists()]
+    assert missing
+    assert open(store.local_file(missing[0]), "rb").read() == data[missing[0]]
+    files = [p for p in store.cache.rglob("*") if p.is_file()]
+    assert sum(p.stat().st_size for p in files) <= 2500
