@@ -27,6 +27,7 @@ Labels: `initial`, and `<σ>MPa_before` / `<σ>MPa_after` for each wetting stres
 `0.400MPa_before`.
 """
 
+import functools
 import json
 import os
 import platform
@@ -45,19 +46,25 @@ WETTING_COLUMNS = ("step", "round", "e", "sigma_v_mpa", "sigma_h_mpa", "k0", "co
                    "n_particles", "unbalanced")
 
 
+@functools.lru_cache(maxsize=1)
+def git_revision():
+    """The checkout's commit, asked of git once per process ("unknown" outside one)."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return rev or "unknown"
+
+
 def provenance(spec, spec_hash, timing):
     import numba
 
     from .. import __version__
     from ..identity import ENGINE_IDENTITY
 
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        rev = ""
     return {"wetdem": __version__, "engine_identity": ENGINE_IDENTITY,
-            "git_revision": rev or "unknown",
+            "git_revision": git_revision(),
             "numba": numba.__version__, "numpy": np.__version__, "h5py": h5py.__version__,
             "python": platform.python_version(), "host": platform.node(),
             "seed": spec.specimen.seed if spec.specimen.seed is not None else -1,

@@ -113,8 +113,14 @@ STAMPED = ("x", "y", "r", "vx", "vy", "omega", "fx", "fy", "torque")
 def _stamp(scene, material, st):
     """Remember the state the stored forces belong to (copies, so that in-place edits
     of the scene's arrays are seen)."""
-    st.stamp = (material, scene.skin, scene.box_array().copy(),
-                tuple(getattr(scene, name).copy() for name in STAMPED))
+    st.stamp = (material, scene.skin, scene.box_array().tobytes(),
+                tuple(_signature(getattr(scene, name)) for name in STAMPED))
+
+
+def _signature(a):
+    """What the forces read of an array: its type, shape and bytes (a byte comparison
+    costs a fraction of np.array_equal's on the few disks of many calls)."""
+    return (a.dtype.str, a.shape, a.tobytes()) if isinstance(a, np.ndarray) else None
 
 
 def _unchanged(scene, material, st):
@@ -122,11 +128,11 @@ def _unchanged(scene, material, st):
     if st is None or st.stamp is None:
         return False
     mat, skin, box, arrays = st.stamp
-    if mat != material or skin != scene.skin or not np.array_equal(box, scene.box_array()):
+    if mat != material or skin != scene.skin or box != scene.box_array().tobytes():
         return False
     for name, old in zip(STAMPED, arrays):
-        a = getattr(scene, name)
-        if not isinstance(a, np.ndarray) or not np.array_equal(a, old):
+        sig = _signature(getattr(scene, name))
+        if sig is None or sig != old:
             return False
     return True
 
