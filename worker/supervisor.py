@@ -103,10 +103,12 @@ class Supervisor(Outcomes):
         try:
             while not self.stopping:
                 self._fill_slots()
+                used = self._used()
                 self._tend()
                 if self.burst and self._drained():
                     break
-                self.wake.pause(self.poll, self._running_sentinels())
+                if self._used() >= used:     # no slot freed: nothing to claim yet
+                    self.wake.pause(self.poll, self._running_sentinels())
         finally:
             self._shutdown()
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import httpx
 
-from .objects import post_file, stream_get
+from .objects import post_file, stream_get, tls_context
 
 LEASE_HEADER = "x-wetdem-lease"
 SHA_HEADER = "x-wetdem-sha256"
@@ -136,7 +136,7 @@ class WorkerClient:
         self.claim_key = None    # the key of a claim not answered yet: sent again
         self.streams = False     # the service said: stream uploads to it (no grants)
         self.http = httpx.Client(base_url=url.rstrip("/"), headers=headers,
-                                 timeout=timeout, transport=transport)
+                                 timeout=timeout, transport=transport, verify=tls_context())
 
     def close(self):
         self.http.close()
