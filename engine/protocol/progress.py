@@ -12,15 +12,25 @@ particle count); a stage to come from the finished stages of its kind in this ru
 particle-steps; a wetting stage's scaled with the stress by the power law through the
 finished ones, linearly from one); else a prior, in units of a ramp level (the mean of
 the finished ones, else 200 equilibrium checks): specimen 8 levels, wetting 1.2,
-reference level 0.7. A breakage stage settles once per round: after a round the next
-settle is estimated from this stage's settles after a breakage (prior 5 levels), the
-rounds to come from the growth of the particle count, decaying geometrically (ratio q
-from the rounds so far, prior 0.6; rounds left ≈ ln(g/7)/ln(1/q), g the last growth,
-7 the new disks of one break), and their particle counts from that growth. A wetting
-stage by breakage not yet started expects 5 rounds, the first adding 2 disks per disk.
+reference level 0.7. A breakage stage settles once per round. After a round the next
+settle is estimated from this stage's settles after a breakage (prior 5 levels), and the
+rounds to come as a cascade: the disks a round breaks are Poisson with a mean that decays
+geometrically (the mean of the last 3 rounds to start, the ratio q over the stage's last
+6 rounds, else from the finished stages of its kind, prior 0.6, at most 0.85); a round
+happens only while every check before it broke a disk, so the expected work counts each
+round to come with the chance that it happens, at the particle count the rounds before
+it add (7 new disks a break). A cascade ends in a tail of rounds that break one to three
+disks, each a whole settle at the largest count, for longer than its head's decay says:
+at least half as many rounds as the stage has had are expected to come. A running
+wetting stage is never expected to end sooner than the finished ones of its kind predict
+for its stress (their work scaled as above), since its first rounds say little about the
+cascade to come; wetting stages to come are scaled from the running ones until one has
+finished. A wetting stage by breakage not yet started expects a first round that breaks 2/7
+of its disks. The relaxation after a wetting (equilibrium.relax_steps) is counted too.
 The priors were measured on the shipped breakage examples; the estimates replace them
 as soon as the run has its own numbers. Stages served from a stage cache are not work of
-this run.
+this run. What follows the last stage (the analysis of the states, the results file)
+is not in particle-steps; it takes about 0.1 % of a breakage run's wall time.
 
 The ETA is the work left over the rate measured over the last minute (particle-steps per
 wall second, compilation not counted); the message ends with it as ETA_FORMAT, which
@@ -35,12 +45,15 @@ PRIORS = {"generate": 8.0, "compress": 1.0, "wet": 1.2, "reference_start": 0.0,
           "reference": 0.7}
 CHECKS_PER_LEVEL = 200
 POST_BREAK_SETTLE_LEVELS = 5.0
-PRIOR_WET_BREAKS = 5.0
 PRIOR_FIRST_GROWTH = 2.0       # new disks per disk at a wetting's first breakage round
 PRIOR_DECAY = 0.6
-MAX_DECAY = 0.7
+MIN_DECAY, MAX_DECAY = 0.2, 0.85
 NEW_PER_BREAK = 7              # one disk becomes 8
-MAX_BREAKS_ESTIMATE = 50.0
+DECAY_WINDOW = 6               # the rounds q is measured over
+TAIL_SHARE = 0.5               # at least this share of the rounds so far to come
+LEVEL_ROUNDS = 3               # the rounds whose mean breaks start the cascade to come
+MAX_ROUNDS_ESTIMATE = 400
+RELAXING = "relaxing: "        # how stages.relax_steps' messages start
 RATE_WINDOW_S = 60.0
 ETA_FORMAT = " · about {:.0f} s left"
 _ETA_RE = re.compile(r" · about (\d+) s left$")
@@ -58,7 +71,7 @@ def split_eta(message):
 
 class _Stage:
     __slots__ = ("kind", "sigma", "steps", "n", "work", "finished", "growth", "settles",
-                 "break_at")
+                 "break_at", "relax_at")
 
     def __init__(self, kind, sigma):
         self.kind = kind
@@ -70,6 +83,7 @@ class _Stage:
         self.growth = []          # new disks at each breakage round
         self.settles = []         # steps of each finished settle (before each round)
         self.break_at = 0         # the stage's steps at its last breakage round
+        self.relax_at = None      # the stage's steps when its relaxation began
 
 
 class Tracker:
@@ -83,6 +97,7 @@ class Tracker:
         self.level = float(min(CHECKS_PER_LEVEL * eq.check_interval_steps, eq.max_steps))
         self.breakable = spec.material.breakage is not None
         self.wet_breaks = spec.protocol.wetting.kind == "breakage"
+        self.relax = float(eq.relax_steps)
         self.n_est = float(n_particles or spec.specimen.count or 1000)
         self.stages = {i: _Stage(stages[i][0], stages[i][1]) for i in todo}
         self.labels = {i: stages[i][2] for i in todo}
@@ -134,26 +149,35 @@ class Tracker:
             return sum(other) / len(other)
         return min(POST_BREAK_SETTLE_LEVELS * self._level_steps(), self.max_settle)
 
-    def _decay(self, g):
-        if len(g) >= 2 and sum(g[:-1]) > 0:
-            return min(max(sum(g[1:]) / sum(g[:-1]), 0.2), MAX_DECAY)
-        return PRIOR_DECAY
+    def _decay(self, st):
+        """q, the ratio of the disks broken in a round to those of the round before:
+        this stage's over its last rounds past its largest one (the head of a cascade
+        may grow for a round or two; its tail decays slower than its head), once it has
+        3 such, else the finished stages' of its kind."""
+        g = st.growth
+        own = g[max(range(len(g)), key=g.__getitem__):][-DECAY_WINDOW:] if g else []
+        seqs = [own] if len(own) >= 3 else [
+            s.growth for s in self._finished(st.kind) if len(s.growth) >= 2]
+        num = sum(sum(x[1:]) for x in seqs)
+        den = sum(sum(x[:-1]) for x in seqs)
+        if den <= 0:
+            return PRIOR_DECAY
+        return min(max(num / den, MIN_DECAY), MAX_DECAY)
 
-    def _future_rounds(self, n, g_last, q, breaks):
-        """Work of `breaks` more rounds (a settle each) from n disks, growth decaying."""
-        work, whole = 0.0, int(math.floor(breaks))
-        for i in range(1, whole + 2):
-            share = 1.0 if i <= whole else breaks - whole
-            if share <= 0:
+    @staticmethod
+    def _cascade(n, lam, q):
+        """Expected disk-settles of the rounds to come from n disks: round i breaks
+        Poisson(lam·q^i) disks, happens only if every round before it did (each check
+        found a disk to break), and is followed by a settle at the count so far."""
+        work, alive = 0.0, 1.0
+        for _ in range(MAX_ROUNDS_ESTIMATE):
+            lam *= q
+            alive *= -math.expm1(-lam)
+            if alive < 1e-4:
                 break
-            n += g_last * q ** i
-            work += share * n
+            n += NEW_PER_BREAK * lam
+            work += alive * n
         return work
-
-    def _breaks_left(self, g_last, q):
-        if g_last <= NEW_PER_BREAK or q >= 1.0:
-            return 0.0
-        return min(math.log(g_last / NEW_PER_BREAK) / -math.log(q), MAX_BREAKS_ESTIMATE)
 
     def _prior_work(self, st):
         """Work of a stage not started."""
@@ -165,22 +189,40 @@ class Tracker:
             if not works:
                 return 0.0
             if st.kind == "wet" and st.sigma:
-                return self._scaled_by_stress(same, st.sigma)
+                return self._scaled_by_stress(self._wet_points(), st.sigma)
             if st.kind == "compress":     # per disk-step, at the count it starts from
                 per = sum(s.work / max(s.n or 1, 1) for s in same) / len(same)
                 return per * n
             return sum(works) / len(works)
+        if st.kind == "wet" and st.sigma and self._wet_points():
+            return self._scaled_by_stress(self._wet_points(), st.sigma)
         level = self._level_steps()
         base = PRIORS[st.kind] * level * n
         if st.kind == "wet" and self.wet_breaks:
-            g = PRIOR_FIRST_GROWTH * n
-            settle = self._post_break_settle(st)
-            base += settle * self._future_rounds(n, g / PRIOR_DECAY, PRIOR_DECAY,
-                                                 PRIOR_WET_BREAKS)
+            base += self._post_break_settle(st) * self._first_cascade(n)
+        if st.kind == "wet":
+            base += self.relax * n
         return base
 
-    def _scaled_by_stress(self, same, sigma):
-        pts = [(s.sigma, s.work) for s in same if s.sigma and s.work > 0]
+    def _first_cascade(self, n):
+        """Disk-settles of a wetting's rounds before its first: 2/7 of the disks break."""
+        first = PRIOR_FIRST_GROWTH * n / NEW_PER_BREAK
+        return self._cascade(n, first / PRIOR_DECAY, PRIOR_DECAY)
+
+    def _wet_points(self):
+        """(stress, work) of the finished wetting stages, else of the running ones (their
+        work so far and estimated to come), for the wetting stages to come."""
+        def make():
+            done = [(s.sigma, s.work) for s in self._finished("wet")
+                    if s.sigma and s.work > 0]
+            if done:
+                return done
+            return [(s.sigma, s.work + self._running_work(s))
+                    for s in self.stages.values() if s.kind == "wet" and not s.finished
+                    and s.n is not None and s.growth and s.sigma]
+        return self._memo("wet_points", make)
+
+    def _scaled_by_stress(self, pts, sigma):
         if not pts:
             return 0.0
         if len(pts) == 1:
@@ -211,24 +253,33 @@ class Tracker:
     def _running_work(self, st):
         """Work left of a stage that has started."""
         n = float(st.n or self.n_est)
+        relax_left = 0.0
+        if st.kind == "wet" and self.relax:
+            if st.relax_at is not None:   # relaxing now: no settle or round to come
+                return max(self.relax - (st.steps - st.relax_at), 0.0) * n
+            relax_left = self.relax * n
         taken = st.steps - st.break_at
         expect = self._settle_expected(st)
         left = expect - taken if taken < expect else 0.5 * taken   # overdue: as long again
         left = min(max(left, self.check), max(self.max_settle - taken, self.check))
-        work = left * n
+        work = left * n + relax_left
         if not self._breaks(st):
             return work
         if st.growth:
-            q = self._decay(st.growth)
-            g = float(st.growth[-1])
-            breaks = min(self._breaks_left(g, q), len(st.growth) + 2.0)
+            recent = st.growth[-LEVEL_ROUNDS:]
+            lam = sum(recent) / len(recent) / NEW_PER_BREAK
+            rounds = max(self._cascade(n, lam, self._decay(st)),
+                         TAIL_SHARE * len(st.growth) * n)   # the tail (module docstring)
+            work += self._post_break_settle(st) * rounds
         elif st.kind == "wet":
-            q = PRIOR_DECAY
-            g = PRIOR_FIRST_GROWTH * n / q
-            breaks = PRIOR_WET_BREAKS
+            work += self._post_break_settle(st) * self._first_cascade(n)
         else:
             return work
-        return work + self._post_break_settle(st) * self._future_rounds(n, g, q, breaks)
+        if st.kind == "wet" and st.sigma and self._finished("wet"):
+            # the finished wettings' work at this stress, until this one has done as much
+            scaled = self._scaled_by_stress(self._wet_points(), st.sigma)
+            work = max(work, scaled - st.work)
+        return work
 
     def remaining(self):
         self._memos = {}
@@ -272,6 +323,8 @@ class Tracker:
             while len(self._samples) > 2 and now - self._samples[1][0] > RATE_WINDOW_S:
                 self._samples.pop(0)
         st.steps = max(st.steps, steps)
+        if st.relax_at is None and message and message.startswith(RELAXING):
+            st.relax_at = st.steps - min(self.check, self.relax)   # after its first chunk
         if st.n is not None and n > st.n:
             st.growth.append(n - st.n)
             st.settles.append(st.steps - st.break_at)
@@ -304,7 +357,8 @@ class Tracker:
         if st is None:
             return
         self.update(index, steps, n, force=False)
-        st.settles.append(st.steps - st.break_at)
+        end = st.steps if st.relax_at is None else st.relax_at   # a relaxation: no settle
+        st.settles.append(end - st.break_at)
         st.finished = True
 
     def emit(self, phase, message, force=False):

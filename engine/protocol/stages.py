@@ -26,6 +26,7 @@ from ..physics.dynamics import (advance, contacts, critical_dt, energy, wall_con
 from ..physics.equilibrium import (NonFiniteState, check_finite, inertial_number,
                                    unbalanced_force_ratio)
 from .parameters import MM, MPA, criterion, dry_material, servo, wet_material
+from .progress import RELAXING
 from ..physics.specimen import dense_packing, load_csv, spatial_sort
 from ..io.state_io import scene_from_dict, scene_to_dict
 from .stopping import stop_reason
@@ -359,7 +360,7 @@ def relax_steps(ctx, st, material, target, total):
         check_finite(ctx.scene)
         st["taken"] += k
         ctx.records["steps"] += k
-        ctx.report(f"relaxing: {st['taken']} of {total} steps past equilibrium")
+        ctx.report(f"{RELAXING}{st['taken']} of {total} steps past equilibrium")
         ctx.maybe_checkpoint()
 
 
