@@ -36,8 +36,9 @@ class Settings(BaseSettings):
                            description="holds the SQLite database, results and checkpoints")
     database_url: str | None = Field(None, description="any SQLAlchemy URL; default SQLite "
                                                         "in the data directory")
-    storage_url: str | None = Field(None, description="s3://bucket[/prefix]: results and "
-                                    "checkpoints in S3-compatible object storage (endpoint "
+    storage_url: str | None = Field(None, description="s3://bucket[/prefix]: results, "
+                                    "checkpoints, stage states, exports and movies in "
+                                    "S3-compatible object storage (endpoint "
                                     "and credentials from the AWS_* variables); default the "
                                     "data directory")
 
@@ -60,6 +61,10 @@ class Settings(BaseSettings):
     max_claim_wait_s: float = Field(30.0, ge=0, le=3600, description="longest wait of a "
                                     "long-poll claim (its wait_s is capped at this)")
     max_attempts: int = Field(3, ge=1, description="claims of one job before it fails")
+    checkpoint_upload_s: float = Field(10.0, ge=0, allow_inf_nan=False, description=(
+        "a worker uploads a running job's newest checkpoint at most this often, the "
+        "first this long after the job's process started (a job that ends sooner "
+        "sends none; a stopped or ended one sends its last at once)"))
     sweeper_seconds: float = Field(2.0, gt=0, description="how often expired leases are "
                                                           "requeued by the service")
     scheduler_seconds: float = Field(1.0, gt=0, description="how often due schedules fire")
@@ -91,6 +96,11 @@ class Settings(BaseSettings):
                                    description="size cap of the stage cache "
                                                "(<data_dir>/stages/); least recently "
                                                "used stage states go first")
+    object_cache_bytes: int = Field(2 * 1024 ** 3, ge=0,
+                                    description="size cap of the local copies of "
+                                                "objects (<data_dir>/objects/, with "
+                                                "WETDEM_STORAGE_URL); least recently used "
+                                                "copies go first, never one in use")
     verify_fraction: float = Field(0.0, ge=0.0, le=1.0, allow_inf_nan=False,
                                    description="share of newly stored stage states that "
                                                "another worker recomputes and compares "
