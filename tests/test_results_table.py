@@ -7,6 +7,7 @@ a real worker, SQLite and PostgreSQL."""
 
 import json
 
+import orjson
 import pytest
 from alembic import command
 from alembic.config import Config
@@ -77,8 +78,9 @@ def expected(db, sweep_id):
     with db.read() as conn:
         wide = table.sweep_rows(queue.list_jobs(conn, sweep=sweep_id, limit=10**9), VARIED)
     wagg = table.aggregate(wide, "specimen.seed", VARIED)
-    return [JSONResponse(rows).body, tidy.to_csv(rows, cols).encode(),
-            JSONResponse(agg).body, tidy.to_csv(agg).encode(),
+    # the tidy route encodes with orjson (the same numbers, another float spelling)
+    return [orjson.dumps(rows), tidy.to_csv(rows, cols).encode(),
+            orjson.dumps(agg), tidy.to_csv(agg).encode(),
             JSONResponse({"sweep_id": sweep_id, "varied": VARIED, "rows": wide}).body,
             table.to_csv(wide).encode(),
             JSONResponse({"sweep_id": sweep_id, "varied": VARIED, "rows": wagg}).body,

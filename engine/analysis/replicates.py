@@ -5,7 +5,7 @@
 Each output row holds the remaining parameters, `sigma_v_mpa`, `n_jobs`, the folded
 parameter's values (a list) and for each metric m: m_mean, m_std (sample, ddof = 1), m_n
 (values that are not null), m_ci95_low and m_ci95_high = mean ∓ t(0.975, n−1)·std/√n
-with the Student t quantile of scipy.stats. Statistics that need n ≥ 2 are None below.
+with the Student t quantile of scipy (scipy.special.stdtrit). Statistics that need n ≥ 2 are None below.
 Vectorised over groups (numpy bincount), so 10,000 jobs fold in well under a second.
 """
 
@@ -17,10 +17,12 @@ STATS = ("mean", "std", "n", "ci95_low", "ci95_high")
 
 
 def t975(df):
-    """Two-sided 95 % Student t quantile t(0.975, df) (df ≥ 1, array or scalar)."""
-    from scipy.stats import t
+    """Two-sided 95 % Student t quantile t(0.975, df) (df ≥ 1, array or scalar): scipy's
+    inverse t distribution function, what scipy.stats.t.ppf computes, without importing
+    scipy.stats (0.9 s against 0.45 s, on a service's first aggregate)."""
+    from scipy.special import stdtrit
 
-    return t.ppf(0.975, df)
+    return stdtrit(df, 0.975)
 
 
 def _key(v):
