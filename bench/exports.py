@@ -1,7 +1,7 @@
 """Snapshots, exports and movies of the breakage example: what they cost.
 
     python bench/exports.py [--every 10] [--out DIR] [--frame docs/img/breakage_movie.png]
-    python bench/exports.py --results RUN.h5 [--group wet_0.400MPa] [--json F]
+    python bench/exports.py --results RUN.h5 [--group wet_0.400MPa] [--json F] [--movie-only]
 
 Runs examples/paper_breakage.toml twice, without snapshots and with
 `[output] snapshot_every_checks = EVERY` (stages ["wet"]), and prints: both wall times
@@ -48,6 +48,8 @@ def main():
     ap.add_argument("--results", default=None,
                     help="an existing results file with snapshots: time only its exports "
                          "and movie")
+    ap.add_argument("--movie-only", action="store_true",
+                    help="with --results: time the movie only, not the exports")
     ap.add_argument("--group", default=None, help="with --results: the snapshot group "
                                                   "(default the largest wetting stress)")
     args = ap.parse_args()
@@ -59,7 +61,8 @@ def main():
         groups = snapshots.groups(args.results)
         if args.group:
             groups = {args.group: groups[args.group]}
-        figures = _exports_and_movie(Path(args.results), groups, out, args.frame)
+        figures = _exports_and_movie(Path(args.results), groups, out, args.frame,
+                                     exports=not args.movie_only)
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=1))
         return 0
@@ -157,14 +160,14 @@ def _stored_bytes(path):
     return total[0]
 
 
-def _exports_and_movie(path, groups, out, frame_png):
+def _exports_and_movie(path, groups, out, frame_png, exports=True):
     import shutil
 
     from engine.viz import export, movie
 
     top = sorted(groups, key=lambda g: float(g[4:-3]) if g.startswith("wet_") else -1)[-1]
     fig = {"export_group": top, "frames": groups[top]}
-    for fmt in export.FORMATS:
+    for fmt in export.FORMATS if exports else ():
         target = out / fmt
         shutil.rmtree(target, ignore_errors=True)
         t0 = time.perf_counter()
