@@ -7,9 +7,9 @@ Each frame shows the disks to scale in the oedometer box, coloured by `color_by`
 (normal forces as lines between centres, width ∝ Fn), and in the corner σv, e, the
 particle count, the breakage round and the simulated time. The colour scale and the
 axes are fixed over the movie, so frames compare. The fixed parts (axes, ticks, title,
-colour bar) are drawn once; each frame restores them and draws the disks (by
-`engine.viz.disks`, as matplotlib draws them, five times faster), chains, box and text
-on top (blitting).
+colour bar) are drawn once; each frame restores them and draws on top (blitting) the
+disks (by `engine.viz.disks`, straight into the pixels, as matplotlib would draw them),
+the chains and box (Agg) and the text (pillow).
 
     python -m engine.viz.movie RESULTS.h5 --stage wet --sigma 1.2 --out collapse.mp4
 
