@@ -33,6 +33,7 @@ def by_matplotlib(alpha, shift=0.0):
     from matplotlib.collections import EllipseCollection
 
     x, y, r, v = scene()
+    v[::50] = np.nan          # no value: matplotlib draws the outline only
     fig, ax, bg = axes()
     c = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), units="xy",
                           offsets=np.column_stack([x + shift, y]),
@@ -47,6 +48,7 @@ def by_matplotlib(alpha, shift=0.0):
 
 def by_disks(alpha, mappable):
     x, y, r, v = scene()
+    v[::50] = np.nan
     fig, ax, bg = axes()
     fig.canvas.restore_region(bg)
     disks.draw(fig.canvas, ax, x, y, r, mappable.to_rgba(v), "0.2", 0.2, alpha)

@@ -56,9 +56,10 @@ def _paint(img, cx, cy, rad, face, edge, half_w, clip):
 
 def draw(canvas, ax, x, y, r, rgba, edgecolor, linewidth_pt, alpha):
     """Draw disks of centres (x, y) and radii r (data units of `ax`, aspect equal) in
-    face colours rgba (N×4), edge colour `edgecolor` and edge width `linewidth_pt`,
-    all with `alpha`, into the pixels of `canvas` (an Agg canvas drawn at least once),
-    clipped to the axes: as `ax.draw_artist` of an EllipseCollection of circles."""
+    face colours rgba (N×4, opaque but for a colour map's clear "bad"), edge colour
+    `edgecolor` and edge width `linewidth_pt`, all with `alpha`, into the pixels of
+    `canvas` (an Agg canvas drawn at least once), clipped to the axes: as
+    `ax.draw_artist` of an EllipseCollection of circles."""
     from matplotlib.colors import to_rgba
 
     img = np.asarray(canvas.buffer_rgba())
@@ -69,7 +70,7 @@ def draw(canvas, ax, x, y, r, rgba, edgecolor, linewidth_pt, alpha):
     p = t.transform(np.column_stack([x, y]))
     scale = abs(t.transform((1.0, 0.0))[0] - t.transform((0.0, 0.0))[0])
     face = np.array(rgba, float).reshape(-1, 4).copy()
-    face[:, 3] = alpha
+    face[:, 3] *= alpha         # as matplotlib: a colour map's "bad" colour stays clear
     edge = np.empty_like(face)
     edge[:] = to_rgba(edgecolor)
     edge[:, 3] = alpha
