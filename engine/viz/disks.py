@@ -76,6 +76,7 @@ def draw(canvas, ax, x, y, r, rgba, edgecolor, linewidth_pt, alpha):
     edge[:, 3] = alpha
     # Agg's clip box: the axes' extent rounded to whole pixels
     bx0, by0, bx1, by1 = ax.bbox.extents
+
     def px(v):
         return int(np.floor(v + 0.5))
 
