@@ -44,7 +44,10 @@ def sweep_table_rows(conn, sweep_id):
     then the table's columns but job_id."""
     cols = ", ".join(f'r."{c}"' for c in COLUMNS if c != "job_id")
     return conn.execute(text(
-        f"SELECT j.id, j.state, j.params, j.seq, j.result_checksum, j.error, {cols} "
+        # params as text: parsed once a job in one call (sweeps.tidy), not per row by the
+        # driver (PostgreSQL's json loader per row was a third of a 10,000-job read)
+        f"SELECT j.id, j.state, CAST(j.params AS TEXT) AS params, j.seq, "
+        f"j.result_checksum, j.error, {cols} "
         f"FROM jobs j "
         f"LEFT JOIN job_results r ON r.job_id = j.id AND j.summary_json IS NOT NULL "
         f"WHERE j.sweep_id = :s ORDER BY j.seq, j.id, r.k"), {"s": sweep_id}).all()
