@@ -27,9 +27,26 @@ STORED = json.loads(bitwise.GOLDEN.read_text())
 
 @pytest.mark.parametrize("name, threads", [
     (name, t) for t in (None, 2) for name in ("core", "dense", "free_fall", "overflow")]
-    + [("dense", 3)])
+    + [("dense", 3), ("rolling", None)])
 def test_runs_are_bitwise_those_recorded_before_threads(name, threads):
     assert bitwise.RUNS[name](threads) == STORED[name]
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_rolling_resistance_on_threads_is_bitwise_the_one_thread_run(threads, monkeypatch):
+    # the 1,500 dense disks spinning with rolling resistance, forced rebuilds: the
+    # parallel step itself runs it (rolling moments on the disks two ranges share kept
+    # back and replayed like the forces), equal to the digest one thread recorded
+    seen = []
+    threaded = thr.run_steps
+
+    def run_steps(threads, st, args, rolling=False):
+        seen.append((threads, rolling))
+        return threaded(threads, st, args, rolling)
+
+    monkeypatch.setattr(thr, "run_steps", run_steps)
+    assert bitwise.rolling(threads) == STORED["rolling"]
+    assert set(seen) == {(threads, True)}
 
 
 @pytest.mark.parametrize("threads", [None, 2])
@@ -98,9 +115,9 @@ def test_run_uses_the_spec_thread_count_and_an_explicit_one_over_it(tmp_path, mo
     seen = []
     threaded = thr.run_steps
 
-    def run_steps(threads, st, args):
+    def run_steps(threads, st, args, rolling=False):
         seen.append(threads)
-        return threaded(threads, st, args)
+        return threaded(threads, st, args, rolling)
 
     monkeypatch.setattr(thr, "run_steps", run_steps)
     spec = {"specimen": {"radii_mm": [3.0, 2.0], "fractions": [1, 1], "count": 24,

@@ -182,8 +182,7 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
         vmax = servo.max_speed if servo.max_speed is not None else \
             servo.speed_cap * float(scene.r.min()) / dt
     done = 0
-    # rolling resistance has no parallel step: one thread, the same numbers
-    parallel = threads > 1 and material.rolling_friction == 0.0
+    parallel = threads > 1
     with thr.numba_threads(threads) if parallel else contextlib.nullcontext():
         while done < steps:
             args = (steps - done, scene.x, scene.y, scene.vx, scene.vy, scene.omega,
@@ -197,7 +196,8 @@ def advance(scene, material, steps, dt=None, servo=None, track_energy=False,
                     material.damping, dt, st.skin, servo_on, target, gain, vmax,
                     track_energy, rebuild_every)
             if parallel:
-                k, code = thr.run_steps(threads, st, args)
+                k, code = thr.run_steps(threads, st, args,
+                                        material.rolling_friction > 0.0)
             else:
                 k, code = run_steps(*args)
             done += k

@@ -38,24 +38,26 @@ def using_threads(threads):
 class _Scratch:
     """What the ranges keep back (one entry per pair or disk) and their plan."""
 
-    def __init__(self, threads, cap, n):
-        self.key = (threads, cap, n)
+    def __init__(self, threads, cap, n, rolling):
+        self.key = (threads, cap, n, rolling)
         self.bounds = np.zeros(threads + 1, np.int64)
         self.hlims = np.full(threads, -1, np.int64)
         self.counts = np.zeros(threads, np.int64)
         self.maxd = np.zeros(threads)
         self.pair_fx = np.zeros(cap)
         self.pair_fy = np.zeros(cap)
-        self.slide = np.zeros(cap)
+        # rolling resistance: the moments on j kept back, two dissipations a pair
+        self.pair_mq = np.zeros(cap if rolling else 1)
+        self.slide = np.zeros(2 * cap if rolling else cap)
         self.row_def = np.zeros((n, 3))
 
     def args(self):
         return (self.bounds, self.hlims, self.counts, self.pair_fx, self.pair_fy,
-                self.row_def, self.slide, self.maxd)
+                self.pair_mq, self.row_def, self.slide, self.maxd)
 
 
-def _scratch_for(st, threads):
-    key = (threads, st.pair_j.shape[0], st.row_start.shape[0] - 1)
+def _scratch_for(st, threads, rolling):
+    key = (threads, st.pair_j.shape[0], st.row_start.shape[0] - 1, rolling)
     s = _scratch.get(st)
     if s is None or s.key != key:  # first call, or the buffers grew
         s = _scratch[st] = _Scratch(*key)
@@ -75,9 +77,10 @@ def numba_threads(threads):
         numba.set_num_threads(before)
 
 
-def run_steps(threads, st, args):
+def run_steps(threads, st, args, rolling=False):
     """kernels.stepper.run_steps(*args) on `threads` threads (> 1), for contact state
-    st; the same return value and the same numbers."""
+    st (`rolling`: args has rolling resistance); the same return value and numbers."""
     from .kernels.parallel import run_steps_parallel
 
-    return run_steps_parallel(*args, threads, *_scratch_for(st, threads).args())
+    return run_steps_parallel(*args, threads,
+                              *_scratch_for(st, threads, rolling).args())

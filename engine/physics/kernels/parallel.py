@@ -20,12 +20,14 @@ from .stepper import E_DAMPING, E_FRICTION, E_WALL_WORK, N_WALL, rebuild, servo_
 
 @pjit
 def rows_parallel(n_ranges, bounds, hlims, counts, x, y, vx, vy, w, r, row_start, pair_j,
-                  pair_ft, kn, kt, mu, dt, fx, fy, tq, pair_fx, pair_fy, row_def, slide):
+                  pair_ft, pair_mr, kn, kt, mu, mu_roll, dt, fx, fy, tq, pair_fx, pair_fy,
+                  pair_mq, row_def, slide):
     """disk_disk_rows over each range of rows [bounds[c], bounds[c + 1]) at once."""
     for c in prange(n_ranges):
-        counts[c] = disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt,
-                                   mu, dt, fx, fy, tq, bounds[c], bounds[c + 1], hlims[c],
-                                   pair_fx, pair_fy, row_def, slide)
+        counts[c] = disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr,
+                                   kn, kt, mu, mu_roll, dt, fx, fy, tq, bounds[c],
+                                   bounds[c + 1], hlims[c], pair_fx, pair_fy, pair_mq,
+                                   row_def, slide)
 
 
 @pjit
@@ -48,31 +50,33 @@ def integrate_parallel(n_ranges, x, y, vx, vy, w, fx, fy, tq, inv_mass, inv_iner
 
 @jit
 def forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
-                  wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, dt_slip, fx, fy,
-                  tq, wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims, counts,
-                  pair_fx, pair_fy, row_def, slide):
+                  wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, mu_roll, dt_slip,
+                  fx, fy, tq, wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims,
+                  counts, pair_fx, pair_fy, pair_mq, row_def, slide):
     """stepper.compute_forces (into the arrays integrate() cleared) with the disk–disk
-    forces over the n_ranges ranges of plan_ranges(), in parallel. No rolling
-    resistance (dynamics.advance runs the one-thread step when it is on)."""
+    forces over the n_ranges ranges of plan_ranges(), in parallel."""
     if n_ranges > 1:
         rows_parallel(n_ranges, bounds, hlims, counts, x, y, vx, vy, w, r, row_start,
-                      pair_j, pair_ft, kn, kt, mu, dt_slip, fx, fy, tq, pair_fx, pair_fy,
-                      row_def, slide)
+                      pair_j, pair_ft, pair_mr, kn, kt, mu, mu_roll, dt_slip, fx, fy, tq,
+                      pair_fx, pair_fy, pair_mq, row_def, slide)
         for c in range(1, n_ranges):
             replay_deferred(r, row_start, pair_j, pair_ft, bounds[c], bounds[c + 1],
-                            hlims[c], pair_fx, pair_fy, row_def, fx, fy, tq)
-        # the sliding contacts' dissipation in pair order, as the one loop sums it
+                            hlims[c], pair_fx, pair_fy, pair_mq, row_def, mu_roll, fx, fy,
+                            tq)
+        # the sliding (and rolling) contacts' dissipation in pair order, as the one
+        # loop sums it
+        per_pair = 2 if mu_roll > 0.0 else 1
         d1 = 0.0
         for c in range(n_ranges):
-            s0 = row_start[bounds[c]]
+            s0 = row_start[bounds[c]] * per_pair
             for m in range(counts[c]):
                 d1 += slide[s0 + m]
     else:
         d1 = disk_disk_forces(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, kn,
-                              kt, mu, 0.0, dt_slip, fx, fy, tq)
+                              kt, mu, mu_roll, dt_slip, fx, fy, tq)
     d2 = disk_wall_forces(x, y, vx, vy, w, r, wc_p, wc_w, counters[N_WALL], wall_ft,
-                          wall_mr, box, kn, kt, mu_wall, mu_platen, 0.0, dt_slip, fx, fy,
-                          tq, wall_fn, wall_nc)
+                          wall_mr, box, kn, kt, mu_wall, mu_platen, mu_roll, dt_slip, fx,
+                          fy, tq, wall_fn, wall_nc)
     energy[E_FRICTION] += d1 + d2
 
 
@@ -83,11 +87,13 @@ def run_steps_parallel(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv
                        box_build, x_build, y_build, wall_fn, wall_nc, counters, energy,
                        kn, kt, mu, mu_wall, mu_platen, mu_roll, gx, gy, damping, dt, skin,
                        servo_on, target_force, gain, vmax, track_energy, rebuild_every,
-                       threads, bounds, hlims, counts, pair_fx, pair_fy, row_def, slide,
-                       maxd):
+                       threads, bounds, hlims, counts, pair_fx, pair_fy, pair_mq, row_def,
+                       slide, maxd):
     """stepper.run_steps on `threads` threads, with bitwise its numbers: the same
-    arguments (mu_roll must be 0), then the scratch of the ranges (bounds: threads + 1 entries; hlims,
-    counts, maxd: threads; pair_fx, pair_fy, slide: one per pair; row_def: (n, 3))."""
+    arguments, then the scratch of the ranges (bounds: threads + 1 entries; hlims,
+    counts, maxd: threads; pair_fx, pair_fy: one per pair; pair_mq: one per pair with
+    rolling resistance; slide: one per pair, two with rolling resistance; row_def:
+    (n, 3))."""
     n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
     for s in range(n_steps):
         if track_energy:
@@ -105,12 +111,12 @@ def run_steps_parallel(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv
                 or (rebuild_every > 0 and (s + 1) % rebuild_every == 0)):
             code = rebuild(x, y, r, skin, box, row_start, pair_i, pair_j, pair_ft, pair_mr,
                            row_tmp, pi_tmp, pj_tmp, ft_tmp, mr_tmp, wc_p, wc_w, x_build,
-                           y_build, box_build, counters, False)
+                           y_build, box_build, counters, mu_roll > 0.0)
             if code != OK:
                 return s, code
             n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
         forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
-                      wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, dt, fx, fy, tq,
-                      wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims, counts,
-                      pair_fx, pair_fy, row_def, slide)
+                      wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, mu_roll, dt, fx,
+                      fy, tq, wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims,
+                      counts, pair_fx, pair_fy, pair_mq, row_def, slide)
     return n_steps, OK

@@ -9,7 +9,7 @@ forces.disk_disk_forces, whatever the number of ranges.
 import numpy as np
 
 from .._jit import jit
-from .contact_law import linear_contact
+from .contact_law import linear_contact, rolling_moment
 
 
 @jit
@@ -44,9 +44,11 @@ def plan_ranges(row_start, pair_j, n_ranges, bounds, hlims):
 
 
 @jit
-def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, dt,
-                   fx, fy, tq, a, b, hlim, pair_fx, pair_fy, row_def, slide):
-    """Add the pair forces of CSR rows [a, b) of the half list; update shear history.
+def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, kn, kt, mu,
+                   mu_roll, dt, fx, fy, tq, a, b, hlim, pair_fx, pair_fy, pair_mq, row_def,
+                   slide):
+    """Add the pair forces of CSR rows [a, b) of the half list; update shear (and
+    rolling) history, with the arithmetic of forces.disk_disk_forces.
 
     The force on i is summed in registers over its row, the force on j added as the row
     goes; the slip increment is the relative tangential velocity at the contact point
@@ -54,12 +56,13 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
     is therefore the sum of its contributions in pair order: from the rows before its
     own, then its own row's sum. Additions to disks ≤ hlim (the disks an earlier range
     of rows also reaches, when ranges run in parallel) are kept instead — pair forces in
-    pair_fx/pair_fy, row sums in row_def — for replay_deferred() to add in that order.
-    The friction dissipation of sliding contacts [J] goes to slide[row_start[a]:], in
-    pair order; returns how many.
+    pair_fx/pair_fy, rolling moments on j in pair_mq, row sums in row_def — for
+    replay_deferred() to add in that order. The friction dissipation of sliding (and
+    rolling) contacts [J] goes to slide[m·row_start[a]:] in pair order, m = 2 with
+    rolling resistance (at most two entries a pair), else 1; returns how many.
     """
     n_slide = 0
-    s0 = row_start[a]
+    s0 = row_start[a] * (2 if mu_roll > 0.0 else 1)
     for i in range(a, b):
         xi = x[i]
         yi = y[i]
@@ -78,9 +81,13 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
             d2 = dx * dx + dy * dy
             if d2 >= rs * rs:
                 pair_ft[k] = 0.0
+                if mu_roll > 0.0:
+                    pair_mr[k] = 0.0
                 if np.int64(j) <= hlim:  # adds nothing when replayed (x + -0.0 = x)
                     pair_fx[k] = -0.0
                     pair_fy[k] = -0.0
+                    if mu_roll > 0.0:
+                        pair_mq[k] = -0.0
                 continue
             d = np.sqrt(d2)
             if d > 0.0:
@@ -109,6 +116,19 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
             fxi -= fxj
             fyi -= fyj
             tqi -= ri * ft
+            if mu_roll > 0.0:
+                reff = ri * rj / rs
+                mr, dis = rolling_moment(pair_mr[k], (w[j] - w[i]) * dt, kt * reff * reff,
+                                         mu_roll * reff * fn)
+                pair_mr[k] = mr
+                if dis != 0.0:
+                    slide[s0 + n_slide] = dis
+                    n_slide += 1
+                if np.int64(j) <= hlim:
+                    pair_mq[k] = mr
+                else:
+                    tq[j] += mr
+                tqi -= mr
         if i <= hlim:
             row_def[i, 0] = fxi
             row_def[i, 1] = fyi
@@ -121,11 +141,11 @@ def disk_disk_rows(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, kn, kt, mu, d
 
 
 @jit
-def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy, row_def,
-                    fx, fy, tq):
+def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy, pair_mq,
+                    row_def, mu_roll, fx, fy, tq):
     """Add what disk_disk_rows(a, b, hlim) kept back, in pair order: for rows a … hlim
-    (below b), the forces on disks ≤ hlim, each row's sum at its end. Run after the
-    range before [a, b) has added its own."""
+    (below b), the forces (and rolling moments if mu_roll > 0) on disks ≤ hlim, each
+    row's sum at its end. Run after the range before [a, b) has added its own."""
     for i in range(a, min(b, hlim + 1)):
         for k in range(row_start[i], row_start[i + 1]):
             j = pair_j[k]
@@ -134,6 +154,8 @@ def replay_deferred(r, row_start, pair_j, pair_ft, a, b, hlim, pair_fx, pair_fy,
             fx[j] += pair_fx[k]
             fy[j] += pair_fy[k]
             tq[j] -= r[j] * pair_ft[k]
+            if mu_roll > 0.0:
+                tq[j] += pair_mq[k]
         fx[i] += row_def[i, 0]
         fy[i] += row_def[i, 1]
         tq[i] += row_def[i, 2]
