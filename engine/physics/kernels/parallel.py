@@ -116,7 +116,7 @@ def run_steps_parallel(n_steps, x, y, vx, vy, w, r, mass, inertia, inv_mass, inv
                 return s, code
             n_ranges = plan_ranges(row_start, pair_j, threads, bounds, hlims)
         forces_ranges(x, y, vx, vy, w, r, row_start, pair_j, pair_ft, pair_mr, wc_p, wc_w,
-                      wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, mu_roll, dt, fx,
-                      fy, tq, wall_fn, wall_nc, counters, energy, n_ranges, bounds, hlims,
-                      counts, pair_fx, pair_fy, pair_mq, row_def, slide)
+                      wall_ft, wall_mr, box, kn, kt, mu, mu_wall, mu_platen, mu_roll, dt,
+                      fx, fy, tq, wall_fn, wall_nc, counters, energy, n_ranges, bounds,
+                      hlims, counts, pair_fx, pair_fy, pair_mq, row_def, slide)
     return n_steps, OK
