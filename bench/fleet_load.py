@@ -90,17 +90,24 @@ def _pg_transactions(url):
     return int(n)
 
 
+GROUP = 25
+
+
 async def _fleet(url, engine, jobs, idle, beat_s, seconds):
     """`idle` long-poll claims (every job held: each waits its 30 s out, then asks
     again) and one heartbeat every `beat_s` per held job; the HTTP requests sent."""
-    limits = httpx.Limits(max_connections=idle + len(jobs) + 10)
+    # a client per GROUP simulated workers, as workers have their own: one pool of a
+    # thousand connections costs the bench more per request than the service spends
+    clients = [httpx.AsyncClient(base_url=url, timeout=120,
+                                 limits=httpx.Limits(max_connections=GROUP + 2))
+               for _ in range((idle + len(jobs)) // GROUP + 1)]
     sent = {"claims": 0, "beats": 0, "taken": 0, "errors": 0}
     stop = time.perf_counter() + seconds
-    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as c:
+    try:
         async def claimer(k):
             while time.perf_counter() < stop:
                 try:
-                    r = await c.post("/v1/worker/claim", json={
+                    r = await clients[k // GROUP].post("/v1/worker/claim", json={
                         "worker": f"idle-{k}", "engine": engine, "wait_s": 30})
                 except httpx.TransportError:    # counted; a worker would ask again
                     sent["errors"] += 1
@@ -115,9 +122,10 @@ async def _fleet(url, engine, jobs, idle, beat_s, seconds):
             nxt = time.perf_counter()
             while time.perf_counter() < stop:
                 try:
-                    r = await c.post(f"/v1/worker/jobs/{job['id']}/heartbeat",
-                                     headers={"x-wetdem-lease": job["lease_token"]},
-                                     json={"worker": f"beat-{k}", "progress": 0.5})
+                    r = await clients[(idle + k) // GROUP].post(
+                        f"/v1/worker/jobs/{job['id']}/heartbeat",
+                        headers={"x-wetdem-lease": job["lease_token"]},
+                        json={"worker": f"beat-{k}", "progress": 0.5})
                     assert r.status_code == 200, r.text
                     sent["beats"] += 1
                 except httpx.TransportError:
@@ -128,6 +136,9 @@ async def _fleet(url, engine, jobs, idle, beat_s, seconds):
         tasks = [claimer(k) for k in range(idle)] + [beater(k, j) for k, j in
                                                         enumerate(jobs)]
         await asyncio.wait_for(asyncio.gather(*tasks), seconds + 150)
+    finally:
+        for c in clients:
+            await c.aclose()
     return sent
 
 
