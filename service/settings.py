@@ -64,7 +64,8 @@ class Settings(BaseSettings):
     checkpoint_upload_s: float = Field(10.0, ge=0, allow_inf_nan=False, description=(
         "a worker uploads a running job's newest checkpoint at most this often, the "
         "first this long after the job's process started (a job that ends sooner "
-        "sends none; a stopped or ended one sends its last at once)"))
+        "sends none; a stopped or ended one sends its last at once); the service's "
+        "value is told to its workers with every claim and heartbeat"))
     sweeper_seconds: float = Field(2.0, gt=0, description="how often expired leases are "
                                                           "requeued by the service")
     scheduler_seconds: float = Field(1.0, gt=0, description="how often due schedules fire")

@@ -125,6 +125,7 @@ def test_routes_are_fenced_by_the_lease_and_check_every_upload(service, tmp_path
     job = answer["job"]
     assert job["id"] == jid and job["checkpoint"] is None
     assert answer["lease_seconds"] == 4.0 and answer["heartbeat_seconds"] == 0.5
+    assert answer["checkpoint_upload_s"] == 0.0      # the harness's service setting
     tok = job["lease_token"]
     # a wrong lease changes nothing
     for call in (lambda: c.heartbeat(jid, "bad", 0.5),
@@ -271,7 +272,9 @@ def test_a_killed_worker_is_resumed_elsewhere_from_its_uploaded_checkpoint(servi
                                                                           tmp_path):
     spec = medium_spec(seed=17, checkpoint_every_s=0.5)
     jid = service.post("/v1/jobs", {"spec": spec}).json()["id"]
-    a = service.start_worker(concurrency=1)
+    # the worker's own setting would send no checkpoint for an hour: the service's (0)
+    # is the one it follows, told with the claim
+    a = service.start_worker(concurrency=1, env={"WETDEM_CHECKPOINT_UPLOAD_S": "3600"})
     ckpt = service.data_dir / "checkpoints" / f"{jid}.ckpt"
     wait_for(ckpt.exists, 180, "worker A never uploaded a checkpoint")
     a.send_signal(signal.SIGKILL)

@@ -77,6 +77,7 @@ class Supervisor(Outcomes):
                                    busy_wait_s=0.0)
         self.lease_seconds = settings.lease_seconds      # until the service says
         self.heartbeat_seconds = settings.heartbeat_seconds
+        self.checkpoint_upload_s = settings.checkpoint_upload_s
         self._call = Caller(lambda: self.lease_seconds)  # the loop's backoff
         self.idle_said = (None, 0.0)
         self.idle_poll, self.next_claim = 0.0, 0.0
@@ -153,6 +154,8 @@ class Supervisor(Outcomes):
             self.lease_seconds = float(answer.get("lease_seconds", self.lease_seconds))
             self.heartbeat_seconds = float(answer.get("heartbeat_seconds",
                                                       self.heartbeat_seconds))
+            self.checkpoint_upload_s = float(answer.get("checkpoint_upload_s",
+                                                        self.checkpoint_upload_s))
 
     # -- claiming
     def _fill_slots(self, force=False):
@@ -342,7 +345,7 @@ class Supervisor(Outcomes):
                      slot.job_id)
             self._end_child(slot, "lease lost")
         # the newest checkpoint, at most every checkpoint_upload_s (a short job sends none)
-        if time.monotonic() < slot.sent_at + self.settings.checkpoint_upload_s:
+        if time.monotonic() < slot.sent_at + self.checkpoint_upload_s:
             return
         sig = file_signature(slot.ckpt_path)
         if slot.ending is None and sig not in (None, slot.sent):

@@ -97,7 +97,8 @@ def router(app, settings):
     app.state.workers = WorkersSeen()
     objects = Objects(settings)     # where files go: the data directory or object storage
     timing = {"lease_seconds": settings.lease_seconds,
-              "heartbeat_seconds": settings.heartbeat_seconds}
+              "heartbeat_seconds": settings.heartbeat_seconds,
+              "checkpoint_upload_s": settings.checkpoint_upload_s}
 
     def checkpoint_key(job_id):
         return f"checkpoints/{job_id}.ckpt"
