@@ -58,7 +58,10 @@ def service(tmp_path_factory):
                              "WETDEM_MAX_SWEEP_JOBS": "50", "WETDEM_API_TOKEN": API_TOKEN,
                              "WETDEM_WORKER_TOKEN": WORKER_TOKEN,
                              # a fuzzed long-poll claim answers well inside a call's timeout
-                             "WETDEM_MAX_CLAIM_WAIT_S": "2"}).start()
+                             "WETDEM_MAX_CLAIM_WAIT_S": "2",
+                             # the test's claimed lease outlives the test: its expiry would
+                             # requeue the job (a job_events row) during a fuzzed request
+                             "WETDEM_LEASE_SECONDS": "3600"}).start()
     svc.client.headers["authorization"] = f"Bearer {API_TOKEN}"
     yield svc
     svc.stop()
