@@ -14,7 +14,8 @@ deletion of a sweep work wherever the worker ran. Leases are on the
 database's clock (queue.db_now); for one lease period after the service starts no
 expired lease is taken over (app.state.grace_until), so workers that outlived a restart
 heartbeat first. The stage cache's routes are in service/routes/stages.py, the
-verification of stored stages in service/routes/verify.py.
+verification of stored stages in service/routes/verify.py, the request bodies in
+service/routes/worker_bodies.py.
 """
 
 import json
@@ -24,7 +25,6 @@ from pathlib import Path
 from fastapi import APIRouter, Header, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, Response
-from pydantic import BaseModel, ConfigDict, Field
 
 from .. import queue
 from ..queue.wakeups import ClaimWakeups
@@ -35,6 +35,7 @@ from ..http.provenance import check_checkpoint
 from ..http.uploads import (SHA_HEADER, Upload, UploadSlots, check_hdf5, check_sha,
                             file_sha256)
 from .common import db_of
+from .worker_bodies import ClaimIn, FailIn, HeartbeatIn, ReleaseIn
 from .worker_objects import OBJECT_HEADER, Objects
 from .worker_objects import router as objects_router
 from .workers_seen import SEEN_SECONDS, WorkersSeen  # noqa: F401 - public here too
@@ -42,48 +43,7 @@ from .workers_seen import SEEN_SECONDS, WorkersSeen  # noqa: F401 - public here 
 LEASE_HEADER = "x-wetdem-lease"
 SUMMARY_HEADER = "x-wetdem-summary-bytes"
 MAX_SUMMARY_BYTES = 64 * 1024 * 1024
-MAX_WAIT_S = 3600.0   # a claim's wait_s above it is a 422; above the setting, capped
 CLOSE = {"Connection": "close"}   # an answer before the body is read ends the connection
-
-
-class ClaimIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    worker: str = Field(..., min_length=1, max_length=200)
-    engine: str = Field(..., min_length=1, max_length=80)
-    # a long-poll: wait up to this long for a job (capped at WETDEM_MAX_CLAIM_WAIT_S)
-    wait_s: float = Field(0.0, ge=0, le=MAX_WAIT_S)
-
-
-class EventIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    event: str = Field(..., min_length=1, max_length=32)
-    detail: dict | None = None
-
-
-class HeartbeatIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    worker: str = Field("worker", min_length=1, max_length=200)
-    engine: str | None = Field(None, max_length=80)
-    progress: float | None = Field(None, ge=0.0, le=1.0)
-    phase: str | None = Field(None, max_length=200)
-    message: str | None = Field(None, max_length=2000)
-    # past queue.events.MAX_PER_BEAT (50) events are counted, not kept
-    events: list[EventIn] = Field(default_factory=list, max_length=10_000)
-
-
-class FailIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    worker: str = Field("worker", min_length=1, max_length=200)
-    error: str = Field(..., max_length=100_000)
-    # the failure is not the job's (its process was killed by a signal): queue it again
-    retry: bool = False
-
-
-class ReleaseIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    worker: str = Field("worker", min_length=1, max_length=200)
-    reason: str = Field("worker stopping", max_length=2000)
-    wait_for_stage: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")  # queue/stage_waits
 
 
 def lease_lost(job_id, headers=None):
