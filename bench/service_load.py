@@ -44,6 +44,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import httpx  # noqa: E402
 
 from service_harness import Service, children_of, tiny_spec  # noqa: E402
+from fleet_load import load_average  # noqa: E402
 from tiny_jobs import throughput  # noqa: E402
 
 
@@ -326,12 +327,6 @@ def heartbeats(svc, args, backend):
           f"p50 {1e3 * statistics.median(beats):.1f} ms, "
           f"p99 {1e3 * percentile(beats, 99):.1f} ms")
     svc.post(f"/v1/sweeps/{svc.get('/v1/sweeps').json()[0]['id']}/cancel")
-
-
-def load_average():
-    import os
-
-    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 def run(svc, args, backend):

@@ -8,6 +8,7 @@ import os
 import time
 from pathlib import Path
 
+from fleet_load import load_average
 from service_harness import children_of, tiny_spec
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -71,7 +72,3 @@ def throughput(svc, args, backend, start="forkserver", first_seed=20_001):
         w.terminate()
     for w in workers:
         w.wait()
-
-
-def load_average():
-    return " ".join(f"{x:.1f}" for x in os.getloadavg())
