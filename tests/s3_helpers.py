@@ -1,6 +1,6 @@
 """The S3-compatible server of the object-storage tests: the one at
 WETDEM_TEST_S3_ENDPOINT (.ci/run starts moto's standalone server there; without it the
-tests skip, unless WETDEM_REQUIRE_S3=1), a fresh bucket per module, and the service
+tests skip, unless WETDEM_REQUIRE_S3=1), a fresh bucket per module (the `bucket` fixture), and the service
 environment that points a service at it with credentials only the service holds."""
 
 import os
@@ -62,3 +62,10 @@ class Bucket:
         for key in self.keys(""):
             self.s3.delete_object(Bucket=self.name, Key=key)
         self.s3.delete_bucket(Bucket=self.name)
+
+
+@pytest.fixture(scope="module")
+def bucket():
+    b = Bucket(endpoint())
+    yield b
+    b.drop()

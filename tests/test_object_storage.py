@@ -18,7 +18,7 @@ import pytest
 
 import engine
 from service.client import Client
-from s3_helpers import SECRET, Bucket, endpoint
+from s3_helpers import SECRET, bucket  # noqa: F401  (the fixture)
 from service_harness import tiny_spec
 from untrusted_helpers import AUTH, claimed_job, start_service
 
@@ -26,12 +26,6 @@ MAX_UPLOAD = 4 * 1024 ** 2
 ROUTES = ("results", "results/void-ratio", "results/stress-path", "results/k0",
           "results/wetting", "results/gsd", "results/fractal", "results/fabric")
 
-
-@pytest.fixture(scope="module")
-def bucket():
-    b = Bucket(endpoint())
-    yield b
-    b.drop()
 
 
 @pytest.fixture(scope="module")

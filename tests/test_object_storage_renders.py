@@ -17,7 +17,7 @@ import httpx
 import pytest
 
 from service.client import Client
-from s3_helpers import SECRET, Bucket, endpoint
+from s3_helpers import SECRET, bucket  # noqa: F401  (the fixture)
 from service_harness import Service, scaled, tiny_spec
 from browser_harness import Watch, browser  # noqa: F401  (the browser fixture)
 
@@ -27,12 +27,6 @@ pytestmark = pytest.mark.integration
 def sha(data):
     return hashlib.sha256(data).hexdigest()
 
-
-@pytest.fixture(scope="module")
-def bucket():
-    b = Bucket(endpoint())
-    yield b
-    b.drop()
 
 
 @pytest.fixture(scope="module")
